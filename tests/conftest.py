@@ -1,0 +1,18 @@
+"""Shared fixtures: the paper's vehicle and small simulation helpers."""
+
+from __future__ import annotations
+
+import pytest
+
+from models.linear import FullCarLinear
+from models.params import VehicleParams
+
+
+@pytest.fixture(scope="session")
+def params() -> VehicleParams:
+    return VehicleParams.paper()
+
+
+@pytest.fixture(scope="session")
+def linear(params: VehicleParams) -> FullCarLinear:
+    return FullCarLinear(params)

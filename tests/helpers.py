@@ -1,0 +1,57 @@
+"""Small helpers shared by the tests (importable as ``helpers``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from models.linear import FullCarLinear
+
+
+def nrmse(actual: np.ndarray, reference: np.ndarray) -> float:
+    """RMS error normalised by the reference's RMS (both shape (N,))."""
+    return float(np.sqrt(np.mean((actual - reference) ** 2) / np.mean(reference**2)))
+
+
+def linear_reference(lin: FullCarLinear, road, times: np.ndarray, force=None) -> np.ndarray:
+    """The linear model integrated by scipy (DOP853, rtol 1e-10): X at ``times``, (N, 7)."""
+    a, bu, bq = lin.state_space
+    u = np.zeros(4) if force is None else np.asarray(force, dtype=float)
+
+    def rhs(t: float, s: np.ndarray) -> np.ndarray:
+        return a @ s + bq @ road.heights(np.array([t]))[0] + bu @ u
+
+    sol = solve_ivp(
+        rhs,
+        (times[0], times[-1]),
+        np.zeros(14),
+        t_eval=times,
+        rtol=1e-10,
+        atol=1e-13,
+        method="DOP853",
+    )
+    assert sol.success
+    return sol.y[:7].T
+
+
+def mujoco_open_loop(car, road, duration: float, *, force=None) -> tuple[np.ndarray, np.ndarray]:
+    """Step a :class:`sim.mujoco_engine.MujocoCar` from rest over ``road``.
+
+    The road is held over each step at its midpoint value (the runner's rule).
+
+    Returns:
+        ``(t, X)``: times (N+1,) and coordinates (N+1, 7) at those times.
+    """
+    dt = car.timestep
+    n = round(duration / dt)
+    t = np.arange(n + 1) * dt
+    q = road.heights(t[:-1] + dt / 2)
+    x = np.empty((n + 1, 7))
+    x[0] = car.coords()
+    if force is not None:
+        car.set_force(np.asarray(force, dtype=float))
+    for k in range(n):
+        car.set_road(q[k])
+        car.step()
+        x[k + 1] = car.coords()
+    return t, x

@@ -1,0 +1,87 @@
+"""VehicleParams: the paper's values, validation and TOML loading."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.conventions import CORNERS
+from models.params import VehicleParams
+
+
+def test_paper_values_are_table_2() -> None:
+    p = VehicleParams.paper()
+    assert (p.m_body, p.i_roll, p.i_pitch) == (876.0, 438.0, 2337.0)
+    assert (p.m_wheel_front, p.m_wheel_rear) == (153.0, 85.0)
+    assert (p.a, p.b, p.track_front, p.track_rear) == (0.945, 1.718, 1.512, 1.47)
+    assert (p.k_front, p.k_rear, p.k_tyre) == (12480.0, 15730.0, 240e3)
+    assert (p.c_front, p.c_rear) == (348.0, 782.0)
+
+
+def test_corner_views_follow_corner_order(params: VehicleParams) -> None:
+    assert CORNERS == ("FL", "RL", "FR", "RR")
+    np.testing.assert_array_equal(params.wheel_mass, [153, 85, 153, 85])
+    np.testing.assert_array_equal(params.k_susp, [12480, 15730, 12480, 15730])
+    np.testing.assert_array_equal(params.c_susp, [348, 782, 348, 782])
+    # Half tracks, left positive; pitch arms front -a, rear +b (PAPER_NOTES).
+    np.testing.assert_allclose(params.corner_y, [0.756, 0.735, -0.756, -0.735])
+    np.testing.assert_allclose(params.corner_p, [-0.945, 1.718, -0.945, 1.718])
+    assert math.isclose(params.rear_delay(20.0), 2.663 / 20.0)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "fragment"),
+    [
+        ("m_body", -876.0, "must be positive"),
+        ("m_wheel_rear", 0.0, "must be positive"),
+        ("i_pitch", math.nan, "must be finite"),
+        ("k_tyre", math.inf, "must be finite"),
+        ("c_front", -1.0, "must not be negative"),
+        ("a", "far", "must be a number"),
+    ],
+)
+def test_invalid_values_name_the_field(field: str, value: object, fragment: str) -> None:
+    with pytest.raises(ValueError, match=rf"'{field}'.*{fragment}"):
+        VehicleParams(**{field: value})
+
+
+def test_zero_damping_is_allowed() -> None:
+    assert VehicleParams(c_front=0.0, c_rear=0.0).c_front == 0.0
+
+
+def test_toml_subset_overrides_the_paper(tmp_path) -> None:
+    path = tmp_path / "car.toml"
+    path.write_text("m_body = 1000\nk_front = 2e4\n")
+    p = VehicleParams.from_toml(path)
+    assert (p.m_body, p.k_front, p.k_rear) == (1000.0, 20000.0, 15730.0)
+    (tmp_path / "table.toml").write_text("[vehicle]\nm_body = 900.0\n")
+    assert VehicleParams.from_toml(tmp_path / "table.toml").m_body == 900.0
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("mass = 3\n", "unknown vehicle parameter 'mass'"),
+        ("m_body = -3\n", "'m_body' must be positive"),
+        ("m_body = [\n", "not valid TOML"),
+        ("m_body = true\n", "'m_body' must be a number"),
+    ],
+)
+def test_bad_toml_is_refused_with_the_file_named(tmp_path, text: str, fragment: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=fragment) as info:
+        VehicleParams.from_toml(path)
+    assert "bad.toml" in str(info.value)
+
+
+def test_missing_file_is_named(tmp_path) -> None:
+    with pytest.raises(ValueError, match="not found"):
+        VehicleParams.from_toml(tmp_path / "absent.toml")
+
+
+def test_frozen(params: VehicleParams) -> None:
+    with pytest.raises(AttributeError):
+        params.m_body = 1.0  # type: ignore[misc]
