@@ -7,15 +7,17 @@ engine and the linear model. Corner order and signs: :mod:`models.conventions`.
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 
-@dataclasses.dataclass(frozen=True)
-class Observation:
+class Observation(NamedTuple):
     """What a controller sees at one control step (SI units, corner order FL RL FR RR).
+
+    Immutable; a named tuple rather than a frozen dataclass because the
+    runner builds one per control step and a tuple is several times cheaper
+    to create.
 
     Attributes:
         t: time, s.

@@ -13,8 +13,11 @@ import json
 import sys
 from collections.abc import Sequence
 
+from pathlib import Path
+
 from models.linear import FullCarLinear
 from models.params import VehicleParams
+from sim.runner import SimulationDiverged
 
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
@@ -51,6 +54,86 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     return 0
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from sim.reproduce import reproduce, summary
+
+    doc, _ = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
+    print(summary(doc))
+    print(
+        f"wrote {args.out}/ (fig6-8 PNG, metrics.json, metrics.md, trajectories) "
+        f"in {doc['wall_time_s']:.1f} s"
+    )
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from sim.metrics import trajectory_metrics
+    from sim.outputs import write_json
+    from sim.plots import overview_figure
+    from sim.scenario import Scenario, simulate
+
+    scenario = Scenario.from_toml(args.scenario)  # validated before anything is written
+    if args.engine is not None:
+        scenario = scenario.replace(engine=args.engine)
+    traj = simulate(scenario)
+    metrics = trajectory_metrics(traj, settle=scenario.settle)
+    out = Path(args.out)
+    traj.save(out / "trajectory.npz")
+    write_json(out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics})
+    overview_figure(traj, out / "overview.png")
+    print(
+        f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
+        f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}); wrote {out}/"
+    )
+    return 0
+
+
+def _cmd_results(args: argparse.Namespace) -> int:
+    from sim.findings import write_results
+
+    path = write_results(args.out)
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sim.sweep import SweepInterrupted, load_sweep, run_sweep
+
+    sweep = load_sweep(args.sweep)  # every case is validated before any runs
+    try:
+        report = run_sweep(
+            sweep,
+            args.out,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            show_progress=not args.quiet,
+            league_md=args.league_md,
+        )
+    except SweepInterrupted as exc:
+        print(f"suspension: {exc}", file=sys.stderr)
+        return 130
+    print(report.summary())
+    if report.failed:
+        print(
+            f"suspension: error: {report.failed} of {report.total} cases failed (status and "
+            f"error in {report.out_dir}/results.parquet); rerun the command to retry them",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``suspension`` and its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -63,6 +146,35 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--vehicle", metavar="FILE.toml", help="vehicle parameter overrides")
     modes.add_argument("--json", action="store_true", help="print JSON instead of a table")
     modes.set_defaults(func=_cmd_modes)
+
+    rep = sub.add_parser("reproduce", help="the paper's experiment: Figures 6-8 and metrics")
+    rep.add_argument("--out", default="renders/paper", help="output folder (default renders/paper)")
+    rep.add_argument("--duration", type=_positive_float, default=10.0, help="seconds (default 10)")
+    rep.add_argument("--no-video", action="store_true", help="skip the rendered video")
+    rep.add_argument("--quiet", action="store_true", help="no progress bar")
+    rep.set_defaults(func=_cmd_reproduce)
+
+    simulate = sub.add_parser("simulate", help="run one scenario file")
+    simulate.add_argument("scenario", metavar="SCENARIO.toml")
+    simulate.add_argument("--out", required=True, help="output folder")
+    simulate.add_argument("--engine", choices=("mujoco", "linear"), help="override the engine")
+    simulate.set_defaults(func=_cmd_simulate)
+
+    results = sub.add_parser("results", help="regenerate docs/results.md from fresh runs")
+    results.add_argument("--out", default="docs/results.md", help="(default docs/results.md)")
+    results.set_defaults(func=_cmd_results)
+    sweep = sub.add_parser("sweep", help="a grid of cases on Dask: results table and league")
+    sweep.add_argument("sweep", metavar="SWEEP.toml")
+    sweep.add_argument("--out", required=True, help="output folder (reruns skip completed cases)")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
+    )
+    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+    sweep.add_argument("--force", action="store_true", help="recompute completed cases too")
+    sweep.add_argument("--league-md", metavar="PATH", help="also write the league table here")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar")
+    sweep.set_defaults(func=_cmd_sweep)
     return parser
 
 
@@ -72,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
+    except SimulationDiverged as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     except (ValueError, OSError) as exc:
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -7,10 +7,13 @@ once, at set-up, into index arrays; the hot loop uses those arrays.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import scipy.linalg
 
+from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
 from models.linear import Mode, extension_matrix, modes_from_state_matrix
 from models.mjcf import NAMES, build_mjcf
@@ -18,6 +21,22 @@ from models.params import VehicleParams
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
 _DOF_Z, _DOF_RX, _DOF_RY = 2, 3, 4
+
+
+def _quiet_warning(message: str) -> None:
+    """MuJoCo's warnings are counted in ``MjData.warning`` and reported by the runner
+    as one line; the default handler would also print them to stderr."""
+
+
+mujoco.set_mju_user_warning(_quiet_warning)
+
+
+def _as_slice(indices: np.ndarray) -> slice:
+    """The slice equal to a run of consecutive indices (raises if they are not)."""
+    start = int(indices[0])
+    if not np.array_equal(indices, np.arange(start, start + len(indices))):
+        raise ValueError(f"indices {indices} are not consecutive")
+    return slice(start, start + len(indices))
 
 
 class MujocoCar:
@@ -65,7 +84,21 @@ class MujocoCar:
             (self._free_dof + np.array([_DOF_Z, _DOF_RX, _DOF_RY]), self.wheel_dof)
         )
         self._ext = extension_matrix(params)
+        self._ride_height = params.ride_height
+        # Hot-path views: the wheel joints are consecutive in qpos and qvel.
+        self._wheel_slice = _as_slice(self.wheel_qpos)
+        self._wheel_dof_slice = _as_slice(self.wheel_dof)
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
+        self._qacc = self.data.qacc
+        self._road_slice = _as_slice(self.road_mocap)
+        self._mocap_z = self.data.mocap_pos[:, 2]
+        self._ctrl = self.data.ctrl
+        self._corner_arms = list(
+            zip(params.corner_x.tolist(), params.corner_y.tolist(), params.corner_p.tolist())
+        )
+        self._actuator_slice = _as_slice(self.actuator)
         self._road_base = self.data.mocap_pos[self.road_mocap, 2].copy()
+        self._flat_base = not self._road_base.any()  # pads at z = 0: heights are mocap z
         self._design_qpos = self.data.qpos.copy()
         self.reset()
 
@@ -83,56 +116,177 @@ class MujocoCar:
 
     def set_road(self, heights: np.ndarray) -> None:
         """Road heights under the wheels, shape (4,), m (corner order)."""
-        self.data.mocap_pos[self.road_mocap, 2] = self._road_base + heights
+        self._mocap_z[self._road_slice] = heights if self._flat_base else heights + self._road_base
+
+    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None:
+        """Road for the next step, each (4,), m: held at its midpoint value.
+
+        A mocap road is constant over a step; the midpoint makes that the
+        midpoint rule, second order in the timestep (the start would lag by
+        half a step: 8 % NRMSE on tyre deflection at 1 ms instead of 1e-4).
+        """
+        self.set_road(mid)
 
     def set_force(self, force: np.ndarray) -> None:
         """Damper forces, shape (4,), N; positive pushes body up, wheel down."""
-        self.data.ctrl[self.actuator] = force
+        self._ctrl[self._actuator_slice] = force
 
     def step(self) -> None:
         """Advance one timestep (the only ``mj_step`` in the project)."""
         mujoco.mj_step(self.model, self.data)
 
-    def _chassis_rotation_row(self) -> tuple[float, float, float]:
-        """Third row of the chassis rotation matrix from ``qpos`` (world z of body axes)."""
-        w, x, y, z = self.data.qpos[self._free_qpos + 3 : self._free_qpos + 7]
-        return 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+    def begin_record(self, n: int) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now."""
+        m = self.model
+        self._rec_qpos = np.empty((n + 1, m.nq))
+        self._rec_qvel = np.empty((n + 1, m.nv))
+        self._rec_qacc = np.empty((n, m.nv))
+        self._rec_qpos[0], self._rec_qvel[0] = self._qpos, self._qvel
+
+    def record(self, k: int) -> None:
+        """Record after step ``k``: the new state, and the acceleration of step ``k``."""
+        self._rec_qpos[k + 1] = self._qpos
+        self._rec_qvel[k + 1] = self._qvel
+        self._rec_qacc[k] = self.data.qacc
+
+    def recorded(self) -> dict[str, np.ndarray]:
+        """The record in the paper's coordinates, one row per step start.
+
+        Returns:
+            ``x``, ``xdot``, ``xddot`` (n, 7) and ``ext``, ``ext_rate`` (n, 4).
+        """
+        qpos, qvel = self._rec_qpos[:-1], self._rec_qvel[:-1]
+        xdot = qvel[:, self.coord_dofs]
+        return {
+            "x": self.coords_from_qpos(qpos),
+            "xdot": xdot,
+            "xddot": self._rec_qacc[:, self.coord_dofs],
+            "ext": self.extension_from_qpos(qpos),
+            "ext_rate": xdot @ self._ext.T,
+        }
+
+    def diverged(self) -> str:
+        """A description of MuJoCo's instability warnings so far, or ``""``."""
+        kinds = (
+            mujoco.mjtWarning.mjWARN_BADQACC,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADCTRL,
+        )
+        count = sum(int(self.data.warning[int(w)].number) for w in kinds)
+        return "MuJoCo reported unstable accelerations" if count else ""
+
+    def coords_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
+        """Generalised coordinates from MuJoCo positions.
+
+        Args:
+            qpos: shape (nq,) or (N, nq).
+
+        Returns:
+            X, shape (7,) or (N, 7): heave, roll and pitch exactly from the
+            chassis pose (roll about the body's forward axis, pitch nose down),
+            wheel heights from their joints.
+        """
+        q = np.asarray(qpos)
+        f = self._free_qpos
+        w, x, y, z = (q[..., f + i] for i in range(3, 7))
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        out = np.empty(q.shape[:-1] + (7,))
+        out[..., 0] = q[..., f + 2] - self.params.ride_height
+        out[..., 1] = np.arctan2(r21, r22)
+        out[..., 2] = -np.arcsin(np.clip(r20, -1.0, 1.0))
+        out[..., WHEEL_COORDS] = q[..., self.wheel_qpos]
+        return out
+
+    def extension_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
+        """Suspension extensions ``z_corner - x_wheel`` with the exact corner geometry.
+
+        Args:
+            qpos: shape (nq,) or (N, nq).
+
+        Returns:
+            Shape (4,) or (N, 4), m.
+        """
+        q = np.asarray(qpos)
+        f = self._free_qpos
+        w, x, y, z = (q[..., f + i, None] for i in range(3, 7))
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        z_corner = q[..., f + 2, None] + r20 * self.params.corner_x + r21 * self.params.corner_y
+        return z_corner - self.params.ride_height - q[..., self.wheel_qpos]
 
     def coords(self) -> np.ndarray:
-        """Generalised coordinates X (heave, roll, pitch, wheel heights), shape (7,).
+        """Generalised coordinates X now, shape (7,)."""
+        return self.coords_from_qpos(self.data.qpos)
 
-        Computed from ``qpos`` (``xpos`` and ``xmat`` lag a step behind after
-        ``mj_step``, which integrates after computing kinematics).
+    def observe(self, t: float, road: np.ndarray) -> Observation:
+        """What a controller sees now: the fast path of the accessors above.
+
+        Plain-float arithmetic on the few numbers involved (numpy's per-call
+        cost dominates on arrays of four); equal to :meth:`coords`,
+        :meth:`coord_rates`, :meth:`extension` and :meth:`extension_rate`
+        to rounding (tested).
+
+        Args:
+            t: time, s.
+            road: road heights under the wheels, (4,), m.
+
+        Returns:
+            The :class:`controllers.base.Observation`; ``body_acc`` is from
+            the acceleration of the last step.
         """
-        qpos = self.data.qpos
-        r20, r21, r22 = self._chassis_rotation_row()
-        z = qpos[self._free_qpos + 2]
-        x = np.empty(7)
-        x[0] = z - self.params.ride_height
-        x[1] = np.arctan2(r21, r22)  # roll: left side up
-        x[2] = -np.arcsin(r20)  # pitch: nose down
-        x[WHEEL_COORDS] = qpos[self.wheel_qpos]
-        return x
+        f, v = self._free_qpos, self._free_dof
+        qp = self._qpos.tolist()
+        qv = self._qvel.tolist()
+        qa = self._qacc.tolist()
+        heave = qp[f + 2] - self._ride_height
+        w, x, y, z = qp[f + 3 : f + 7]
+        r20 = 2.0 * (x * z - w * y)
+        r21 = 2.0 * (y * z + w * x)
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        vz, wx, wy = qv[v + _DOF_Z : v + _DOF_RY + 1]
+        az, ax, ay = qa[v + _DOF_Z : v + _DOF_RY + 1]
+        wheels = qp[self._wheel_slice]
+        wheel_vel = qv[self._wheel_dof_slice]
+        corners = self._corner_arms
+        body_vel = [vz + cy * wx + cp * wy for _, cy, cp in corners]
+        # One array for everything; the fields are views into it.
+        a = np.array(
+            [heave + r20 * cx + r21 * cy - wh for (cx, cy, _), wh in zip(corners, wheels)]
+            + [bv - wv for bv, wv in zip(body_vel, wheel_vel)]
+            + body_vel
+            + wheel_vel
+            + [az + cy * ax + cp * ay for _, cy, cp in corners]
+            + [heave, math.atan2(r21, r22), -math.asin(r20), *wheels, vz, wx, wy, *wheel_vel]
+        )
+        return Observation(
+            t=t,
+            ext=a[0:4],
+            ext_rate=a[4:8],
+            body_vel=a[8:12],
+            wheel_vel=a[12:16],
+            body_acc=a[16:20],
+            x=a[20:27],
+            xdot=a[27:34],
+            road=road,
+        )
 
     def coord_rates(self) -> np.ndarray:
-        """Rates of the coordinates X', shape (7,) (first order in the angles)."""
+        """Rates X' now, shape (7,) (angle rates first order in the angles)."""
         return self.data.qvel[self.coord_dofs]
 
     def coord_accels(self) -> np.ndarray:
-        """Accelerations X'' of the last step, shape (7,) (first order in the angles)."""
+        """Accelerations X'' computed by the last step (for its start state), shape (7,)."""
         return self.data.qacc[self.coord_dofs]
 
     def extension(self) -> np.ndarray:
-        """Suspension extensions ``z_corner - x_wheel`` (exact geometry), shape (4,), m."""
-        qpos = self.data.qpos
-        r20, r21, _ = self._chassis_rotation_row()
-        z_corner = (
-            qpos[self._free_qpos + 2] + r20 * self.params.corner_x + r21 * self.params.corner_y
-        )
-        return z_corner - self.params.ride_height - qpos[self.wheel_qpos]
+        """Suspension extensions now (exact geometry), shape (4,), m."""
+        return self.extension_from_qpos(self.data.qpos)
 
     def extension_rate(self) -> np.ndarray:
-        """Suspension extension rates ``T X'``, shape (4,), m/s (first order in the angles)."""
+        """Suspension extension rates ``T X'``, shape (4,), m/s."""
         return self._ext @ self.data.qvel[self.coord_dofs]
 
     def horizontal_drift(self) -> tuple[np.ndarray, float]:

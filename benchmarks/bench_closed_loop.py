@@ -1,0 +1,86 @@
+"""Cost of the MuJoCo closed loop against a bare ``mj_step`` loop, in the same run.
+
+Closed loop: the paper's road, the four fuzzy controllers through the MR
+damper model, 1 kHz control, 1 ms timestep (``sim.runner.run``, recording
+included). Baseline: the same compiled model stepped in a plain loop with
+only the road pads driven. Each is timed ``--repeats`` times; the best run
+counts (the least disturbed by the rest of the machine).
+
+Prints one JSON line: ``us_per_step``, ``bare_us_per_step``, ``ratio``
+(closed / bare), ``realtime_factor`` (simulated seconds per wall second)
+and ``reproduce_no_video_s`` (``suspension reproduce --no-video``, timed in
+process, unless ``--skip-reproduce``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import mujoco
+import numpy as np
+
+from models.damper import make_damper
+from models.params import VehicleParams
+from sim.mujoco_engine import MujocoCar
+from sim.road import SineRoad
+from sim.runner import run
+from sim.scenario import Scenario
+
+
+def bare_loop(car: MujocoCar, heights: np.ndarray) -> float:
+    """Seconds for ``len(heights)`` steps with only the road driven."""
+    model, data = car.model, car.data
+    mocap_z = data.mocap_pos[:, 2]
+    car.reset()
+    start = time.perf_counter()
+    for h in heights:
+        mocap_z[:] = h
+        mujoco.mj_step(model, data)
+    return time.perf_counter() - start
+
+
+def closed_loop(car: MujocoCar, road: SineRoad, duration: float) -> float:
+    """Seconds for the fuzzy/MR closed loop over ``duration`` seconds."""
+    controller = Scenario(controller="fuzzy").make_controller()
+    damper = make_damper("mr")
+    start = time.perf_counter()
+    run(car, controller, damper, road, duration=duration, control_period=0.001)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--skip-reproduce", action="store_true")
+    args = parser.parse_args()
+
+    params = VehicleParams.paper()
+    road = SineRoad(params)
+    car = MujocoCar(params, timestep=0.001)
+    steps = round(args.duration / car.timestep)
+    heights = road.heights(np.arange(steps) * car.timestep + car.timestep / 2)
+    bare = min(bare_loop(car, heights) for _ in range(args.repeats))
+    closed = min(closed_loop(car, road, args.duration) for _ in range(args.repeats))
+    result = {
+        "steps": steps,
+        "us_per_step": round(1e6 * closed / steps, 2),
+        "bare_us_per_step": round(1e6 * bare / steps, 2),
+        "ratio": round(closed / bare, 3),
+        "realtime_factor": round(args.duration / closed, 2),
+    }
+    if not args.skip_reproduce:
+        from sim.reproduce import reproduce
+
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            reproduce(out, show_progress=False)
+            result["reproduce_no_video_s"] = round(time.perf_counter() - start, 2)
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

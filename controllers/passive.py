@@ -1,0 +1,29 @@
+"""The passive baseline: no controllable force.
+
+The passive spring and damper of :class:`models.params.VehicleParams` stay in
+every configuration (PAPER_NOTES, "The passive suspension"); this controller
+adds nothing to them. It is curve 1 of the paper's Figures 6-8.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Observation
+from models.conventions import N_CORNERS
+
+
+class PassiveController:
+    """Zero desired force at every corner (the paper's passive suspension)."""
+
+    name = "passive"
+
+    def reset(self) -> None:
+        """No internal state."""
+
+    def command(self, obs: Observation) -> np.ndarray:
+        """Zero forces, shape (4,), N."""
+        return np.zeros(N_CORNERS)
+
+
+__all__ = ["PassiveController"]

@@ -1,0 +1,165 @@
+"""The linear plant ``M X'' + C X' + K X = B U + Kt Q``, discretised exactly.
+
+Over each timestep the damper force is held (zero-order hold, as MuJoCo holds
+``ctrl`` over a step) and the road is linear between its values at the step's
+ends (first-order hold), so a piecewise-linear road is integrated without
+error. The interface matches :class:`sim.mujoco_engine.MujocoCar`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from controllers.base import Observation
+from models.linear import FullCarLinear, body_corner_matrix
+from models.params import VehicleParams
+
+
+def discretise(
+    a: np.ndarray, b: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact discretisation of ``s' = A s + B w`` with ``w`` linear over the step.
+
+    ``s_{k+1} = Phi s_k + G0 w_k + G1 (w_{k+1} - w_k)``, from one matrix
+    exponential of the block matrix ``[[A, B, 0], [0, 0, I/dt], [0, 0, 0]] dt``.
+
+    Args:
+        a: state matrix, shape (n, n).
+        b: input matrix, shape (n, m).
+        dt: timestep, s.
+
+    Returns:
+        ``(Phi, G0, G1)`` of shapes (n, n), (n, m), (n, m).
+    """
+    n, m = b.shape
+    block = np.zeros((n + 2 * m, n + 2 * m))
+    block[:n, :n] = a * dt
+    block[:n, n : n + m] = b * dt
+    block[n : n + m, n + m :] = np.eye(m)
+    e = scipy.linalg.expm(block)
+    return e[:n, :n], e[:n, n : n + m], e[:n, n + m :]
+
+
+class LinearCar:
+    """The analytic model stepped exactly, with :class:`MujocoCar`'s accessors.
+
+    Args:
+        params: the vehicle.
+        timestep: s.
+    """
+
+    def __init__(self, params: VehicleParams, *, timestep: float = 0.001) -> None:
+        self.params = params
+        self.linear = FullCarLinear(params)
+        self._dt = float(timestep)
+        a, bu, bq = self.linear.state_space
+        self._phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
+        self._gu = g0[:, :4]  # the force is held: only G0 applies to it
+        self._gq0, self._gq1 = g0[:, 4:], g1[:, 4:]
+        self._m_inv = 1.0 / np.diag(self.linear.M)
+        self._tb = body_corner_matrix(params)
+        self.reset()
+
+    @property
+    def timestep(self) -> float:
+        """Timestep, s."""
+        return self._dt
+
+    def reset(self) -> None:
+        """At rest in static equilibrium, road flat, forces zero."""
+        self._s = np.zeros(14)
+        self._force = np.zeros(4)
+        self._road = np.zeros(4)
+        self._road_next = np.zeros(4)
+        self._acc = np.zeros(7)
+
+    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None:
+        """Road for the next step, each (4,), m: linear from ``start`` to ``end``."""
+        self._road = start
+        self._road_next = end
+
+    def set_force(self, force: np.ndarray) -> None:
+        """Damper forces held over the next step, shape (4,), N."""
+        self._force = np.asarray(force, dtype=float)
+
+    def step(self) -> None:
+        """Advance one timestep exactly; keeps the start-of-step acceleration."""
+        lin, s = self.linear, self._s
+        x, xdot = s[:7], s[7:]
+        rhs = lin.B @ self._force + lin.Kt @ self._road - lin.C @ xdot - lin.K @ x
+        self._acc = rhs * self._m_inv
+        self._s = (
+            self._phi @ s
+            + self._gu @ self._force
+            + self._gq0 @ self._road
+            + self._gq1 @ (self._road_next - self._road)
+        )
+
+    def begin_record(self, n: int) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now."""
+        self._rec_s = np.empty((n + 1, 14))
+        self._rec_acc = np.empty((n, 7))
+        self._rec_s[0] = self._s
+
+    def record(self, k: int) -> None:
+        """Record after step ``k``: the new state, and the acceleration of step ``k``."""
+        self._rec_s[k + 1] = self._s
+        self._rec_acc[k] = self._acc
+
+    def recorded(self) -> dict[str, np.ndarray]:
+        """The record: ``x``, ``xdot``, ``xddot`` (n, 7), ``ext``, ``ext_rate`` (n, 4)."""
+        x, xdot = self._rec_s[:-1, :7], self._rec_s[:-1, 7:]
+        t = self.linear.T
+        return {
+            "x": x,
+            "xdot": xdot,
+            "xddot": self._rec_acc,
+            "ext": x @ t.T,
+            "ext_rate": xdot @ t.T,
+        }
+
+    def diverged(self) -> str:
+        """Always ``""``: the exact discretisation has no instability of its own."""
+        return ""
+
+    def coords(self) -> np.ndarray:
+        """X now, shape (7,)."""
+        return self._s[:7].copy()
+
+    def coord_rates(self) -> np.ndarray:
+        """X' now, shape (7,)."""
+        return self._s[7:].copy()
+
+    def coord_accels(self) -> np.ndarray:
+        """X'' at the start of the last step, shape (7,)."""
+        return self._acc.copy()
+
+    def extension(self) -> np.ndarray:
+        """``T X``, shape (4,), m."""
+        return self.linear.T @ self._s[:7]
+
+    def extension_rate(self) -> np.ndarray:
+        """``T X'``, shape (4,), m/s."""
+        return self.linear.T @ self._s[7:]
+
+    def observe(self, t: float, road: np.ndarray) -> Observation:
+        """What a controller sees now, as :meth:`MujocoCar.observe`.
+
+        Args:
+            t: time, s.
+            road: road heights under the wheels, (4,), m.
+        """
+        x, xdot = self._s[:7].copy(), self._s[7:].copy()
+        tb = self._tb
+        return Observation(
+            t=t,
+            ext=self.linear.T @ x,
+            ext_rate=self.linear.T @ xdot,
+            body_vel=tb @ xdot,
+            wheel_vel=xdot[3:].copy(),
+            body_acc=tb @ self._acc,
+            x=x,
+            xdot=xdot,
+            road=road,
+        )

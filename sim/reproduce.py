@@ -1,0 +1,207 @@
+"""``suspension reproduce``: the paper's experiment end to end.
+
+Runs the paper's road (PAPER_NOTES item 6) in MuJoCo for the passive car, the
+fuzzy controller as an ideal force (the paper's idealisation) and the same
+controller through the MR damper; runs each again on the linear model as a
+cross-check; writes Figures 6-8, ``metrics.json`` and ``metrics.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from models.conventions import CORNERS
+from sim.metrics import crosscheck, improvement, trajectory_metrics
+from sim.outputs import write_json, write_text
+from sim.progress import Progress
+from sim.runner import Trajectory
+from sim.scenario import Scenario, simulate
+
+VARIANTS: dict[str, tuple[str, str]] = {
+    "passive": ("passive", "ideal"),
+    "fuzzy_ideal": ("fuzzy", "ideal"),
+    "fuzzy_mr": ("fuzzy", "mr"),
+}
+"""Variant name -> (controller, damper mode)."""
+
+CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
+"""Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
+
+TABLE_METRICS = (
+    ("body_acc_rms", "body acc. RMS [m/s²]", 1.0),
+    ("body_acc_wk_rms", "body acc. Wk RMS [m/s²]", 1.0),
+    ("body_acc_vdv", "VDV [m/s^1.75]", 1.0),
+    ("pitch_acc_rms", "pitch acc. RMS [rad/s²]", 1.0),
+    ("roll_acc_rms", "roll acc. RMS [rad/s²]", 1.0),
+)
+CORNER_METRICS = (
+    ("susp_defl_rms", "suspension deflection RMS [mm]", 1e3),
+    ("susp_travel_peak", "suspension travel peak [mm]", 1e3),
+    ("tyre_defl_rms", "tyre deflection RMS [mm]", 1e3),
+    ("tyre_load_rms", "dynamic tyre load RMS [N]", 1.0),
+    ("force_rms", "controllable force RMS [N]", 1.0),
+)
+
+
+def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
+    """The paper's experiment: 0.02 m at 13 rad/s, 20 m/s, rear delayed by (a+b)/v."""
+    return Scenario(
+        name="paper",
+        road={"type": "sine", "amplitude": 0.02, "omega": 13.0, "speed": 20.0,
+              "antisymmetric": False},
+        duration=duration,
+        settle=min(settle, duration / 2),
+    )  # fmt: skip
+
+
+def run_variants(
+    base: Scenario,
+    variants: Mapping[str, tuple[str, str]] = VARIANTS,
+    *,
+    progress: Progress | None = None,
+) -> tuple[dict[str, Trajectory], dict[str, Trajectory]]:
+    """Each variant on MuJoCo and on the linear model.
+
+    Returns:
+        ``(mujoco_runs, linear_runs)`` keyed by variant name.
+    """
+    mujoco_runs, linear_runs = {}, {}
+    for name, (controller, damper) in variants.items():
+        scenario = base.replace(name=name, controller=controller, damper=damper)
+        for engine, store in (("mujoco", mujoco_runs), ("linear", linear_runs)):
+            store[name] = simulate(scenario, engine=engine)
+            if progress is not None:
+                progress.advance(f"{name} on {engine}")
+    return mujoco_runs, linear_runs
+
+
+def collect_metrics(
+    mujoco_runs: Mapping[str, Trajectory],
+    linear_runs: Mapping[str, Trajectory],
+    *,
+    settle: float,
+    scenario: Scenario,
+) -> dict[str, Any]:
+    """The ``metrics.json`` document (see the issue's schema)."""
+    variants = {name: trajectory_metrics(t, settle=settle) for name, t in mujoco_runs.items()}
+    checks = {
+        name: crosscheck(mujoco_runs[name], linear_runs[name], settle=0.0) for name in mujoco_runs
+    }
+    passive = variants.get("passive")
+    return {
+        "scenario": scenario.describe(),
+        "metric_window_s": [settle, scenario.duration],
+        "variants": variants,
+        "crosscheck": checks,
+        "crosscheck_floor": {name: CROSSCHECK_FLOOR.get(name, 0.03) for name in checks},
+        "improvement_vs_passive": {
+            name: improvement(m, passive) for name, m in variants.items() if name != "passive"
+        }
+        if passive
+        else {},
+    }
+
+
+def metrics_markdown(doc: Mapping[str, Any]) -> str:
+    """``metrics.md``: the same numbers as tables."""
+    names = list(doc["variants"])
+    lines = [
+        "# Paper scenario: metrics",
+        "",
+        f"Window {doc['metric_window_s'][0]:g}-{doc['metric_window_s'][1]:g} s, MuJoCo engine. "
+        "Improvement = (passive - variant) / passive.",
+        "",
+        "| metric | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for key, label, scale in TABLE_METRICS:
+        cells = [f"{scale * doc['variants'][n][key]:.4g}" for n in names]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| ISO 2631 comfort | " + " | ".join(doc["variants"][n]["comfort"] for n in names) + " |"
+    )
+    for key, label, scale in CORNER_METRICS:
+        for corner in CORNERS:
+            cells = [f"{scale * doc['variants'][n][key][corner]:.4g}" for n in names]
+            lines.append(f"| {label} {corner} | " + " | ".join(cells) + " |")
+    lines += ["", "## Improvement over passive [%]", ""]
+    others = [n for n in names if n != "passive"]
+    lines += ["| metric | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
+    imp = doc["improvement_vs_passive"]
+    for key, label, _ in TABLE_METRICS:
+        lines.append(f"| {label} | " + " | ".join(_pct(imp[n].get(key)) for n in others) + " |")
+    for key, label, _ in CORNER_METRICS:
+        if key == "force_rms":
+            continue
+        for corner in CORNERS:
+            cells = [_pct(imp[n][key][corner]) for n in others]
+            lines.append(f"| {label} {corner} | " + " | ".join(cells) + " |")
+    lines += ["", "## Cross-check: MuJoCo against the linear model (NRMSE)", ""]
+    signals = list(next(iter(doc["crosscheck"].values())))
+    lines += ["| signal | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for signal in signals:
+        cells = [f"{doc['crosscheck'][n][signal]:.2e}" for n in names]
+        lines.append(f"| {signal} | " + " | ".join(cells) + " |")
+    floors = " | ".join(f"{doc['crosscheck_floor'][n]:.0%}" for n in names)
+    lines.append(f"| floor | {floors} |")
+    return "\n".join(lines) + "\n"
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:+.1f}"
+
+
+def reproduce(
+    out_dir: str | Path,
+    *,
+    duration: float = 10.0,
+    settle: float = 2.0,
+    show_progress: bool = True,
+) -> tuple[dict[str, Any], dict[str, Trajectory]]:
+    """Run the paper's experiment and write its figures, metrics and trajectories.
+
+    Args:
+        out_dir: output folder (created).
+        duration: s.
+        settle: metrics window start, s.
+        show_progress: draw a progress bar on stderr.
+
+    Returns:
+        ``(metrics document, MuJoCo trajectories by variant)``.
+    """
+    from sim.plots import paper_figures
+
+    out = Path(out_dir)
+    base = paper_scenario(duration=duration, settle=settle)
+    progress = Progress(2 * len(VARIANTS) + 1, "reproduce", enabled=show_progress)
+    started = time.perf_counter()
+    mujoco_runs, linear_runs = run_variants(base, progress=progress)
+    doc = collect_metrics(mujoco_runs, linear_runs, settle=base.settle, scenario=base)
+    doc["wall_time_s"] = round(time.perf_counter() - started, 3)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, traj in mujoco_runs.items():
+        traj.save(out / f"{name}.npz")
+    paper_figures(mujoco_runs, out)
+    write_json(out / "metrics.json", doc)
+    write_text(out / "metrics.md", metrics_markdown(doc))
+    progress.advance("figures and metrics")
+    return doc, mujoco_runs
+
+
+def summary(doc: Mapping[str, Any]) -> str:
+    """A few lines for the terminal: comfort and cross-check of each variant."""
+    lines = []
+    for name, m in doc["variants"].items():
+        worst = max(doc["crosscheck"][name].values())
+        ok = "ok" if worst <= doc["crosscheck_floor"][name] else "ABOVE FLOOR"
+        imp = doc["improvement_vs_passive"].get(name, {}).get("body_acc_rms")
+        gain = "" if imp is None else f" ({imp:+.1f} % vs passive)"
+        lines.append(
+            f"{name:<12} body acc RMS {m['body_acc_rms']:.3f} m/s²{gain}, "
+            f"Wk {m['body_acc_wk_rms']:.3f} m/s² ({m['comfort']}); "
+            f"MuJoCo vs linear worst NRMSE {worst:.1e} [{ok}]"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,327 @@
+"""The closed loop: one runner for both plants, a frozen trajectory out.
+
+The loop holds the controller's command for a control period (zero-order
+hold at the control rate), passes it through the damper model every physics
+step, and advances the plant. It records; it does not print, plot or render.
+Each step the plant gets the road at the step's start, midpoint and end: the
+MuJoCo plant holds the road over a step, so it takes the midpoint (second
+order); the linear plant integrates a road linear over the step exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from controllers.base import Controller, Observation
+from models.damper import Damper
+from models.linear import FullCarLinear
+from models.params import VehicleParams
+
+STEPS_PER_PERIOD = 20
+"""Fewest timesteps per period of the fastest (wheel-hop) mode a run accepts."""
+
+RUNAWAY_EXTENSION = 0.5
+"""Suspension extension or tyre deflection beyond which a run is diverging, m."""
+RUNAWAY_ANGLE = 0.5
+"""Roll or pitch beyond which a run is diverging, rad."""
+_CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
+
+
+class SimulationDiverged(RuntimeError):
+    """A run blew up; the message names the time and a likely cause."""
+
+
+class Plant(Protocol):
+    """What the runner needs of a plant (:class:`MujocoCar` or :class:`LinearCar`)."""
+
+    params: VehicleParams
+
+    @property
+    def timestep(self) -> float: ...
+
+    def reset(self) -> None: ...
+
+    def set_force(self, force: np.ndarray) -> None: ...
+
+    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None: ...
+
+    def step(self) -> None: ...
+
+    def observe(self, t: float, road: np.ndarray) -> Observation: ...
+
+    def begin_record(self, n: int) -> None: ...
+
+    def record(self, k: int) -> None: ...
+
+    def recorded(self) -> dict[str, np.ndarray]: ...
+
+    def diverged(self) -> str: ...
+
+
+_ARRAYS = (
+    "t",
+    "x",
+    "xdot",
+    "xddot",
+    "ext",
+    "ext_rate",
+    "tyre_defl",
+    "road",
+    "force_cmd",
+    "force",
+    "current",
+)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trajectory:
+    """One run, sampled at every physics step (N samples, corner order FL RL FR RR).
+
+    Attributes:
+        t: times, shape (N,), s.
+        x: coordinates (heave, roll, pitch, wheels), shape (N, 7).
+        xdot: their rates, shape (N, 7).
+        xddot: their accelerations, shape (N, 7); ``xddot[:, 0]`` is the body
+            (CG) vertical acceleration, m/s^2.
+        ext: suspension extensions, shape (N, 4), m.
+        ext_rate: their rates, shape (N, 4), m/s.
+        tyre_defl: tyre deflections ``q - x_wheel`` (compression +), shape (N, 4), m.
+        road: road heights under the wheels, shape (N, 4), m.
+        force_cmd: controller's desired damper forces, shape (N, 4), N.
+        force: forces the damper delivered, shape (N, 4), N.
+        current: MR coil currents, shape (N, 4), A (NaN outside ``mr`` mode).
+        params: the vehicle.
+        meta: engine, controller, damper mode, timestep, control period, road.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    xddot: np.ndarray
+    ext: np.ndarray
+    ext_rate: np.ndarray
+    tyre_defl: np.ndarray
+    road: np.ndarray
+    force_cmd: np.ndarray
+    force: np.ndarray
+    current: np.ndarray
+    params: VehicleParams
+    meta: dict[str, Any]
+
+    @property
+    def body_acc(self) -> np.ndarray:
+        """Body vertical acceleration at the CG, shape (N,), m/s^2."""
+        return self.xddot[:, 0]
+
+    @property
+    def sample_rate(self) -> float:
+        """Samples per second, Hz."""
+        return 1.0 / float(self.t[1] - self.t[0])
+
+    def save(self, path: str | Path) -> Path:
+        """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
+        import json
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        arrays["params_json"] = np.array(json.dumps(dataclasses.asdict(self.params)))
+        arrays["meta_json"] = np.array(json.dumps(self.meta))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                np.savez_compressed(handle, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a trajectory written by :meth:`save`.
+
+        Raises:
+            ValueError: the file is missing or is not a saved trajectory.
+        """
+        import json
+
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {name: data[name] for name in _ARRAYS}
+                params = VehicleParams(**json.loads(str(data["params_json"])))
+                meta = json.loads(str(data["meta_json"]))
+        except FileNotFoundError:
+            raise ValueError(f"trajectory file {str(path)!r} not found") from None
+        except (KeyError, OSError, EOFError, ValueError) as exc:
+            raise ValueError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
+        return cls(**arrays, params=params, meta=meta)
+
+
+def check_timestep(params: VehicleParams, timestep: float) -> None:
+    """Refuse a timestep too coarse for the fastest mode (the wheel hop).
+
+    Raises:
+        ValueError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
+            the fastest mode, or a non-positive timestep.
+    """
+    if not (math.isfinite(timestep) and timestep > 0.0):
+        raise ValueError(f"timestep must be a positive number of seconds, got {timestep}")
+    fastest = max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
+    limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
+    if timestep > limit * (1 + 1e-9):
+        raise ValueError(
+            f"timestep {timestep:g} s is too coarse for the {fastest.label} mode at "
+            f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
+            f"({STEPS_PER_PERIOD} steps per period)"
+        )
+
+
+def _divergence(
+    t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
+) -> str:
+    """Why a state is a runaway, or ``""``."""
+    if not (np.isfinite(x).all() and np.isfinite(ext).all()):
+        what = "the state became NaN or infinite"
+    elif not np.isfinite(force).all():
+        what = "the damper force became NaN or infinite"
+    elif np.abs(ext).max() > RUNAWAY_EXTENSION:
+        what = f"a suspension extension reached {np.abs(ext).max():.3g} m"
+    elif np.abs(tyre).max() > RUNAWAY_EXTENSION:
+        what = f"a tyre deflection reached {np.abs(tyre).max():.3g} m"
+    elif np.abs(x[1:3]).max() > RUNAWAY_ANGLE:
+        what = f"roll or pitch reached {np.abs(x[1:3]).max():.3g} rad"
+    else:
+        return ""
+    cause = (
+        "an ideal force source can feed energy in and self-excite (try damper 'clipped' or "
+        "'mr'), or the controller gains are too high for the control rate"
+        if damper == "ideal"
+        else "the controller gains are too high for the control rate, or the road is far "
+        "outside what the car can take"
+    )
+    return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
+
+
+def run(
+    plant: Plant,
+    controller: Controller,
+    damper: Damper,
+    road: Any,
+    *,
+    duration: float,
+    control_period: float | None = None,
+    meta: dict[str, Any] | None = None,
+) -> Trajectory:
+    """Drive ``plant`` over ``road`` under ``controller`` for ``duration`` seconds.
+
+    Args:
+        plant: a :class:`sim.mujoco_engine.MujocoCar` or :class:`sim.linear_engine.LinearCar`.
+        controller: any :class:`controllers.base.Controller`.
+        damper: a damper mode from :mod:`models.damper` (realises the command).
+        road: anything with ``heights(t) -> (N, 4)``.
+        duration: s.
+        control_period: seconds between controller calls (a multiple of the
+            timestep); default every step.
+        meta: recorded in the trajectory.
+
+    Returns:
+        The :class:`Trajectory`, ``round(duration / timestep)`` samples.
+
+    Raises:
+        ValueError: a bad duration, timestep or control period.
+        SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
+    """
+    params = plant.params
+    dt = plant.timestep
+    check_timestep(params, dt)
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+    n = round(duration / dt)
+    period = dt if control_period is None else control_period
+    every = round(period / dt)
+    if every < 1 or abs(every * dt - period) > 1e-9 * period:
+        raise ValueError(f"control period {period:g} s must be a multiple of the timestep {dt:g} s")
+    meta = dict(meta or {})
+    damper_mode = str(meta.get("damper", ""))
+
+    times = np.arange(n + 1) * dt
+    q = road.heights(times)
+    q_mid = road.heights(times[:-1] + dt / 2)
+    for heights in (q, q_mid):
+        bad = ~np.isfinite(heights).all(axis=1)
+        if bad.any():
+            t_bad = times[int(np.argmax(bad))]
+            raise ValueError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+
+    # Python lists of per-step arrays: appending is cheaper than a row copy.
+    cmd_log: list[np.ndarray] = []
+    force_log: list[np.ndarray] = []
+    current_log: list[np.ndarray | None] = []
+
+    plant.reset()
+    controller.reset()
+    damper.reset()
+    plant.begin_record(n)
+    u_cmd = np.zeros(4)
+    t_list = times.tolist()
+    for k in range(n):
+        obs = plant.observe(t_list[k], q[k])
+        if k % every == 0:
+            u_cmd = controller.command(obs)
+        force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
+        plant.set_force(force)
+        plant.set_road_step(q[k], q_mid[k], q[k + 1])
+        plant.step()
+        plant.record(k)
+        cmd_log.append(u_cmd)
+        force_log.append(force)
+        current_log.append(current)
+        if k % _CHECK_EVERY == 0:
+            problem = _divergence(times[k], obs.x, obs.ext, q[k] - obs.x[3:], force, damper_mode)
+            if not problem and plant.diverged():
+                problem = (
+                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
+                    "likely cause: timestep too coarse or forces too large"
+                )
+            if problem:
+                raise SimulationDiverged(problem)
+
+    rec = plant.recorded()
+    forces = np.array(force_log)
+    currents = (
+        np.full((n, 4), np.nan) if current_log[0] is None else np.array(current_log, dtype=float)
+    )
+    final = _divergence(
+        times[n - 1],
+        rec["x"][-1],
+        rec["ext"][-1],
+        q[n - 1] - rec["x"][-1, 3:],
+        forces[-1],
+        damper_mode,
+    )
+    if final:
+        raise SimulationDiverged(final)
+    meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    return Trajectory(
+        t=times[:-1],
+        x=rec["x"],
+        xdot=rec["xdot"],
+        xddot=rec["xddot"],
+        ext=rec["ext"],
+        ext_rate=rec["ext_rate"],
+        tyre_defl=q[:-1] - rec["x"][:, 3:],
+        road=q[:-1],
+        force_cmd=np.array(cmd_log),
+        force=forces,
+        current=currents,
+        params=params,
+        meta=meta,
+    )

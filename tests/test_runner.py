@@ -1,0 +1,192 @@
+"""The runners: both plants agree, ZOH, reproducibility, divergence and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import linear_reference
+
+from controllers.base import Observation
+from models.damper import make_damper
+from sim.linear_engine import LinearCar, discretise
+from sim.metrics import crosscheck
+from sim.mujoco_engine import MujocoCar
+from sim.road import SineRoad
+from sim.runner import SimulationDiverged, Trajectory, check_timestep, run
+from sim.scenario import Scenario, simulate
+
+
+class Constant:
+    """A controller that asks for a fixed force (test double)."""
+
+    name = "constant"
+
+    def __init__(self, force) -> None:
+        self.force = np.asarray(force, dtype=float)
+        self.calls = 0
+
+    def reset(self) -> None:
+        self.calls = 0
+
+    def command(self, obs: Observation) -> np.ndarray:
+        self.calls += 1
+        return self.force
+
+
+class NegativeDamper:
+    """u = +c d': feeds energy in; in ideal mode it must blow up (test double)."""
+
+    name = "negative"
+
+    def reset(self) -> None:
+        pass
+
+    def command(self, obs: Observation) -> np.ndarray:
+        return 5000.0 * obs.ext_rate
+
+
+def test_exact_discretisation_against_scipy(params, linear) -> None:
+    """LinearCar over the paper's road against DOP853 at rtol 1e-10: 1e-4 of full scale.
+
+    The plant is discretised exactly (see the scalar test below); what differs
+    is the road: its first-order hold shrinks a sine by ``w^2 dt^2 / 12``
+    (1.4e-5 at 13 rad/s and 1 ms), and the rear wheels' start at
+    ``(a + b) / v`` falls inside a step. Measured: 3.9e-5.
+    """
+    road = SineRoad(params)
+    traj = run(LinearCar(params), Constant([0, 0, 0, 0]), make_damper("ideal"), road, duration=3.0)
+    ref = linear_reference(linear, road, traj.t)
+    moving = [0, 2, 3, 4, 5, 6]  # roll stays at rounding level on this symmetric road
+    scale = np.abs(ref[:, moving]).max(axis=0)
+    assert (np.abs(traj.x[:, moving] - ref[:, moving]) / scale).max() < 1e-4
+
+
+def test_discretise_recovers_a_scalar_system() -> None:
+    """x' = -x + w, w = t: closed form x(dt) = dt - 1 + e^-dt from rest."""
+    phi, g0, g1 = discretise(np.array([[-1.0]]), np.array([[1.0]]), 0.1)
+    assert phi[0, 0] == pytest.approx(np.exp(-0.1))
+    x1 = g0[0, 0] * 0.0 + g1[0, 0] * 0.1  # w goes from 0 to 0.1 over the step
+    assert x1 == pytest.approx(0.1 - 1 + np.exp(-0.1), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("controller", "damper", "floor"),
+    [("passive", "ideal", 0.01), ("fuzzy", "ideal", 0.03), ("skyhook", "clipped", 0.03)],
+)
+def test_engines_agree_in_closed_loop(controller: str, damper: str, floor: float) -> None:
+    """The same controller object type on both plants: NRMSE within the issue's floors."""
+    scenario = Scenario(controller=controller, damper=damper, duration=6.0, settle=1.0)
+    errors = crosscheck(simulate(scenario), simulate(scenario, engine="linear"), settle=1.0)
+    assert max(errors.values()) <= floor, errors
+
+
+def test_zero_order_hold_at_the_control_rate(params) -> None:
+    """At 100 Hz control and 1 ms steps the controller runs once per 10 steps."""
+    ctl = Constant([10.0, 20.0, 30.0, 40.0])
+    traj = run(MujocoCar(params), ctl, make_damper("ideal"), SineRoad(params),
+               duration=0.5, control_period=0.01)  # fmt: skip
+    assert ctl.calls == 50
+    np.testing.assert_array_equal(traj.force, np.tile([10.0, 20.0, 30.0, 40.0], (500, 1)))
+    scenario = Scenario(controller="skyhook", damper="ideal", duration=0.5, settle=0.1,
+                        control_rate=100.0)  # fmt: skip
+    cmd = simulate(scenario).force_cmd
+    blocks = cmd.reshape(50, 10, 4)
+    np.testing.assert_array_equal(blocks, np.repeat(blocks[:, :1], 10, axis=1))
+
+
+def test_seeded_random_road_is_bit_identical() -> None:
+    scenario = Scenario(
+        controller="fuzzy", damper="mr", duration=2.0, settle=0.5,
+        road={"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": 5,
+              "correlation": 0.0, "dx": 0.05},
+    )  # fmt: skip
+    a, b = simulate(scenario), simulate(scenario)
+    for name in ("x", "xdot", "xddot", "force", "current"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    other = simulate(scenario.replace(road=dict(scenario.road, seed=6)))
+    assert not np.array_equal(a.x, other.x)
+
+
+def test_ideal_negative_damping_diverges_with_a_clear_message(params) -> None:
+    with pytest.raises(SimulationDiverged, match=r"diverged at t = \d+\.\d+ s.*ideal force source"):
+        run(MujocoCar(params), NegativeDamper(), make_damper("ideal"), SineRoad(params),
+            duration=10.0, meta={"damper": "ideal"})  # fmt: skip
+
+
+def test_nan_road_is_caught(params) -> None:
+    class NanRoad:
+        def heights(self, t):
+            h = SineRoad(params).heights(t)
+            h[np.asarray(t) > 0.2] = np.nan
+            return h
+
+    for plant in (MujocoCar(params), LinearCar(params)):
+        with pytest.raises(ValueError, match=r"road height is not finite .* at t = 0\.20"):
+            run(plant, Constant([0, 0, 0, 0]), make_damper("ideal"), NanRoad(), duration=1.0)
+
+
+def test_nan_force_is_caught(params) -> None:
+    for plant in (MujocoCar(params), LinearCar(params)):
+        with pytest.raises(SimulationDiverged, match="force became NaN"):
+            run(plant, Constant([0, np.nan, 0, 0]), make_damper("ideal"), SineRoad(params),
+                duration=1.0)  # fmt: skip
+
+
+def test_coarse_timestep_is_refused(params) -> None:
+    with pytest.raises(ValueError, match=r"too coarse for the rear wheel tramp mode at 8\.71 Hz"):
+        check_timestep(params, 0.01)
+    check_timestep(params, 0.005)  # 23 steps per period: accepted
+    with pytest.raises(ValueError, match="too coarse"):
+        run(LinearCar(params, timestep=0.01), Constant([0] * 4), make_damper("ideal"),
+            SineRoad(params), duration=1.0)  # fmt: skip
+
+
+def test_bad_control_period_is_refused(params) -> None:
+    with pytest.raises(ValueError, match="multiple of the timestep"):
+        run(LinearCar(params), Constant([0] * 4), make_damper("ideal"), SineRoad(params),
+            duration=1.0, control_period=0.0015)  # fmt: skip
+
+
+def test_observation_fast_path_equals_the_accessors(params) -> None:
+    """MujocoCar.observe (plain floats) against the array accessors, mid-run."""
+    car = MujocoCar(params)
+    run(car, NegativeDamper(), make_damper("clipped"), SineRoad(params, antisymmetric=True),
+        duration=1.0)  # fmt: skip
+    obs = car.observe(1.0, np.zeros(4))
+    np.testing.assert_allclose(obs.x, car.coords(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(obs.xdot, car.coord_rates(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(obs.ext, car.extension(), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(obs.ext_rate, car.extension_rate(), rtol=0, atol=1e-14)
+    assert np.abs(obs.x[1]).max() > 1e-4  # the state really is off-design (roll excited)
+
+
+def test_dissipative_modes_never_deliver_power() -> None:
+    """Clipped and MR dampers on a random road under the fuzzy controller: u d' <= 0 always.
+
+    The fuzzy rule table asks for active power much of the time (PAPER_NOTES),
+    so this is a real test of the damper modes inside the runner.
+    """
+    for damper in ("clipped", "mr"):
+        scenario = Scenario(
+            controller="fuzzy", damper=damper, duration=5.0, settle=0.5,
+            road={"type": "iso8608", "road_class": "D", "speed": 20.0, "seed": 11,
+                  "correlation": 0.0, "dx": 0.05},
+        )  # fmt: skip
+        traj = simulate(scenario)
+        power = traj.force * traj.ext_rate
+        assert power.max() <= 0.0, damper
+        demanded = traj.force_cmd * traj.ext_rate
+        assert (demanded > 0).mean() > 0.1  # the controller did ask for power
+
+
+def test_trajectory_round_trip(tmp_path, params) -> None:
+    traj = simulate(Scenario(controller="fuzzy", damper="mr", duration=0.5, settle=0.1))
+    path = traj.save(tmp_path / "run.npz")
+    back = Trajectory.load(path)
+    np.testing.assert_array_equal(back.x, traj.x)
+    np.testing.assert_array_equal(back.current, traj.current)
+    assert back.params == traj.params and back.meta == traj.meta
+    assert list(tmp_path.iterdir()) == [path]  # no temporary left behind
+    (tmp_path / "junk.npz").write_text("not a trajectory")
+    with pytest.raises(ValueError, match="not a saved trajectory"):
+        Trajectory.load(tmp_path / "junk.npz")

@@ -1,0 +1,120 @@
+"""Scenario files: validation before anything runs, and the simulate command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.scenario import Scenario, simulate
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_scenarios_are_valid(path: Path) -> None:
+    scenario = Scenario.from_toml(path)
+    assert scenario.make_road().heights(np.array([0.0, 1.0])).shape == (2, 4)
+
+
+@pytest.mark.parametrize(
+    ("data", "fragment"),
+    [
+        ({"durration": 5.0}, "unknown key 'durration' in scenario"),
+        ({"duration": "long"}, "duration must be a number, got 'long'"),
+        ({"duration": -1.0}, "duration must be positive"),
+        ({"timestep": 0.02}, "too coarse for the rear wheel tramp mode"),
+        ({"engine": "simulink"}, "engine must be one of"),
+        ({"damper": "magic"}, "damper must be one of ideal, clipped, mr"),
+        ({"controller": "pid"}, "controller must be one of"),
+        ({"controller": {"name": "skyhook", "c_skyy": 1.0}}, "bad options ['c_skyy']"),
+        ({"road": {"type": "sine", "amplitud": 0.02}}, "unknown key 'amplitud' in [road]"),
+        ({"road": {"type": "iso8608", "road_class": "Q"}}, "[road] road_class must be one of"),
+        ({"road": {"type": "iso8608", "seed": 1.5}}, "[road] seed must be an integer"),
+        (
+            {"road": {"type": "sine", "antisymmetric": 1}},
+            "[road] antisymmetric must be true or false",
+        ),
+        ({"road": {"type": "teleport"}}, "[road] type must be one of"),
+        ({"vehicle": {"m_body": -3.0}}, "[vehicle] vehicle parameter 'm_body' must be positive"),
+        ({"vehicle": {"mass": 3.0}}, "[vehicle] unknown vehicle parameter 'mass'"),
+        ({"control_rate": 300.0}, "control_rate 300 Hz must divide the physics rate"),
+        ({"settle": 20.0}, "settle (20 s) must be shorter than duration"),
+        ({"duration": float("nan")}, "duration must be finite"),
+    ],
+)
+def test_bad_scenarios_name_the_key(data: dict, fragment: str) -> None:
+    with pytest.raises(ValueError) as info:
+        Scenario.from_mapping(data)
+    assert fragment in str(info.value)
+
+
+def test_defaults_and_overrides() -> None:
+    s = Scenario.from_mapping({"vehicle": {"m_body": 950}, "controller": "skyhook"})
+    assert s.vehicle.m_body == 950.0 and s.controller == "skyhook"
+    assert s.describe()["vehicle_overrides"] == {"m_body": 950.0}
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_simulate_command_writes_trajectory_metrics_and_plot(tmp_path: Path) -> None:
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(
+        'name = "short"\nduration = 2.0\nsettle = 0.5\ndamper = "mr"\ncontroller = "fuzzy"\n'
+    )
+    out = tmp_path / "out"
+    result = _cli("simulate", str(scenario), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert {p.name for p in out.iterdir()} == {"trajectory.npz", "metrics.json", "overview.png"}
+    doc = json.loads((out / "metrics.json").read_text())
+    direct = simulate(Scenario.from_toml(scenario))
+    from sim.metrics import trajectory_metrics
+
+    # The command and the Python API give the same numbers, to the bit.
+    assert doc["metrics"]["body_acc_rms"] == trajectory_metrics(direct, settle=0.5)["body_acc_rms"]
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("durration = 1.0\n", "unknown key 'durration'"),
+        ("duration = 'x'\n", "duration must be a number"),
+        ("timestep = 0.05\n", "too coarse"),
+        ("[road]\ntype = 'sine'\nomega = -1.0\n", "[road] omega must be positive"),
+        ("duration = [\n", "not valid TOML"),
+    ],
+)
+def test_simulate_refuses_bad_files_and_writes_nothing(tmp_path: Path, text: str, fragment) -> None:
+    scenario = tmp_path / "bad.toml"
+    scenario.write_text(text)
+    out = tmp_path / "out"
+    result = _cli("simulate", str(scenario), "--out", str(out))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and fragment in lines[0], result.stderr
+    assert not out.exists()
+
+
+def test_diverging_run_exits_1_with_one_line(tmp_path: Path) -> None:
+    """A skyhook gain far too high for 1 kHz control (c dt / m >> 2) blows up: one line, exit 1.
+
+    MuJoCo's own warning print-out is silenced; the runner reports it once.
+    """
+    scenario = tmp_path / "unstable.toml"
+    scenario.write_text(
+        'duration = 5.0\nsettle = 0.5\ndamper = "ideal"\n'
+        '[controller]\nname = "skyhook"\nc_sky = 5e6\n'
+    )
+    result = _cli("simulate", str(scenario), "--out", str(tmp_path / "out"))
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "diverged at t =" in lines[0]
+    assert not (tmp_path / "out").exists()
