@@ -12,7 +12,6 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-
 from pathlib import Path
 
 from models.linear import FullCarLinear
@@ -21,6 +20,8 @@ from sim.runner import SimulationDiverged
 
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
+EXIT_NO_VIDEO = 3
+"""``reproduce``: everything was written except the video (no OpenGL driver)."""
 
 
 class UserError(ValueError):
@@ -65,14 +66,59 @@ def _positive_float(text: str) -> float:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    """Figures, metrics and trajectories, then the video unless ``--no-video``.
+
+    Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
+    rendered (no OpenGL driver); every other output is written by then.
+    """
     from sim.reproduce import reproduce, summary
 
-    doc, _ = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
+    doc, runs = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
     print(summary(doc))
     print(
         f"wrote {args.out}/ (fig6-8 PNG, metrics.json, metrics.md, trajectories) "
         f"in {doc['wall_time_s']:.1f} s"
     )
+    if args.no_video:
+        return 0
+    from sim.render import VIDEO_NAME, RenderUnavailable, comparison_runs, render_video
+
+    try:
+        stats = render_video(
+            comparison_runs(runs), Path(args.out) / VIDEO_NAME, show_progress=not args.quiet
+        )
+    except RenderUnavailable as exc:
+        print(f"suspension: error: video not written: {exc}", file=sys.stderr)
+        return EXIT_NO_VIDEO
+    print(stats.summary())
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    """A video of a saved run, a ``reproduce`` folder or a scenario; exit 1 without a GL driver."""
+    from sim.render import (
+        RenderUnavailable,
+        VideoOptions,
+        check_video_path,
+        load_runs,
+        render_video,
+    )
+
+    options = VideoOptions(
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        exaggerate=args.exaggerate,
+        camera=args.camera,
+    )
+    check_video_path(args.out)  # before a scenario is simulated
+    try:
+        runs = load_runs(args.source)
+        stats = render_video(runs, args.out, options, show_progress=not args.quiet)
+    except RenderUnavailable as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(stats.summary())
     return 0
 
 
@@ -150,9 +196,38 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("reproduce", help="the paper's experiment: Figures 6-8 and metrics")
     rep.add_argument("--out", default="renders/paper", help="output folder (default renders/paper)")
     rep.add_argument("--duration", type=_positive_float, default=10.0, help="seconds (default 10)")
-    rep.add_argument("--no-video", action="store_true", help="skip the rendered video")
+    rep.add_argument(
+        "--no-video",
+        action="store_true",
+        help="skip the video passive_vs_fuzzy.mp4 (without it, exit status 3 means "
+        "everything but the video was written: no OpenGL driver)",
+    )
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
+
+    from models.mjcf import NAMES
+
+    ren = sub.add_parser(
+        "render",
+        help="a video of a saved run (.npz), a reproduce folder (three panels) or a scenario",
+        description="Render recorded runs off-screen (MUJOCO_GL, default egl) to an H.264 "
+        "video: one panel per run over a strip chart of body acceleration. "
+        "Exit status 1: no OpenGL driver could be loaded.",
+    )
+    ren.add_argument("source", metavar="RESULT_OR_SCENARIO", help=".npz, .toml or a folder")
+    ren.add_argument("--out", required=True, metavar="FILE.mp4", help="the video to write")
+    ren.add_argument("--width", type=int, help="pixels, even (default 1280, one panel 960)")
+    ren.add_argument("--height", type=int, default=540, help="pixels, even (default 540)")
+    ren.add_argument("--fps", type=_positive_float, default=30.0, help="(default 30)")
+    ren.add_argument(
+        "--exaggerate",
+        type=_positive_float,
+        default=1.0,
+        help="scale vertical motion visually (default 1: the physics; noted on the video)",
+    )
+    ren.add_argument("--camera", choices=NAMES.cameras, default="chase", help="(default chase)")
+    ren.add_argument("--quiet", action="store_true", help="no progress bar")
+    ren.set_defaults(func=_cmd_render)
 
     simulate = sub.add_parser("simulate", help="run one scenario file")
     simulate.add_argument("scenario", metavar="SCENARIO.toml")
@@ -180,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``suspension`` console script; returns the exit status."""
+    from sim.render.gl import select_backend
+
+    select_backend()  # MUJOCO_GL (default egl) before anything imports mujoco
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

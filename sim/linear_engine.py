@@ -74,11 +74,6 @@ class LinearCar:
         self._road_next = np.zeros(4)
         self._acc = np.zeros(7)
 
-    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None:
-        """Road for the next step, each (4,), m: linear from ``start`` to ``end``."""
-        self._road = start
-        self._road_next = end
-
     def set_force(self, force: np.ndarray) -> None:
         """Damper forces held over the next step, shape (4,), N."""
         self._force = np.asarray(force, dtype=float)
@@ -102,8 +97,20 @@ class LinearCar:
         self._rec_acc = np.empty((n, 7))
         self._rec_s[0] = self._s
 
-    def record(self, k: int) -> None:
-        """Record after step ``k``: the new state, and the acceleration of step ``k``."""
+    def advance(
+        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
+    ) -> None:
+        """Step ``k`` of a recorded run: force held, road linear from ``start`` to ``end``.
+
+        Args:
+            k: step index (``begin_record`` allocated room for it).
+            force: damper forces, (4,), N.
+            start, mid, end: road heights at the step's start, middle, end, (4,), m;
+                ``mid`` is unused (the first-order hold is exact for it).
+        """
+        self._force = force
+        self._road, self._road_next = start, end
+        self.step()
         self._rec_s[k + 1] = self._s
         self._rec_acc[k] = self._acc
 

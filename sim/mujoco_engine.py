@@ -1,13 +1,11 @@
 """The MuJoCo plant: model set-up, named index arrays, state in paper coordinates.
 
-This module and :mod:`sim.runner` are the only code that advances MuJoCo time
-(:meth:`MujocoCar.step` is the one call of ``mj_step``). State is read by name
+This module is the only code that calls ``mj_step`` (:meth:`MujocoCar.advance`
+for the runner, :meth:`MujocoCar.step` for tests and settling). State is read by name
 once, at set-up, into index arrays; the hot loop uses those arrays.
 """
 
 from __future__ import annotations
-
-import math
 
 import mujoco
 import numpy as np
@@ -15,7 +13,7 @@ import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
-from models.linear import Mode, extension_matrix, modes_from_state_matrix
+from models.linear import Mode, body_corner_matrix, extension_matrix, modes_from_state_matrix
 from models.mjcf import NAMES, build_mjcf
 from models.params import VehicleParams
 
@@ -93,9 +91,7 @@ class MujocoCar:
         self._road_slice = _as_slice(self.road_mocap)
         self._mocap_z = self.data.mocap_pos[:, 2]
         self._ctrl = self.data.ctrl
-        self._corner_arms = list(
-            zip(params.corner_x.tolist(), params.corner_y.tolist(), params.corner_p.tolist())
-        )
+        self._build_observe_map()
         self._actuator_slice = _as_slice(self.actuator)
         self._road_base = self.data.mocap_pos[self.road_mocap, 2].copy()
         self._flat_base = not self._road_base.any()  # pads at z = 0: heights are mocap z
@@ -118,21 +114,12 @@ class MujocoCar:
         """Road heights under the wheels, shape (4,), m (corner order)."""
         self._mocap_z[self._road_slice] = heights if self._flat_base else heights + self._road_base
 
-    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None:
-        """Road for the next step, each (4,), m: held at its midpoint value.
-
-        A mocap road is constant over a step; the midpoint makes that the
-        midpoint rule, second order in the timestep (the start would lag by
-        half a step: 8 % NRMSE on tyre deflection at 1 ms instead of 1e-4).
-        """
-        self.set_road(mid)
-
     def set_force(self, force: np.ndarray) -> None:
         """Damper forces, shape (4,), N; positive pushes body up, wheel down."""
         self._ctrl[self._actuator_slice] = force
 
     def step(self) -> None:
-        """Advance one timestep (the only ``mj_step`` in the project)."""
+        """Advance one timestep, unrecorded (the runner uses :meth:`advance`)."""
         mujoco.mj_step(self.model, self.data)
 
     def begin_record(self, n: int) -> None:
@@ -143,11 +130,27 @@ class MujocoCar:
         self._rec_qacc = np.empty((n, m.nv))
         self._rec_qpos[0], self._rec_qvel[0] = self._qpos, self._qvel
 
-    def record(self, k: int) -> None:
-        """Record after step ``k``: the new state, and the acceleration of step ``k``."""
+    def advance(
+        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
+    ) -> None:
+        """Step ``k`` of a recorded run: apply ``force``, drive the road, step, record.
+
+        A mocap road is constant over a step, so it is held at its midpoint
+        value ``mid`` (the midpoint rule, second order in the timestep; the
+        start value would lag half a step: 8 % NRMSE on tyre deflection at
+        1 ms instead of 1e-4). ``start`` and ``end`` are unused here.
+
+        Args:
+            k: step index (``begin_record`` allocated room for it).
+            force: damper forces held over the step, (4,), N.
+            start, mid, end: road heights at the step's start, middle, end, (4,), m.
+        """
+        self._ctrl[self._actuator_slice] = force
+        self._mocap_z[self._road_slice] = mid if self._flat_base else mid + self._road_base
+        mujoco.mj_step(self.model, self.data)
         self._rec_qpos[k + 1] = self._qpos
         self._rec_qvel[k + 1] = self._qvel
-        self._rec_qacc[k] = self.data.qacc
+        self._rec_qacc[k] = self._qacc
 
     def recorded(self) -> dict[str, np.ndarray]:
         """The record in the paper's coordinates, one row per step start.
@@ -193,7 +196,7 @@ class MujocoCar:
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
         r22 = 1.0 - 2.0 * (x * x + y * y)
-        out = np.empty(q.shape[:-1] + (7,))
+        out = np.empty((*q.shape[:-1], 7))
         out[..., 0] = q[..., f + 2] - self.params.ride_height
         out[..., 1] = np.arctan2(r21, r22)
         out[..., 2] = -np.arcsin(np.clip(r20, -1.0, 1.0))
@@ -222,12 +225,14 @@ class MujocoCar:
         return self.coords_from_qpos(self.data.qpos)
 
     def observe(self, t: float, road: np.ndarray) -> Observation:
-        """What a controller sees now: the fast path of the accessors above.
+        """What a controller sees now: one matrix product over ``[qpos, qvel, qacc, 1]``.
 
-        Plain-float arithmetic on the few numbers involved (numpy's per-call
-        cost dominates on arrays of four); equal to :meth:`coords`,
-        :meth:`coord_rates`, :meth:`extension` and :meth:`extension_rate`
-        to rounding (tested).
+        Every field is linear in MuJoCo's state to first order in the chassis
+        angles (roll and pitch are twice the quaternion's x and y parts), like
+        the 7-DOF model itself; against the exact accessors (:meth:`coords`,
+        :meth:`extension`, ...) the difference is third order, 1e-9 m at
+        1e-3 rad (tested). One product instead of a few dozen small numpy
+        calls: this runs every control step.
 
         Args:
             t: time, s.
@@ -237,30 +242,11 @@ class MujocoCar:
             The :class:`controllers.base.Observation`; ``body_acc`` is from
             the acceleration of the last step.
         """
-        f, v = self._free_qpos, self._free_dof
-        qp = self._qpos.tolist()
-        qv = self._qvel.tolist()
-        qa = self._qacc.tolist()
-        heave = qp[f + 2] - self._ride_height
-        w, x, y, z = qp[f + 3 : f + 7]
-        r20 = 2.0 * (x * z - w * y)
-        r21 = 2.0 * (y * z + w * x)
-        r22 = 1.0 - 2.0 * (x * x + y * y)
-        vz, wx, wy = qv[v + _DOF_Z : v + _DOF_RY + 1]
-        az, ax, ay = qa[v + _DOF_Z : v + _DOF_RY + 1]
-        wheels = qp[self._wheel_slice]
-        wheel_vel = qv[self._wheel_dof_slice]
-        corners = self._corner_arms
-        body_vel = [vz + cy * wx + cp * wy for _, cy, cp in corners]
-        # One array for everything; the fields are views into it.
-        a = np.array(
-            [heave + r20 * cx + r21 * cy - wh for (cx, cy, _), wh in zip(corners, wheels)]
-            + [bv - wv for bv, wv in zip(body_vel, wheel_vel)]
-            + body_vel
-            + wheel_vel
-            + [az + cy * ax + cp * ay for _, cy, cp in corners]
-            + [heave, math.atan2(r21, r22), -math.asin(r20), *wheels, vz, wx, wy, *wheel_vel]
-        )
+        buf, (nq, nv) = self._obs_state, self._obs_sizes
+        buf[:nq] = self._qpos
+        buf[nq : nq + nv] = self._qvel
+        buf[nq + nv : -1] = self._qacc
+        a = self._obs_map @ buf
         return Observation(
             t=t,
             ext=a[0:4],
@@ -272,6 +258,39 @@ class MujocoCar:
             xdot=a[27:34],
             road=road,
         )
+
+    def _build_observe_map(self) -> None:
+        """The matrix behind :meth:`observe`: rows ext, ext rate, body-corner velocity,
+        wheel velocity, body-corner acceleration (4 each), X, X' (7 each)."""
+        m, p = self.model, self.params
+        nq, nv = m.nq, m.nv
+        f = self._free_qpos
+        one = nq + 2 * nv  # the constant-1 column
+        x_map = np.zeros((7, nq + 2 * nv + 1))
+        x_map[0, f + 2], x_map[0, one] = 1.0, -p.ride_height
+        x_map[1, f + 4] = 2.0  # roll ~ 2 q_x
+        x_map[2, f + 5] = 2.0  # pitch ~ 2 q_y
+        x_map[3:, self.wheel_qpos] = np.eye(4)
+        rate_map = np.zeros_like(x_map)  # X' from qvel
+        rate_map[:, nq + self.coord_dofs] = np.eye(7)
+        acc_map = np.zeros_like(x_map)  # X'' from qacc
+        acc_map[:, nq + nv + self.coord_dofs] = np.eye(7)
+        tb = body_corner_matrix(p)
+        g = np.vstack(
+            (
+                self._ext @ x_map,
+                self._ext @ rate_map,
+                tb @ rate_map,
+                rate_map[3:],
+                tb @ acc_map,
+                x_map,
+                rate_map,
+            )
+        )
+        self._obs_map = g
+        self._obs_sizes = (nq, nv)
+        self._obs_state = np.zeros(nq + 2 * nv + 1)
+        self._obs_state[-1] = 1.0
 
     def coord_rates(self) -> np.ndarray:
         """Rates X' now, shape (7,) (angle rates first order in the angles)."""

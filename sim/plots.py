@@ -8,11 +8,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from models.conventions import CORNERS, Corner  # noqa: E402
-from sim.outputs import save_figure  # noqa: E402
-from sim.runner import Trajectory  # noqa: E402
+from models.conventions import CORNERS, Corner
+from sim.outputs import save_figure
+from sim.runner import Trajectory
 
 CORNER_NAMES = {"FL": "front left", "RL": "rear left", "FR": "front right", "RR": "rear right"}
 

@@ -11,9 +11,8 @@ order); the linear plant integrates a road linear over the step exactly.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -23,6 +22,7 @@ from controllers.base import Controller, Observation
 from models.damper import Damper
 from models.linear import FullCarLinear
 from models.params import VehicleParams
+from sim.outputs import write_atomic
 
 STEPS_PER_PERIOD = 20
 """Fewest timesteps per period of the fastest (wheel-hop) mode a run accepts."""
@@ -48,17 +48,13 @@ class Plant(Protocol):
 
     def reset(self) -> None: ...
 
-    def set_force(self, force: np.ndarray) -> None: ...
-
-    def set_road_step(self, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None: ...
-
-    def step(self) -> None: ...
+    def advance(
+        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
+    ) -> None: ...
 
     def observe(self, t: float, road: np.ndarray) -> Observation: ...
 
     def begin_record(self, n: int) -> None: ...
-
-    def record(self, k: int) -> None: ...
 
     def recorded(self) -> dict[str, np.ndarray]: ...
 
@@ -127,22 +123,10 @@ class Trajectory:
 
     def save(self, path: str | Path) -> Path:
         """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
-        import json
-
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         arrays["params_json"] = np.array(json.dumps(dataclasses.asdict(self.params)))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                np.savez_compressed(handle, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
@@ -151,8 +135,6 @@ class Trajectory:
         Raises:
             ValueError: the file is missing or is not a saved trajectory.
         """
-        import json
-
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {name: data[name] for name in _ARRAYS}
@@ -277,10 +259,7 @@ def run(
         if k % every == 0:
             u_cmd = controller.command(obs)
         force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-        plant.set_force(force)
-        plant.set_road_step(q[k], q_mid[k], q[k + 1])
-        plant.step()
-        plant.record(k)
+        plant.advance(k, force, q[k], q_mid[k], q[k + 1])
         cmd_log.append(u_cmd)
         force_log.append(force)
         current_log.append(current)

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
+# Rendering needs the GL backend chosen before mujoco is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
 import pytest
 
 from models.linear import FullCarLinear

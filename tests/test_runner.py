@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import linear_reference
 
 from controllers.base import Observation
+from helpers import linear_reference
 from models.damper import make_damper
+from models.linear import body_corner_matrix
 from sim.linear_engine import LinearCar, discretise
 from sim.metrics import crosscheck
 from sim.mujoco_engine import MujocoCar
@@ -148,16 +149,27 @@ def test_bad_control_period_is_refused(params) -> None:
 
 
 def test_observation_fast_path_equals_the_accessors(params) -> None:
-    """MujocoCar.observe (plain floats) against the array accessors, mid-run."""
+    """MujocoCar.observe (one matrix product, first order in the angles) against the
+    exact accessors, mid-run with roll excited.
+
+    The map is exact to first order; what is left is third order in the angles
+    (``2 sin(theta/2) = theta - theta^3/24`` and the roll-pitch cross terms):
+    bounded here by ``theta^3 / 4`` rad and, on arms under 2 m, ``theta^3 / 2`` m
+    (measured: 5e-9 rad and 1.9e-8 m at 5e-3 rad). Rates share MuJoCo's
+    body-frame angular velocity, so they agree to rounding.
+    """
     car = MujocoCar(params)
     run(car, NegativeDamper(), make_damper("clipped"), SineRoad(params, antisymmetric=True),
         duration=1.0)  # fmt: skip
     obs = car.observe(1.0, np.zeros(4))
-    np.testing.assert_allclose(obs.x, car.coords(), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(obs.xdot, car.coord_rates(), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(obs.ext, car.extension(), rtol=0, atol=1e-15)
+    angles = np.abs(car.coords()[1:3]).max()
+    assert angles > 1e-3  # the state really is off-design (roll excited)
+    np.testing.assert_allclose(obs.x, car.coords(), rtol=0, atol=angles**3 / 4)
+    np.testing.assert_allclose(obs.ext, car.extension(), rtol=0, atol=angles**3 / 2)
+    np.testing.assert_allclose(obs.xdot, car.coord_rates(), rtol=0, atol=1e-14)
     np.testing.assert_allclose(obs.ext_rate, car.extension_rate(), rtol=0, atol=1e-14)
-    assert np.abs(obs.x[1]).max() > 1e-4  # the state really is off-design (roll excited)
+    np.testing.assert_allclose(obs.body_acc, body_corner_matrix(params) @ car.coord_accels(),
+                               rtol=0, atol=1e-12)  # fmt: skip
 
 
 def test_dissipative_modes_never_deliver_power() -> None:

@@ -1,0 +1,407 @@
+"""The render-only scene: the physics MJCF dressed for the camera, posed from a trajectory.
+
+The physics model (:func:`models.mjcf.build_mjcf`) is left as it is; this
+module edits a copy of its text into a model that only draws:
+
+* the tyre and rim geoms move onto a child body of each wheel with a hinge
+  ``spin_<C>``, set from the distance travelled over the wheel radius, with
+  spokes so the turning shows;
+* the chassis gets a car body (wheel arches, glasshouse, lights);
+* the ground is a mocap body ``ground`` carrying grass, a two-lane road, lane
+  marks and roadside posts; it slides backwards at the vehicle speed, modulo
+  :data:`GROUND_PERIOD` (every pattern on it repeats over that length);
+* the road pads of the four-post rig get posts under them;
+* lights, shadows, fog and the cameras ``chase`` (three-quarter from behind),
+  ``side`` and ``rear``, all following the chassis.
+
+Every pose is a pure function of the trajectory (:func:`frame_poses`);
+:class:`RenderScene` writes one into an ``MjData`` and runs the kinematics.
+Nothing here steps the physics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import xml.etree.ElementTree as ET
+from typing import Any
+
+import numpy as np
+
+from models.conventions import CORNERS, WHEEL_COORDS, Coord
+from models.mjcf import NAMES, build_mjcf
+from models.params import VehicleParams
+from sim.render.gl import select_backend
+
+select_backend()  # before the first ``import mujoco`` of the process, if this is it
+
+import mujoco  # noqa: E402
+
+GROUND_PERIOD = 24.0
+"""Length over which every pattern on the ground repeats, m: the ground shifts modulo it."""
+DEFAULT_SPEED = 20.0
+"""Vehicle speed when a trajectory does not record one (the paper's), m/s."""
+CAMERAS = NAMES.cameras
+"""Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
+SHADOW_SIZE = 1024
+"""Shadow map size, pixels: sharp enough at 360-pixel panels; 2048 costs 40 % more on llvmpipe."""
+
+_ROAD_Z = -0.06  # road surface under the pads, m (the pads are 6 cm plates on it)
+_LANE = 3.5  # lane width, m; the car runs in the middle of the right lane (y = 0)
+_DASH, _DASH_PERIOD = 3.0, 12.0  # centre-line dash length and period, m
+_POST_PERIOD = 12.0  # roadside post spacing, m
+_VISIBLE = 96.0  # ground patterns extend this far ahead and behind, m
+_FLOOR, _BELT, _ROOF = 0.20, 0.75, 1.40  # car body heights above the ground, m (visual only)
+_GLASS_TOP = _ROOF - 0.06
+
+
+def _fmt(*values: float) -> str:
+    return " ".join(f"{float(v):.6g}" for v in values)
+
+
+def _geom(parent: ET.Element, **attrs: Any) -> ET.Element:
+    attrs.setdefault("class", "visual")
+    return ET.SubElement(parent, "geom", {k: str(v) for k, v in attrs.items()})
+
+
+def _assets(asset: ET.Element) -> None:
+    for tex in asset.findall("texture"):
+        tex.set("random", "0")  # MuJoCo's default sprinkles 1 % black dots (stars in the sky)
+    for tex in (
+        dict(name="asphalt", type="2d", builtin="flat", rgb1=".25 .25 .27", mark="random",
+             random="0.25", markrgb=".38 .38 .40", width="512", height="512"),
+        dict(name="grass", type="2d", builtin="checker", rgb1=".30 .45 .22", rgb2=".25 .40 .19",
+             width="256", height="256", random="0"),
+    ):  # fmt: skip
+        ET.SubElement(asset, "texture", tex)
+    for mat in (
+        # texuniform: the tile size follows texrepeat, not the plane size; at 0.25 a
+        # tile repeats every 8 m on these planes (checked in tests), dividing GROUND_PERIOD
+        dict(name="asphalt", texture="asphalt", texrepeat="0.25 0.25", texuniform="true",
+             reflectance="0"),
+        dict(name="grass", texture="grass", texrepeat="0.25 0.25", texuniform="true"),
+        dict(name="lane_paint", rgba=".92 .92 .88 1"),
+        dict(name="post_white", rgba=".95 .95 .95 1"),
+        dict(name="post_black", rgba=".05 .05 .05 1"),
+        dict(name="window", rgba=".10 .13 .18 1", specular="0.9", shininess="0.9"),
+        dict(name="spoke", rgba=".25 .25 .28 1"),
+        dict(name="trim", rgba=".12 .12 .13 1", specular="0.2"),
+        dict(name="headlamp", rgba="1 .97 .85 1", emission="1"),
+        dict(name="taillamp", rgba=".9 .05 .05 1", emission="0.8"),
+        dict(name="rig", rgba=".55 .57 .6 1", specular="0.6"),
+    ):  # fmt: skip
+        ET.SubElement(asset, "material", mat)
+
+
+def _glasshouse(asset: ET.Element, params: VehicleParams) -> None:
+    """A convex prism for the windows: wide at the belt line, narrower and shorter at the roof."""
+    h, a, hw = params.ride_height, params.a, params.body_width / 2
+    x_rear = (params.a - params.b) / 2.0 - params.body_length / 2.0
+    belt, top = _BELT - h, _GLASS_TOP - h
+    vertices = []
+    for x_back, x_front, half_y, z in (
+        (x_rear + 0.3, a - 0.1, hw - 0.1, belt),
+        (x_rear + 0.95, a - 0.8, hw - 0.18, top),
+    ):
+        vertices += [(x, y, z) for x in (x_back, x_front) for y in (-half_y, half_y)]
+    ET.SubElement(asset, "mesh", name="glasshouse", vertex=_fmt(*np.ravel(vertices)))
+
+
+def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
+    """Replace the physics model's box shell with a car shape (visual only)."""
+    for geom in list(chassis.findall("geom")):
+        if geom.get("name") in ("shell", "cabin"):
+            chassis.remove(geom)
+    r, h = params.wheel_radius, params.ride_height
+    a, b = params.a, params.b
+    length, width = params.body_length, params.body_width
+    x_mid = (a - b) / 2.0  # body centred on the wheelbase
+    x_front, x_rear = x_mid + length / 2.0, x_mid - length / 2.0
+    floor, belt, roof, top = _FLOOR - h, _BELT - h, _ROOF - h, _GLASS_TOP - h  # CG frame
+    arch = r + 0.06  # wheel-arch half length, m
+    arch_top = 2 * r + 0.05 - h
+    mid_z = (floor + belt) / 2
+
+    def box(name: str, x0: float, x1: float, half_y: float, z0: float, z1: float, mat: str):
+        _geom(chassis, name=name, type="box", material=mat,
+              pos=_fmt((x0 + x1) / 2, 0, (z0 + z1) / 2),
+              size=_fmt((x1 - x0) / 2, half_y, (z1 - z0) / 2))  # fmt: skip
+
+    hw = width / 2
+    inner = min(params.track_front, params.track_rear) / 2 - params.wheel_width / 2 - 0.03
+    # Coplanar faces of overlapping boxes flicker (z-fighting): the tub between
+    # the wheels is a centimetre inside the outer panels.
+    box("shell", x_rear + 0.01, x_front - 0.01, inner, floor + 0.01, belt - 0.01, "paint")
+    box("body_front", a + arch, x_front, hw, floor, belt, "paint")
+    box("body_doors", -b + arch, a - arch, hw, floor, belt, "paint")
+    box("body_rear", x_rear, -b - arch, hw, floor, belt, "paint")
+    for name, x in (("fender_front", a), ("fender_rear", -b)):
+        box(name, x - arch, x + arch, hw, arch_top, belt, "paint")
+    # Glasshouse: a raked prism (windscreen, side and rear windows), then the roof.
+    _geom(chassis, name="cabin", type="mesh", mesh="glasshouse", material="window")
+    box("roof", x_rear + 0.95, a - 0.8, hw - 0.16, top, roof, "paint")
+    box("bumper_front", x_front - 0.05, x_front + 0.05, hw + 0.01, floor, floor + 0.16, "trim")
+    box("bumper_rear", x_rear - 0.05, x_rear + 0.05, hw + 0.01, floor, floor + 0.16, "trim")
+    box("grille", x_front, x_front + 0.01, hw - 0.45, mid_z - 0.05, mid_z + 0.08, "trim")
+    for side, y in (("L", hw - 0.22), ("R", -(hw - 0.22))):
+        for name, x, mat in (("head", x_front + 0.005, "headlamp"),
+                             ("tail", x_rear - 0.005, "taillamp")):  # fmt: skip
+            _geom(chassis, name=f"{name}lamp_{side}", type="box", material=mat,
+                  pos=_fmt(x, y, belt - 0.1), size=_fmt(0.012, 0.14, 0.045))  # fmt: skip
+
+
+def _spinning_wheels(worldbody: ET.Element, params: VehicleParams) -> None:
+    """Move each tyre and rim onto a child body that turns on a hinge."""
+    r, h = params.wheel_radius, params.ride_height
+    half_w = params.wheel_width / 2
+    for corner, name in zip(CORNERS, NAMES.wheels, strict=True):
+        wheel = worldbody.find(f"body[@name='{name}']")
+        assert wheel is not None, name
+        spin = ET.SubElement(wheel, "body", name=f"spin_{corner}", pos=_fmt(0, 0, r - h))
+        ET.SubElement(spin, "inertial", pos="0 0 0", mass="1", diaginertia="1 1 1")
+        ET.SubElement(spin, "joint", name=f"spin_{corner}", type="hinge", axis="0 1 0")
+        for prefix in ("rim_", "tread_"):
+            geom = wheel.find(f"geom[@name='{prefix}{corner}']")
+            assert geom is not None, prefix + corner
+            wheel.remove(geom)
+            geom.set("pos", "0 0 0")
+            spin.append(geom)
+        # Three spokes across the rim, 60 degrees apart (six-fold symmetry):
+        # at the paper's 20 m/s and 30 fps a frame turns the wheel 127 deg,
+        # which a six-fold pattern shows turning forward, not backward.
+        for k in range(3):
+            angle = k * math.pi / 3
+            _geom(spin, name=f"spoke_{corner}_{k}", type="box", material="spoke",
+                  euler=_fmt(0, angle, 0), size=_fmt(0.6 * r, half_w + 0.008, 0.028))  # fmt: skip
+        _geom(spin, name=f"hub_cap_{corner}", type="cylinder", material="trim",
+              euler=_fmt(math.pi / 2, 0, 0), size=_fmt(0.05, half_w + 0.012))  # fmt: skip
+
+
+def _ground(worldbody: ET.Element) -> None:
+    """A mocap body with the road and its surroundings; it slides backwards."""
+    for geom in list(worldbody.findall("geom")):
+        if geom.get("name") == "ground":
+            worldbody.remove(geom)
+    ground = ET.SubElement(worldbody, "body", name="ground", mocap="true", pos="0 0 0")
+    # Finite planes with a coarse grid: an infinite plane is drawn as a 1 m grid
+    # out to the far clip, a heavy vertex load in every pass (lighting is uniform).
+    extent = _VISIBLE + GROUND_PERIOD
+    _geom(ground, name="grass", type="plane", size=_fmt(extent + 30, extent, 10),
+          pos=_fmt(0, 0, _ROAD_Z - 0.01), material="grass")  # fmt: skip
+    y_mid = _LANE / 2  # two lanes: ours at y in [-L/2, L/2], the other to its left
+    _geom(ground, name="road", type="plane", material="asphalt", pos=_fmt(0, y_mid, _ROAD_Z),
+          size=_fmt(extent, _LANE + 0.3, 10))  # fmt: skip
+    mark_z = _ROAD_Z + 0.0015
+    for name, y in (("edge_right", -_LANE / 2 - 0.1), ("edge_left", 1.5 * _LANE + 0.1)):
+        _geom(ground, name=name, type="box", material="lane_paint", pos=_fmt(0, y, mark_z),
+              size=_fmt(_VISIBLE + GROUND_PERIOD, 0.07, 0.001))  # fmt: skip
+    n_dash = int((_VISIBLE + GROUND_PERIOD) // _DASH_PERIOD)
+    for k in range(-n_dash, n_dash + 1):
+        _geom(ground, name=f"dash_{k + n_dash}", type="box", material="lane_paint",
+              pos=_fmt(k * _DASH_PERIOD, y_mid, mark_z),
+              size=_fmt(_DASH / 2, 0.07, 0.001))  # fmt: skip
+    n_post = int((_VISIBLE + GROUND_PERIOD) // _POST_PERIOD)
+    for side, y, offset in (("R", -_LANE / 2 - 1.0, 0.0), ("L", 1.5 * _LANE + 1.0, 6.0)):
+        for k in range(-n_post, n_post + 1):
+            x = k * _POST_PERIOD + offset
+            _geom(ground, name=f"post_{side}{k + n_post}", type="box", material="post_white",
+                  pos=_fmt(x, y, _ROAD_Z + 0.5), size=_fmt(0.05, 0.05, 0.5))  # fmt: skip
+            _geom(ground, name=f"band_{side}{k + n_post}", type="box", material="post_black",
+                  pos=_fmt(x, y, _ROAD_Z + 0.85), size=_fmt(0.052, 0.052, 0.07))  # fmt: skip
+
+
+def _rig_posts(worldbody: ET.Element) -> None:
+    """A hydraulic post under each road pad: the four-post rig shows as the pads rise."""
+    for corner, name in zip(CORNERS, NAMES.roads, strict=True):
+        pad = worldbody.find(f"body[@name='{name}']")
+        assert pad is not None, name
+        _geom(pad, name=f"rig_post_{corner}", type="cylinder", material="rig",
+              pos=_fmt(0, 0, -0.06 - 0.3), size=_fmt(0.09, 0.3))  # fmt: skip
+
+
+def _cameras(chassis: ET.Element, params: VehicleParams) -> None:
+    """Camera poses framing the car in a panel about 1.2 times wider than tall."""
+    for cam in list(chassis.findall("camera")):
+        chassis.remove(cam)
+    x_mid = (params.a - params.b) / 2.0
+    for name, pos, target in (
+        ("chase", (x_mid - 6.2, -4.6, 2.4), (x_mid + 0.2, 0.0, -0.1)),
+        ("side", (x_mid, -6.6, 0.45), (x_mid, 0.0, 0.1)),
+        ("rear", (x_mid - 8.0, -0.6, 1.3), (x_mid, 0.0, 0.0)),
+    ):
+        forward = np.subtract(target, pos)
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, (0.0, 0.0, 1.0))
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        ET.SubElement(chassis, "camera", name=name, mode="trackcom", fovy="40",
+                      pos=_fmt(*pos), xyaxes=_fmt(*right, *up))  # fmt: skip
+
+
+def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
+    """MJCF text of the render-only model (see the module docstring).
+
+    Args:
+        params: the vehicle.
+        width: widest image the model will be rendered at, pixels.
+        height: tallest image, pixels.
+
+    Returns:
+        The MJCF document.
+    """
+    root = ET.fromstring(build_mjcf(params))
+    visual = root.find("visual")
+    assert visual is not None
+    for child in list(visual):
+        visual.remove(child)
+    ET.SubElement(visual, "global", offwidth=str(max(width, 64)), offheight=str(max(height, 64)))
+    # No multisampling: on llvmpipe (Mesa on the CPU) it doubles the cost of a frame.
+    ET.SubElement(visual, "quality", shadowsize=str(SHADOW_SIZE), offsamples="0")
+    ET.SubElement(visual, "headlight", ambient=".35 .35 .35", diffuse=".35 .35 .35",
+                  specular=".1 .1 .1")  # fmt: skip
+    # Fog from 25 m to 80 m (multiples of the extent) hides the ground's far edge.
+    ET.SubElement(visual, "map", znear="0.01", zfar="30", fogstart="5", fogend="16")
+    ET.SubElement(visual, "rgba", fog=".72 .8 .88 1", haze=".72 .8 .88 1")
+    ET.SubElement(root, "statistic", center="0 0 0.3", extent="5")
+    asset = root.find("asset")
+    assert asset is not None
+    _assets(asset)
+    _glasshouse(asset, params)
+    worldbody = root.find("worldbody")
+    assert worldbody is not None
+    chassis = worldbody.find(f"body[@name='{NAMES.chassis}']")
+    assert chassis is not None
+    _car_body(chassis, params)
+    _cameras(chassis, params)
+    _spinning_wheels(worldbody, params)
+    _ground(worldbody)
+    _rig_posts(worldbody)
+    for site in worldbody.iter("site"):
+        site.set("group", "4")  # hidden: MuJoCo draws site groups 0-2 by default
+    ET.SubElement(worldbody, "light", name="fill", pos="-4 4 5", dir="0.5 -0.5 -1",
+                  directional="true", castshadow="false", diffuse=".25 .25 .25")  # fmt: skip
+    return ET.tostring(root, encoding="unicode")
+
+
+def vehicle_speed(meta: dict[str, Any]) -> float:
+    """Forward speed recorded in a trajectory's ``meta``, m/s (:data:`DEFAULT_SPEED` if none)."""
+    road = meta.get("road")
+    speed = road.get("speed") if isinstance(road, dict) else None
+    return float(speed) if isinstance(speed, (int, float)) and speed > 0 else DEFAULT_SPEED
+
+
+@dataclasses.dataclass(frozen=True)
+class FramePoses:
+    """What the render model shows at each of ``n`` frame times (world frame, m, rad).
+
+    Attributes:
+        times: frame times, shape (n,), s.
+        chassis_pos: chassis CG position, shape (n, 3).
+        chassis_quat: chassis orientation (w, x, y, z), shape (n, 4).
+        wheel_hop: wheel slide joints (``x_wheel``, exaggerated), shape (n, 4).
+        wheel_spin: wheel rotation about the axle, shape (n,).
+        road: road pad heights (exaggerated), shape (n, 4).
+        ground_x: ground offset along ``x`` (backwards, modulo the period), shape (n,).
+    """
+
+    times: np.ndarray
+    chassis_pos: np.ndarray
+    chassis_quat: np.ndarray
+    wheel_hop: np.ndarray
+    wheel_spin: np.ndarray
+    road: np.ndarray
+    ground_x: np.ndarray
+
+
+def frame_times(duration: float, fps: float) -> np.ndarray:
+    """Frame times ``k / fps`` covering ``[0, duration]``, shape (n,), s."""
+    n = math.floor(duration * fps + 1e-9) + 1
+    return np.arange(n) / fps
+
+
+def frame_poses(
+    t: np.ndarray,
+    x: np.ndarray,
+    road: np.ndarray,
+    times: np.ndarray,
+    *,
+    params: VehicleParams,
+    speed: float,
+    exaggerate: float = 1.0,
+) -> FramePoses:
+    """Poses at the frame times, interpolated linearly in the recorded samples.
+
+    The chassis orientation is roll about ``x`` then pitch about ``y`` (nose
+    down), the inverse of :meth:`sim.mujoco_engine.MujocoCar.coords_from_qpos`.
+
+    Args:
+        t: sample times, shape (N,), s.
+        x: coordinates (heave, roll, pitch, wheels), shape (N, 7).
+        road: road heights under the wheels, shape (N, 4), m.
+        times: frame times, shape (n,), s.
+        params: the vehicle.
+        speed: forward speed, m/s (the wheels turn and the ground moves with it).
+        exaggerate: factor on every vertical motion (heave, roll, pitch,
+            wheels, road); 1 shows the physics.
+
+    Returns:
+        The :class:`FramePoses`.
+    """
+    xi = np.stack([np.interp(times, t, x[:, j]) for j in range(x.shape[1])], axis=1)
+    qi = np.stack([np.interp(times, t, road[:, j]) for j in range(road.shape[1])], axis=1)
+    xi *= exaggerate
+    half_roll, half_pitch = xi[:, Coord.ROLL] / 2, xi[:, Coord.PITCH] / 2
+    cr, sr, cp, sp = np.cos(half_roll), np.sin(half_roll), np.cos(half_pitch), np.sin(half_pitch)
+    quat = np.stack((cp * cr, cp * sr, sp * cr, -sp * sr), axis=1)  # q_pitch(y) * q_roll(x)
+    pos = np.zeros((len(times), 3))
+    pos[:, 2] = params.ride_height + xi[:, Coord.HEAVE]
+    distance = speed * times
+    return FramePoses(
+        times=times,
+        chassis_pos=pos,
+        chassis_quat=quat,
+        wheel_hop=xi[:, WHEEL_COORDS],
+        wheel_spin=distance / params.wheel_radius,
+        road=qi * exaggerate,
+        ground_x=-np.mod(distance, GROUND_PERIOD),
+    )
+
+
+class RenderScene:
+    """The compiled render model of one vehicle, with its named index arrays.
+
+    Args:
+        params: the vehicle.
+        width: widest image it will be rendered at, pixels.
+        height: tallest image, pixels.
+    """
+
+    def __init__(self, params: VehicleParams, *, width: int, height: int) -> None:
+        self.params = params
+        self.model = mujoco.MjModel.from_xml_string(render_mjcf(params, width=width, height=height))
+        m = self.model
+        free = m.joint(NAMES.free_joint)
+        self._free = int(free.qposadr[0])
+        self._hop = np.array([m.jnt_qposadr[m.joint(n).id] for n in NAMES.joints])
+        self._spin = np.array([m.jnt_qposadr[m.joint(f"spin_{c}").id] for c in CORNERS])
+        self._road = np.array([m.body_mocapid[m.body(n).id] for n in NAMES.roads])
+        self._ground = int(m.body_mocapid[m.body("ground").id])
+        self._road_base = m.body_pos[[m.body(n).id for n in NAMES.roads]].copy()
+
+    def new_data(self) -> mujoco.MjData:
+        """Fresh ``MjData`` for this model."""
+        return mujoco.MjData(self.model)
+
+    def set_pose(self, data: mujoco.MjData, poses: FramePoses, k: int) -> None:
+        """Pose ``data`` as frame ``k`` of ``poses`` and compute its kinematics."""
+        f = self._free
+        data.qpos[f : f + 3] = poses.chassis_pos[k]
+        data.qpos[f + 3 : f + 7] = poses.chassis_quat[k]
+        data.qpos[self._hop] = poses.wheel_hop[k]
+        data.qpos[self._spin] = poses.wheel_spin[k]
+        data.mocap_pos[self._road] = self._road_base
+        data.mocap_pos[self._road, 2] += poses.road[k]
+        data.mocap_pos[self._ground] = (poses.ground_x[k], 0.0, 0.0)
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_comPos(self.model, data)  # subtree centres of mass: the trackcom cameras
+        mujoco.mj_camlight(self.model, data)

@@ -1,0 +1,258 @@
+"""Rendered videos: the pose shown is the physics, frames move, videos decode, failures are clear.
+
+Rendering runs in subprocesses through the command line: MuJoCo fixes its
+OpenGL backend when ``mujoco`` is first imported, and in a pytest process
+another test module imports it first (without ``MUJOCO_GL``). The pose and
+composition tests need no OpenGL and run here.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from models.conventions import CORNERS
+from models.mjcf import NAMES
+from sim.render.gl import _LIBRARIES, _loadable
+from sim.render.scene import GROUND_PERIOD, RenderScene, frame_poses, frame_times
+from sim.render.video import VIDEO_NAME, FrameComposer, VideoOptions, layout
+from sim.scenario import Scenario, simulate
+
+# Forces "no EGL driver": glvnd's libEGL finds no vendor library to load.
+NO_EGL_DRIVER = {"MUJOCO_GL": "egl", "__EGL_VENDOR_LIBRARY_FILENAMES": "/nonexistent.json"}
+
+
+def run_cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    full_env = {**os.environ, "MUJOCO_GL": "egl", **(env or {})}
+    return subprocess.run(
+        [sys.executable, "-m", "sim.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=full_env,
+    )
+
+
+def decode(path: Path) -> tuple[dict, np.ndarray]:
+    """Metadata and frames, shape (n, height, width, 3), of a video (ffmpeg of imageio-ffmpeg)."""
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    width, height = meta["size"]
+    frames = [np.frombuffer(f, np.uint8).reshape(height, width, 3) for f in reader]
+    return meta, np.stack(frames)
+
+
+@pytest.fixture(scope="module")
+def reproduced(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[Path, subprocess.CompletedProcess]:
+    """``suspension reproduce`` of one second, with its video."""
+    out = tmp_path_factory.mktemp("reproduce")
+    return out, run_cli("reproduce", "--out", str(out), "--duration", "1", "--quiet")
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    """Half a second on a random road, left and right tracks independent: it rolls and pitches."""
+    road = {"type": "iso8608", "road_class": "D", "speed": 20.0, "seed": 3, "correlation": 0.0,
+            "dx": 0.05}  # fmt: skip
+    return simulate(Scenario(name="rough", road=road, duration=0.5, settle=0.25))
+
+
+def test_reproduce_writes_the_comparison_video(reproduced) -> None:
+    out, result = reproduced
+    assert result.returncode == 0, result.stderr
+    assert "ms per frame" in result.stdout  # the per-frame cost is reported
+    meta, frames = decode(out / VIDEO_NAME)
+    # 1 s recorded at 1 kHz ends at t = 0.999 s: frames at 0, 1/30, ..., 29/30 s.
+    assert frames.shape == (30, 540, 1280, 3)
+    assert meta["codec"] == "h264" and meta["fps"] == pytest.approx(30.0)
+    assert not list(out.glob(".*.mp4")), "temporary video left behind"
+    grid = layout(1280, 540, 3)
+    for x in grid.panel_x:  # three rendered, non-blank panels
+        panel = frames[15, : grid.panel_height, x : x + grid.panel_width]
+        assert panel.std() > 20.0, "panel looks blank"
+
+
+def test_rendered_frames_change_and_show_the_exaggeration(reproduced, tmp_path: Path) -> None:
+    out, _ = reproduced
+    video = tmp_path / "passive.mp4"
+    result = run_cli(
+        "render", str(out / "passive.npz"), "--out", str(video), "--width", "320",
+        "--height", "180", "--fps", "10", "--exaggerate", "3", "--camera", "side", "--quiet",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    _, frames = decode(video)
+    assert frames.shape == (10, 180, 320, 3)  # t = 0, 0.1, ..., 0.9 s
+    grid = layout(320, 180, 1)
+    panels = frames[:, : grid.panel_height].astype(float)
+    # Not blank: a uniform image has std 0; the scene has sky, grass, road, car.
+    assert panels.std(axis=(1, 2, 3)).min() > 20.0
+    # Moving: the ground slides 2 m between frames at 20 m/s and 10 fps.
+    change = np.abs(np.diff(panels, axis=0)).mean(axis=(1, 2, 3))
+    assert change.min() > 2.0, change
+    # The cursor moves along the chart: the chart rows differ frame to frame.
+    chart = frames[:, grid.panel_height :].astype(float)
+    assert np.abs(np.diff(chart, axis=0)).max(axis=(1, 2, 3)).min() > 100.0
+    # The dark-red "vertical motion x3" note sits top right over the blue sky.
+    corner = panels[:, 4:18, -60:-6].mean(axis=(0, 1, 2))
+    assert corner[0] > corner[2] + 20.0, corner
+
+
+@pytest.mark.parametrize("forcing", ["egl_without_driver", "osmesa_missing"])
+def test_missing_driver_keeps_other_outputs(forcing: str, tmp_path: Path) -> None:
+    if forcing == "osmesa_missing":
+        if all(_loadable(group) for group in _LIBRARIES["osmesa"]):
+            pytest.skip("OSMesa is installed here")
+        env = {"MUJOCO_GL": "osmesa"}  # importing mujoco itself fails without the library
+    else:
+        env = NO_EGL_DRIVER
+    result = run_cli("reproduce", "--out", str(tmp_path), "--duration", "1", "--quiet", env=env)
+    assert result.returncode == 3, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "cannot render" in lines[0] and f"MUJOCO_GL={env['MUJOCO_GL']}" in lines[0]
+    assert "apt-get install" in lines[0]  # and how to fix it
+    for name in ("metrics.json", "metrics.md", "fig8_body_acceleration.png", "passive.npz"):
+        assert (tmp_path / name).is_file(), name
+    assert not list(tmp_path.glob("*.mp4")) and not list(tmp_path.glob(".*.mp4"))
+
+
+def test_render_without_driver_exits_1_with_one_line(reproduced, tmp_path: Path) -> None:
+    out, _ = reproduced
+    video = tmp_path / "v.mp4"
+    result = run_cli("render", str(out / "passive.npz"), "--out", str(video), env=NO_EGL_DRIVER)
+    assert result.returncode == 1
+    assert len(result.stderr.strip().splitlines()) == 1 and "cannot render" in result.stderr
+    assert not video.exists()
+
+
+_SEAM_CHECK = """
+import mujoco, numpy as np
+from models.params import VehicleParams
+from sim.render.gl import make_renderer
+from sim.render.scene import GROUND_PERIOD, RenderScene
+scene = RenderScene(VehicleParams.paper(), width=160, height=120)
+renderer = make_renderer(scene.model, width=160, height=120)
+data = scene.new_data()
+ground = scene.model.body("ground").mocapid[0]
+for camera in ("chase", "side", "rear"):
+    images = []
+    for shift in (0.0, -GROUND_PERIOD, -GROUND_PERIOD / 2):
+        data.mocap_pos[ground, 0] = shift
+        mujoco.mj_forward(scene.model, data)
+        renderer.update_scene(data, camera=camera)
+        images.append(renderer.render().astype(float))
+    print(np.abs(images[1] - images[0]).mean(), np.abs(images[2] - images[0]).mean())
+"""
+
+
+def test_ground_repeats_over_its_period_so_wrapping_shows_no_seam() -> None:
+    # The ground slides back modulo GROUND_PERIOD; every texture, mark and post on
+    # it must repeat over that length or the video jumps at each wrap.
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    result = subprocess.run(
+        [sys.executable, "-c", _SEAM_CHECK], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert result.returncode == 0, result.stderr
+    for line in result.stdout.splitlines():
+        full, half = map(float, line.split())
+        # A full period: the same image but for the planes' far edges in the fog
+        # (measured 0.01-0.15 grey levels); half a period moves the pattern (> 3).
+        assert full < 0.5 and half > 2.0, (full, half)
+
+
+def test_cli_import_leaves_mujoco_for_the_backend_choice() -> None:
+    # main() picks MUJOCO_GL before anything imports mujoco; importing the CLI must not.
+    code = "import sys, sim.cli; assert 'mujoco' not in sys.modules, 'mujoco imported'"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
+def test_render_pose_is_the_recorded_physics(short_run) -> None:
+    traj, params = short_run, short_run.params
+    angles = np.abs(traj.x[:, 1:3]).max(axis=0)
+    assert angles.min() > 1e-4  # roll and pitch both excited: both conventions are checked
+    scene = RenderScene(params, width=64, height=64)
+    data = scene.new_data()
+    corner_site = [scene.model.site(n).id for n in NAMES.corner_sites]
+    hub_site = [scene.model.site(n).id for n in NAMES.hub_sites]
+    samples = np.arange(0, len(traj.t), 50)
+    # Recorded extensions use the exact corner geometry, so at x1 the render pose
+    # reproduces them to rounding. Scaled by 4, the angles enter through sines:
+    # |sin 4a - 4 sin a| <= 10 a^3, times a 1.7 m lever arm, below 2e-5 m here.
+    theta = angles.max()
+    for exaggerate, atol in ((1.0, 1e-12), (4.0, 20.0 * theta**3 + 1e-12)):
+        poses = frame_poses(
+            traj.t, traj.x, traj.road, traj.t[samples], params=params, speed=20.0,
+            exaggerate=exaggerate,
+        )  # fmt: skip
+        for k, i in enumerate(samples):
+            scene.set_pose(data, poses, k)
+            corner_z = data.site_xpos[corner_site, 2] - params.ride_height
+            wheel = data.site_xpos[hub_site, 2] - params.wheel_radius
+            np.testing.assert_allclose(corner_z - wheel, exaggerate * traj.ext[i], atol=atol)
+            np.testing.assert_allclose(wheel, exaggerate * traj.x[i, 3:], atol=1e-12)
+            pads = data.mocap_pos[scene.model.body(NAMES.roads[0]).mocapid[0], 2]
+            assert pads == pytest.approx(exaggerate * traj.road[i, 0], abs=1e-12)
+
+
+def test_tyres_roll_on_the_moving_ground_without_skidding(short_run) -> None:
+    params, r = short_run.params, short_run.params.wheel_radius
+    scene = RenderScene(params, width=64, height=64)
+    data = scene.new_data()
+    speed, dt = 20.0, 1e-3
+    times = np.array([0.1, 0.1 + dt])
+    poses = frame_poses(short_run.t, short_run.x, short_run.road, times, params=params, speed=speed)
+    ground = scene.model.body("ground").mocapid[0]
+    for corner in CORNERS:
+        scene.set_pose(data, poses, 0)
+        body = data.body(f"spin_{corner}")
+        rot0 = body.xmat.reshape(3, 3).copy()
+        local = rot0.T @ np.array([0.0, 0.0, -r])  # the tyre point touching the road now
+        contact0, ground0 = body.xpos + rot0 @ local, data.mocap_pos[ground, 0]
+        scene.set_pose(data, poses, 1)
+        body = data.body(f"spin_{corner}")
+        contact1 = body.xpos + body.xmat.reshape(3, 3) @ local
+        ground_dx = data.mocap_pos[ground, 0] - ground0
+        # The ground slides back by speed * dt (no wrap in 1 ms: the period is 24 m).
+        assert ground_dx == pytest.approx(-speed * dt, rel=1e-9)
+        # The contact point moves with it, to first order in the turn theta = 0.067
+        # rad: r (theta - sin theta) = 1.5e-5 m of 0.02 m. A wheel turning the wrong
+        # way would move it +0.02 m.
+        assert contact1[0] - contact0[0] == pytest.approx(ground_dx, abs=3e-5)
+    assert speed * dt < GROUND_PERIOD
+
+
+def test_frame_times_cover_the_run() -> None:
+    np.testing.assert_allclose(frame_times(0.999, 30.0), np.arange(30) / 30.0)
+    np.testing.assert_allclose(frame_times(1.0, 10.0), np.arange(11) / 10.0)
+
+
+def test_layout_and_options_refuse_what_cannot_be_encoded() -> None:
+    grid = layout(1280, 540, 3)
+    assert (grid.panel_width, grid.panel_height, grid.chart_height) == (425, 360, 180)
+    assert grid.panel_x[-1] + grid.panel_width <= 1280
+    with pytest.raises(ValueError, match="even"):
+        VideoOptions(width=641)
+    with pytest.raises(ValueError, match="camera"):
+        VideoOptions(camera="drone")
+    with pytest.raises(ValueError, match="too small"):
+        layout(200, 120, 3)
+
+
+def test_exaggeration_note_drawn_only_when_scaled(short_run) -> None:
+    grid = layout(480, 240, 1)
+    runs = [("passive", short_run)]
+    plain = FrameComposer(runs, grid, t_end=0.4).compose(0.2).copy()
+    noted = FrameComposer(runs, grid, t_end=0.4, exaggerate=5.0).compose(0.2)
+    differs = np.any(plain != noted, axis=2)
+    rows, cols = np.nonzero(differs)
+    assert differs.any()
+    # Only the top-right corner of the panel changes.
+    assert rows.max() < grid.panel_height // 4 and cols.min() > grid.panel_width // 2
