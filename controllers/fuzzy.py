@@ -30,6 +30,8 @@ up and the wheel down.
 
 from __future__ import annotations
 
+import array
+
 import functools
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -268,7 +270,7 @@ class MamdaniFIS:
 @functools.lru_cache(maxsize=8)
 def _compiled_table(
     rules_key: tuple[tuple[tuple[str, str], str], ...], n: int
-) -> tuple[np.ndarray, np.ndarray, list[float], bytes]:
+) -> tuple[np.ndarray, np.ndarray, array.array, bytes]:
     """Table, triangulation flags and their hot-path copies, built once per process."""
     fis = MamdaniFIS(dict(rules_key))
     grid = np.linspace(-1.0, 1.0, n)
@@ -278,8 +280,10 @@ def _compiled_table(
     idx = np.arange(n) % m
     anti = (idx[:, None] + idx[None, :]) == m - 1  # split along the anti-diagonal
     anti.setflags(write=False)
-    # Python objects for the scalar hot path: indexing yields Python floats / ints
-    return table, anti, table.ravel().tolist(), bytes(anti.ravel().astype(np.uint8))
+    # Compact buffers for the scalar hot path: indexing yields Python floats / ints,
+    # and a contiguous array of doubles stays in cache far better than a list of
+    # 361 201 float objects.
+    return table, anti, array.array("d", table.ravel()), bytes(anti.ravel().astype(np.uint8))
 
 
 class FuzzySurface:

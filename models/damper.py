@@ -138,21 +138,30 @@ class MRDamperMode:
             tau = self.device.params.tau
             self._decay = (dt, 0.0 if tau == 0.0 else math.exp(-dt / tau))
         decay = self._decay[1]
+        tanh = math.tanh
         forces, currents = [], []
-        for u, v, i_now in zip(
-            u_cmd.tolist(), ext_rate.tolist(), self.current.tolist(), strict=True
-        ):
-            speed = abs(v)
-            shape = math.tanh(speed * inv_v0)
-            a0 = c0_off * speed + fy_off * shape
-            a1 = c0_amp * speed + fy_amp * shape
-            sign = (v > 0.0) - (v < 0.0)
-            need = -u * sign
-            command = (need - a0) / a1 if need > 0.0 and a1 > 1e-9 else 0.0
-            command = min(max(command, 0.0), i_max)
+        for u, v, i_now in zip(u_cmd.tolist(), ext_rate.tolist(), self._current_list, strict=True):
+            # The force opposes v, so with s = sign(v) the demand it can meet is
+            # -s u, and F = -s (a0 + I a1); the branches spell out s = +1, -1, 0.
+            if v > 0.0:
+                shape = tanh(v * inv_v0)
+                a0 = c0_off * v + fy_off * shape
+                a1 = c0_amp * v + fy_amp * shape
+                command = (-u - a0) / a1 if -u > a0 and a1 > 1e-9 else 0.0
+            elif v < 0.0:
+                shape = tanh(-v * inv_v0)
+                a0 = -c0_off * v + fy_off * shape
+                a1 = -c0_amp * v + fy_amp * shape
+                command = (u - a0) / a1 if u > a0 and a1 > 1e-9 else 0.0
+            else:  # no current changes the force at rest: the damper's minimum
+                a0 = a1 = command = 0.0
+            if command > i_max:
+                command = i_max
+            # A convex combination of non-negative currents: never negative.
             i_new = command + (i_now - command) * decay
             currents.append(i_new)
-            forces.append(-sign * (a0 + max(i_new, 0.0) * a1))
+            force = a0 + i_new * a1
+            forces.append(-force if v > 0.0 else force)
         self._current_list = currents
         # A new array each call, never written in place: safe to hand out.
         self.current = np.array(currents)

@@ -54,10 +54,17 @@ class LinearCar:
         self.linear = FullCarLinear(params)
         self._dt = float(timestep)
         a, bu, bq = self.linear.state_space
-        self._phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
-        self._gu = g0[:, :4]  # the force is held: only G0 applies to it
-        self._gq0, self._gq1 = g0[:, 4:], g1[:, 4:]
-        self._m_inv = 1.0 / np.diag(self.linear.M)
+        phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
+        gu = g0[:, :4]  # the force is held: only G0 applies to it
+        gq0, gq1 = g0[:, 4:], g1[:, 4:]
+        lin = self.linear
+        m_inv = 1.0 / np.diag(lin.M)[:, None]
+        self._step_map = np.block(
+            [
+                [phi, gu, gq0 - gq1, gq1],
+                [-m_inv * lin.K, -m_inv * lin.C, m_inv * lin.B, m_inv * lin.Kt, np.zeros((7, 4))],
+            ]
+        )
         self._tb = body_corner_matrix(params)
         self.reset()
 
@@ -79,17 +86,17 @@ class LinearCar:
         self._force = np.asarray(force, dtype=float)
 
     def step(self) -> None:
-        """Advance one timestep exactly; keeps the start-of-step acceleration."""
-        lin, s = self.linear, self._s
-        x, xdot = s[:7], s[7:]
-        rhs = lin.B @ self._force + lin.Kt @ self._road - lin.C @ xdot - lin.K @ x
-        self._acc = rhs * self._m_inv
-        self._s = (
-            self._phi @ s
-            + self._gu @ self._force
-            + self._gq0 @ self._road
-            + self._gq1 @ (self._road_next - self._road)
+        """Advance one timestep exactly; keeps the start-of-step acceleration.
+
+        One product: ``[s'; X''] = W [s; U; Q_k; Q_k+1]`` with
+        ``s' = Phi s + G0 U + (G0 - G1) Q_k + G1 Q_k+1`` and
+        ``X'' = M^-1 (B U + Kt Q_k - C X' - K X)``.
+        """
+        out = self._step_map.dot(
+            np.concatenate((self._s, self._force, self._road, self._road_next))
         )
+        self._s = out[:14]
+        self._acc = out[14:]
 
     def begin_record(self, n: int) -> None:
         """Allocate a record of ``n`` steps, starting from the state now."""

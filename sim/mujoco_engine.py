@@ -88,6 +88,16 @@ class MujocoCar:
         self._wheel_dof_slice = _as_slice(self.wheel_dof)
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._qacc = self.data.qacc
+        # Live views of the counters of the warnings that mean "unstable".
+        self._warning_stats = [
+            self.data.warning[int(kind)]
+            for kind in (
+                mujoco.mjtWarning.mjWARN_BADQACC,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+                mujoco.mjtWarning.mjWARN_BADCTRL,
+            )
+        ]
         self._road_slice = _as_slice(self.road_mocap)
         self._mocap_z = self.data.mocap_pos[:, 2]
         self._ctrl = self.data.ctrl
@@ -170,14 +180,9 @@ class MujocoCar:
 
     def diverged(self) -> str:
         """A description of MuJoCo's instability warnings so far, or ``""``."""
-        kinds = (
-            mujoco.mjtWarning.mjWARN_BADQACC,
-            mujoco.mjtWarning.mjWARN_BADQVEL,
-            mujoco.mjtWarning.mjWARN_BADQPOS,
-            mujoco.mjtWarning.mjWARN_BADCTRL,
-        )
-        count = sum(int(self.data.warning[int(w)].number) for w in kinds)
-        return "MuJoCo reported unstable accelerations" if count else ""
+        if any(stat.number for stat in self._warning_stats):
+            return "MuJoCo reported unstable accelerations"
+        return ""
 
     def coords_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
         """Generalised coordinates from MuJoCo positions.
@@ -246,7 +251,7 @@ class MujocoCar:
         buf[:nq] = self._qpos
         buf[nq : nq + nv] = self._qvel
         buf[nq + nv : -1] = self._qacc
-        a = self._obs_map @ buf
+        a = self._obs_map.dot(buf)  # .dot: half the call overhead of @ on this size
         return Observation(
             t=t,
             ext=a[0:4],

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from controllers.base import Controller, Observation
 from models.damper import Damper
@@ -30,7 +31,7 @@ STEPS_PER_PERIOD = 20
 RUNAWAY_EXTENSION = 0.5
 """Suspension extension or tyre deflection beyond which a run is diverging, m."""
 RUNAWAY_ANGLE = 0.5
-"""Roll or pitch beyond which a run is diverging, rad."""
+"""Roll or pitch beyond which a run is diverging, rad (also heave or a wheel, m)."""
 _CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
 
 
@@ -180,6 +181,8 @@ def _divergence(
         what = f"a tyre deflection reached {np.abs(tyre).max():.3g} m"
     elif np.abs(x[1:3]).max() > RUNAWAY_ANGLE:
         what = f"roll or pitch reached {np.abs(x[1:3]).max():.3g} rad"
+    elif np.abs(x).max() > RUNAWAY_ANGLE:
+        what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
         return ""
     cause = (
@@ -252,25 +255,34 @@ def run(
     controller.reset()
     damper.reset()
     plant.begin_record(n)
-    u_cmd = np.zeros(4)
-    t_list = times.tolist()
-    for k in range(n):
-        obs = plant.observe(t_list[k], q[k])
-        if k % every == 0:
-            u_cmd = controller.command(obs)
-        force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-        plant.advance(k, force, q[k], q_mid[k], q[k + 1])
-        cmd_log.append(u_cmd)
-        force_log.append(force)
-        current_log.append(current)
-        if k % _CHECK_EVERY == 0:
-            problem = _divergence(times[k], obs.x, obs.ext, q[k] - obs.x[3:], force, damper_mode)
-            if not problem and plant.diverged():
-                problem = (
+    # The step loop's matrix products are tiny: BLAS threads only spin against
+    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
+    with threadpool_limits(limits=1, user_api="blas"):
+        u_cmd = np.zeros(4)
+        t_list = times.tolist()
+        for k in range(n):
+            obs = plant.observe(t_list[k], q[k])
+            if k % every == 0:
+                u_cmd = controller.command(obs)
+            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
+            plant.advance(k, force, q[k], q_mid[k], q[k + 1])
+            cmd_log.append(u_cmd)
+            force_log.append(force)
+            current_log.append(current)
+            # Cheap test first (NaN fails every comparison); the full diagnosis
+            # only when it trips.
+            if k % _CHECK_EVERY == 0 and not (
+                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
+                and np.abs(obs.x).max() < RUNAWAY_ANGLE
+                and np.abs(force).max() < math.inf
+                and not plant.diverged()
+            ):
+                problem = _divergence(
+                    times[k], obs.x, obs.ext, q[k] - obs.x[3:], force, damper_mode
+                ) or (
                     f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
                     "likely cause: timestep too coarse or forces too large"
                 )
-            if problem:
                 raise SimulationDiverged(problem)
 
     rec = plant.recorded()
