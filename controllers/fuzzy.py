@@ -31,7 +31,6 @@ up and the wheel down.
 from __future__ import annotations
 
 import array
-
 import functools
 from collections.abc import Mapping
 from types import MappingProxyType

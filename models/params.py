@@ -45,6 +45,27 @@ _POSITIVE = (
 _NON_NEGATIVE = ("c_front", "c_rear")
 
 
+def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
+    """Parse a TOML file, every failure as one ``ValueError`` naming the file.
+
+    Args:
+        path: the file.
+        kind: what it is, for the message (``"vehicle"``, ``"scenario"``, ...).
+
+    Raises:
+        ValueError: missing, unreadable or invalid TOML.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{kind} file {str(path)!r} not found") from None
+    except OSError as exc:
+        raise ValueError(f"{kind} file {str(path)!r} cannot be read: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{kind} file {str(path)!r} is not valid TOML: {exc}") from None
+
+
 @dataclasses.dataclass(frozen=True)
 class VehicleParams:
     """Full-car parameters, SI units.
@@ -174,15 +195,7 @@ class VehicleParams:
             ValueError: missing or unreadable file, invalid TOML, an unknown
                 key, or an invalid value; the message names the file.
         """
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ValueError(f"vehicle file {str(path)!r} not found") from None
-        except OSError as exc:
-            raise ValueError(f"vehicle file {str(path)!r} cannot be read: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"vehicle file {str(path)!r} is not valid TOML: {exc}") from None
+        data = read_toml(path, kind="vehicle")
         if set(data) == {"vehicle"} and isinstance(data["vehicle"], dict):
             data = data["vehicle"]
         try:

@@ -28,14 +28,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from controllers.registry import CONTROLLER_NAMES, make_controller
 from models.damper import DAMPER_MODES, make_damper
-from models.params import VehicleParams
+from models.params import VehicleParams, read_toml
 from sim.road import ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
 
 ENGINES = ("mujoco", "linear")
@@ -231,17 +230,7 @@ class Scenario:
         Raises:
             ValueError: missing file, bad TOML, or a bad key (the file is named).
         """
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ValueError(f"scenario file {str(path)!r} not found") from None
-        except OSError as exc:
-            raise ValueError(
-                f"scenario file {str(path)!r} cannot be read: {exc.strerror}"
-            ) from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+        data = read_toml(path, kind="scenario")
         try:
             return cls.from_mapping(data)
         except ValueError as exc:

@@ -1,0 +1,150 @@
+"""Sweep throughput: the same cases serially in this process and on a 2-worker local cluster.
+
+Both runs go through :func:`sim.sweep.run_sweep` (row files, the parquet
+table and the league included), into separate temporary folders, in the same
+process, one after the other:
+
+* ``serial``: ``workers=0``, a plain loop over :func:`sim.sweep.run_case`
+  in this process (its imports warmed first, which favours the serial run);
+* ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each.
+  ``startup_s`` is starting the cluster (its workers forked from this
+  process, see :func:`sim.sweep.dask_client`) and a warm-up call on each;
+  ``speedup`` is end to end (``serial_s / (startup_s + parallel_s)``),
+  ``speedup_warm`` leaves the start-up out.
+
+The metrics of the two runs are compared bit for bit (``identical``). Prints
+one JSON line; ``case_s_serial`` and ``case_s_on_workers`` are the mean time
+of one case alone and with both cores busy, ``worker_rss_mib`` the resident
+memory of each worker after the run, ``fuzzy_table_s_per_worker`` the one-off
+cost a sweep with a ``fuzzy`` case adds to each worker's start (its lookup
+table, built once per process; the grid here leaves ``fuzzy`` out so that the
+start-up measured is the cluster's own), and ``cpu_ceiling`` what two processes
+of a plain Python loop get from the machine just before and just after (2.0 on
+two free cores; a VM on a busy host gives less, and no sweep beats it).
+
+Run: ``python benchmarks/bench_sweep.py`` (about 50 s on 2 cores).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+
+import pandas as pd
+
+from sim.sweep import dask_client, run_case, run_sweep, sweep_from_mapping
+
+WORKERS = 2
+SWEEP = {
+    "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
+    "grid": {
+        "controller": ["passive", "skyhook", "add", "sh_add", "lqr"],
+        "damper": ["ideal", "clipped", "mr"],
+        "road_class": ["A", "B", "C", "D"],
+        "speed": [20.0],
+        "seed": [0],
+    },
+}  # 4 x (1 + 3 x 3 + 1) = 44 MuJoCo cases of about 0.65 CPU seconds each
+
+
+def _warm() -> int:
+    """Import everything a case needs (run on each worker, and once here)."""
+    import sim.linear_engine
+    import sim.metrics
+    import sim.mujoco_engine
+    import sim.sweep  # noqa: F401
+
+    return os.getpid()
+
+
+def _fuzzy_table_s() -> float:
+    """Time to build the fuzzy controller's lookup table afresh in this process, s."""
+    from controllers import fuzzy
+
+    fuzzy._compiled_table.cache_clear()
+    t0 = time.perf_counter()
+    fuzzy.FuzzyController.paper()
+    return time.perf_counter() - t0
+
+
+def _spin(_: object = None) -> float:
+    """A pure-Python loop of about half a second; returns its time, s."""
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(4_000_000):
+        x += i
+    return time.perf_counter() - t0
+
+
+def cpu_ceiling() -> float:
+    """What 2 processes get from this machine right now: ``2 t_alone / t_together``.
+
+    2.0 on two free cores; less where the cores are shared (a VM's vCPUs on a
+    busy host). No sweep can beat it.
+    """
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(WORKERS) as pool:
+        pool.map(_spin, range(WORKERS))  # start-up and a warm loop
+        alone = min(pool.apply(_spin) for _ in range(2))
+        together = max(pool.map(_spin, range(WORKERS), chunksize=1))
+    return WORKERS * alone / together
+
+
+def _rss_mib() -> float:
+    import psutil
+
+    return psutil.Process().memory_info().rss / 2**20
+
+
+def main() -> dict[str, float | int | bool]:
+    """Run the benchmark; return (and print) the result."""
+    sweep = sweep_from_mapping(SWEEP, source="bench_sweep")
+    _warm()
+    run_case(sweep.cases[0])  # the serial process pays no first-call cost either
+    ceiling_before = cpu_ceiling()
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        serial = run_sweep(sweep, f"{tmp}/serial", workers=0, show_progress=False)
+        serial_s = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        with dask_client(workers=WORKERS) as client:
+            client.run(_warm)
+            startup_s = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            parallel = run_sweep(sweep, f"{tmp}/parallel", client=client, show_progress=False)
+            parallel_s = time.perf_counter() - t1
+            rss = sorted(client.run(_rss_mib).values())
+            fuzzy_s = max(client.run(_fuzzy_table_s).values())
+        a = pd.read_parquet(f"{tmp}/serial/results.parquet")
+        b = pd.read_parquet(f"{tmp}/parallel/results.parquet")
+    metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
+    assert serial.ok == parallel.ok == len(sweep.cases), "a case failed"
+    ceiling = [ceiling_before, cpu_ceiling()]
+    result = {
+        "cases": len(sweep.cases),
+        "workers": WORKERS,
+        "cpus": os.cpu_count(),
+        "case_s_serial": round(float(a["wall_s"].mean()), 3),
+        "case_s_on_workers": round(float(b["wall_s"].mean()), 3),
+        "serial_s": round(serial_s, 2),
+        "startup_s": round(startup_s, 2),
+        "parallel_s": round(parallel_s, 2),
+        "speedup": round(serial_s / (startup_s + parallel_s), 3),
+        "speedup_warm": round(serial_s / parallel_s, 3),
+        "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
+        "cases_per_s_warm": round(len(sweep.cases) / parallel_s, 3),
+        "worker_rss_mib": [round(x) for x in rss],
+        "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
+        "cpu_ceiling": [round(c, 3) for c in ceiling],
+        "identical": bool(a[metrics].equals(b[metrics])),
+    }
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":  # the local cluster's worker processes import this file
+    main()
