@@ -22,8 +22,10 @@ import numpy as np
 from controllers.base import Controller, Observation
 from controllers.fuzzy import FuzzyController, MamdaniFIS
 from controllers.registry import CONTROLLER_NAMES
-from models.conventions import CORNERS, IS_FRONT
-from models.linear import FullCarLinear
+from models.conventions import CORNERS
+from models.damper import MRDamperMode
+from models.linear import FullCarLinear, modes_from_state_matrix
+from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
 from sim.metrics import improvement, trajectory_metrics
 from sim.outputs import write_text
@@ -69,30 +71,47 @@ def origin_slopes(*, half_width: float = 0.05) -> tuple[float, float]:
     return float((u[0] - u[1]) / (2 * h)), float((u[2] - u[3]) / (2 * h))
 
 
-def equivalent_linear_car(params: VehicleParams, sign: float) -> FullCarLinear:
+def small_signal(params: VehicleParams, sign: float) -> dict[str, Any]:
     """The car with the fuzzy controller's small-signal stiffness and damping added.
 
-    Near the origin ``u = ku (S_e e / ke + S_ec ec / kec)``; a force pushing the
-    ends apart in proportion to the extension is a stiffness ``-ku S_e / ke``
-    and in proportion to its rate a damping ``-ku S_ec / kec``.
+    Near the origin ``u = ku (S_e e / ke + S_ec ec / kec)``; a force pushing
+    the ends apart in proportion to the extension is a stiffness
+    ``-ku S_e / ke`` in parallel with the spring, and in proportion to its
+    rate a damping ``-ku S_ec / kec``. Added to ``K = T' diag(k) T + ...`` and
+    ``C`` of the linear model, they give the small-signal eigenvalues.
 
     Args:
         params: the vehicle.
         sign: +1 for the project's convention, -1 for the opposite reading.
+
+    Returns:
+        ``k_net`` and ``c_net`` per corner (spring + controller, N/m and
+        N s/m), ``heave_hz`` (the heave mode's frequency, or None when the
+        small-signal car has no oscillatory heave mode) and
+        ``max_real_root`` (largest real part of any eigenvalue, 1/s; > 0 is
+        unstable).
     """
     s_e, s_ec = origin_slopes()
     ctl = FuzzyController.paper()
-    k_add = -sign * ctl.ku * s_e / ctl.ke
-    c_add = -sign * ctl.ku * s_ec / ctl.kec
-    front = np.asarray(IS_FRONT)
-    return FullCarLinear(
-        params.replace(
-            k_front=max(params.k_front + float(k_add[front][0]), 1.0),
-            k_rear=max(params.k_rear + float(k_add[~front][0]), 1.0),
-            c_front=max(params.c_front + float(c_add[front][0]), 0.0),
-            c_rear=max(params.c_rear + float(c_add[~front][0]), 0.0),
-        )
-    )
+    k_net = params.k_susp - sign * ctl.ku * s_e / ctl.ke
+    c_net = params.c_susp - sign * ctl.ku * s_ec / ctl.kec
+    lin = FullCarLinear(params)
+    t = lin.T
+    k = t.T @ np.diag(k_net) @ t
+    k[3:, 3:] += np.diag(params.k_tyres)
+    c = t.T @ np.diag(c_net) @ t
+    n = 7
+    m_inv = np.linalg.inv(lin.M)
+    a = np.block([[np.zeros((n, n)), np.eye(n)], [-m_inv @ k, -m_inv @ c]])
+    eig = np.linalg.eigvals(a)
+    heave = [m.freq_hz for m in modes_from_state_matrix(a, np.diag(lin.M)) if m.label == "heave"]
+    oscillatory = bool(heave) and float(eig.real.max()) <= 0.0
+    return {
+        "k_net": k_net.tolist(),
+        "c_net": c_net.tolist(),
+        "heave_hz": heave[0] if oscillatory else None,
+        "max_real_root": float(eig.real.max()),
+    }
 
 
 @dataclasses.dataclass
@@ -100,6 +119,8 @@ class Study:
     """Results of every run the document needs (metrics dictionaries, by name)."""
 
     paper: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    paper_clipped: dict[str, Any] = dataclasses.field(default_factory=dict)
+    mr_ablation: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     flipped: dict[str, Any] = dataclasses.field(default_factory=dict)
     bump: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     iso: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
@@ -124,26 +145,47 @@ def _tail_behaviour(traj: Any, *, after: float) -> dict[str, float]:
     }
 
 
+MR_ABLATION: dict[str, dict[str, float]] = {
+    "MR damper as modelled": {},
+    "no coil lag": {"tau": 0.0},
+    "no off-state force": {"c0_off": 0.0, "fy_off": 0.0},
+    "neither": {"tau": 0.0, "c0_off": 0.0, "fy_off": 0.0},
+}
+"""Skyhook through variants of the MR device on ISO class C: which loss is which."""
+
+
+def _iso_scenario(seed: int, duration: float) -> Scenario:
+    """ISO 8608 class C at 20 m/s, independent tracks."""
+    return Scenario(
+        name="iso_c", duration=duration, settle=1.0,
+        road={"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": seed,
+              "correlation": 0.0, "dx": 0.05},
+    )  # fmt: skip
+
+
 def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) -> Study:
     """Every run behind ``docs/results.md`` (about a minute on two cores)."""
     study = Study()
     n_iso = len(iso_seeds) * (len(IDEAL_ONLY) + 3 * (len(CONTROLLER_NAMES) - len(IDEAL_ONLY)))
-    progress = Progress(len(VARIANTS) + 2 + 3 + n_iso, "results")
+    progress = Progress(len(VARIANTS) + 3 + 3 + n_iso + len(MR_ABLATION), "results")
     base = paper_scenario(duration=duration)
     for name, (controller, damper) in VARIANTS.items():
         traj = simulate(base.replace(controller=controller, damper=damper))
         study.paper[name] = trajectory_metrics(traj, settle=base.settle)
         progress.advance(f"paper road: {name}")
+    traj = simulate(base.replace(controller="fuzzy", damper="clipped"))
+    study.paper_clipped = trajectory_metrics(traj, settle=base.settle)
+    progress.advance("paper road: fuzzy_clipped")
     for damper in ("ideal", "mr"):
         scenario = base.replace(controller="fuzzy", damper=damper)
         traj = simulate(scenario, controller=SignFlipped(scenario.make_controller()))
         study.flipped[damper] = trajectory_metrics(traj, settle=base.settle)
         progress.advance(f"opposite sign convention: {damper}")
     lin = FullCarLinear(base.vehicle)
-    study.flipped["modes"] = {
-        "passive": {m.label: m.freq_hz for m in lin.modes()},
-        "project": {m.label: m.freq_hz for m in equivalent_linear_car(base.vehicle, +1).modes()},
-        "opposite": {m.label: m.freq_hz for m in equivalent_linear_car(base.vehicle, -1).modes()},
+    study.flipped["small_signal"] = {
+        "passive_heave_hz": next(m.freq_hz for m in lin.modes() if m.label == "heave"),
+        "project": small_signal(base.vehicle, +1),
+        "opposite": small_signal(base.vehicle, -1),
         "slopes": origin_slopes(),
     }
     bump = Scenario(
@@ -155,11 +197,7 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
         study.bump[name] = _tail_behaviour(traj, after=3.0)
         progress.advance(f"bump: {name}")
     for seed in iso_seeds:
-        iso = Scenario(
-            name="iso_c", duration=duration, settle=1.0,
-            road={"type": "iso8608", "road_class": "C", "speed": 20.0, "seed": seed,
-                  "correlation": 0.0, "dx": 0.05},
-        )  # fmt: skip
+        iso = _iso_scenario(seed, duration)
         for controller in CONTROLLER_NAMES:
             dampers = ("ideal",) if controller in IDEAL_ONLY else ("ideal", "clipped", "mr")
             for damper in dampers:
@@ -167,6 +205,12 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
                 key = f"{controller}/{damper}" if controller not in IDEAL_ONLY else controller
                 study.iso.setdefault(key, {})[seed] = trajectory_metrics(traj, settle=1.0)
                 progress.advance(f"ISO C seed {seed}: {key}")
+    iso0 = _iso_scenario(iso_seeds[0], duration).replace(controller="skyhook", damper="mr")
+    for label, changes in MR_ABLATION.items():
+        device = MRDamper(dataclasses.replace(MRDamperParams(), **changes))
+        traj = simulate(iso0, damper=MRDamperMode(device))
+        study.mr_ablation[label] = trajectory_metrics(traj, settle=1.0)
+        progress.advance(f"MR ablation: {label}")
     return study
 
 
@@ -174,8 +218,13 @@ def _fmt(value: float, digits: int = 3) -> str:
     return f"{value:.{digits}g}"
 
 
-def _verdict(change_pct: float) -> str:
-    return "holds" if change_pct > 0 else "does not hold"
+def _change(improvement_pct: float) -> str:
+    """``+25`` (an improvement) -> ``"25.0 % lower"``; ``-40`` -> ``"40.0 % higher"``."""
+    return f"{abs(improvement_pct):.1f} % {'lower' if improvement_pct >= 0 else 'higher'}"
+
+
+def _verdict(improvement_pct: float) -> str:
+    return "holds" if improvement_pct > 0 else "**does not hold**"
 
 
 def _max_corner(m: Mapping[str, float]) -> float:
@@ -183,15 +232,15 @@ def _max_corner(m: Mapping[str, float]) -> float:
 
 
 def render_markdown(study: Study, *, league_path: str | None = None) -> str:
-    """The results document, every number from ``study``."""
+    """The results document, every number and verdict from ``study``."""
     p = study.paper
     imp = {name: improvement(p[name], p["passive"]) for name in p if name != "passive"}
     lines = [
         "# Results",
         "",
-        "Generated by `suspension results` (do not edit by hand); every number below comes",
-        "from a MuJoCo run made by that command. Metrics: RMS over the settled window,",
-        "ISO 2631-1 Wk weighting for comfort; improvement = (passive − variant) / passive.",
+        "Generated by `suspension results` (do not edit by hand); every number and every",
+        "verdict below comes from MuJoCo runs made by that command (`sim/findings.py`).",
+        "Metrics: RMS over the settled window; comfort is the ISO 2631-1 Wk-weighted RMS.",
         "",
         "## 1. The paper's road: passive against fuzzy",
         "",
@@ -206,7 +255,8 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
         ("pitch acceleration RMS [rad/s²]", "pitch_acc_rms", 1.0),
     ]
     for label, key, scale in rows:
-        lines.append(f"| {label} | " + " | ".join(_fmt(scale * p[n][key]) for n in VARIANTS) + " |")
+        cells = " | ".join(_fmt(scale * p[n][key]) for n in VARIANTS)
+        lines.append(f"| {label} | {cells} |")
     for label, key, scale in (
         ("suspension deflection RMS [mm]", "susp_defl_rms", 1e3),
         ("tyre deflection RMS [mm]", "tyre_defl_rms", 1e3),
@@ -214,54 +264,100 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
         for corner in ("FL", "RL"):
             cells = " | ".join(_fmt(scale * p[n][key][corner]) for n in VARIANTS)
             lines.append(f"| {label} {corner} | {cells} |")
-    lines.append(
-        "| comfort (ISO 2631-1 Annex C) | " + " | ".join(p[n]["comfort"] for n in VARIANTS) + " |"
-    )
-    lines += ["", "What the paper claims, and whether it holds here:", ""]
+    comfort = " | ".join(p[n]["comfort"] for n in VARIANTS)
+    lines += [f"| comfort (ISO 2631-1 Annex C) | {comfort} |", ""]
+    lines += ["What the paper claims (section 5), and whether it holds here:", ""]
     for name, label in (("fuzzy_ideal", "ideal force"), ("fuzzy_mr", "MR damper")):
         i = imp[name]
         acc = i["body_acc_rms"]
-        susp = min(i["susp_defl_rms"][c] for c in ("FL", "RL"))
-        susp_max = max(i["susp_defl_rms"][c] for c in ("FL", "RL"))
+        susp = [i["susp_defl_rms"][c] for c in ("FL", "RL")]
         tyre = [i["tyre_defl_rms"][c] for c in ("FL", "RL")]
         lines.append(
-            f"* **Fuzzy, {label}.** Body acceleration {acc:+.1f} % (\"reduces the body's "
-            f'vibration acceleration": {_verdict(acc)}). Suspension deflection '
-            f'{susp:+.1f} % to {susp_max:+.1f} % at FL/RL ("less than passive": '
-            f"{_verdict(susp)}). Tyre deflection {tyre[0]:+.1f} % FL, {tyre[1]:+.1f} % RL "
+            f"* **Fuzzy, {label}.** Body acceleration {_change(acc)} than passive "
+            f'("reduces the body\'s vibration acceleration": {_verdict(acc)}). '
+            f"Suspension deflection {_change(susp[0])} at FL, {_change(susp[1])} at RL "
+            f'("less than passive": {_verdict(min(susp))}). Tyre deflection '
+            f"{_change(tyre[0])} at FL, {_change(tyre[1])} at RL "
             f'("smaller than passive": {_verdict(min(tyre))}).'
         )
-    fl = study.flipped
-    modes = fl["modes"]
-    s_e, s_ec = modes["slopes"]
-    heave = {k: modes[k].get("heave", float("nan")) for k in ("passive", "project", "opposite")}
-    flipped_change = 100 * (fl["ideal"]["body_acc_rms"] / p["passive"]["body_acc_rms"] - 1)
+    tyre_ideal = imp["fuzzy_ideal"]["tyre_defl_rms"]["FL"]
+    if imp["fuzzy_ideal"]["body_acc_rms"] > 0 and tyre_ideal < 0:
+        lines += [
+            "",
+            "The comfort is bought with the front tyres: the ideal fuzzy force that makes the",
+            f"body {_change(imp['fuzzy_ideal']['body_acc_rms'])} in acceleration makes the FL tyre",
+            f"deflection {_change(tyre_ideal)} (the paper itself notes the front-left tyre",
+            '"changes relative to some"). It is the comfort/road-holding trade-off of any',
+            "controller that isolates the body above its resonance.",
+        ]
+    clipped = improvement(study.paper_clipped, p["passive"])["body_acc_rms"]
+    ideal_gain = imp["fuzzy_ideal"]["body_acc_rms"]
     lines += [
         "",
-        "The gain in comfort is bought with the tyre: an ideal force that lowers body",
-        "acceleration at 13 rad/s (above the body modes) loads the wheels harder, which is",
-        "the classic comfort/road-holding trade-off; the paper's tyre claim does not survive",
-        'a quantitative check where the table says "does not hold".',
+        "How much of that needs power: the same controller through a perfect semi-active",
+        "damper (`clipped`: the force applied only where it dissipates) makes body",
+        f"acceleration {_change(clipped)} than passive, against {_change(ideal_gain)} as an ideal",
+        f"force and {_change(imp['fuzzy_mr']['body_acc_rms'])} through the MR damper. The rest",
+        "of the ideal force's gain comes from the parts of each cycle where it pushes energy",
+        "into the car, which no damper can do.",
+    ]
+
+    ss = study.flipped["small_signal"]
+    s_e, s_ec = ss["slopes"]
+    proj, opp = ss["project"], ss["opposite"]
+    fl = study.flipped
+    passive_acc = p["passive"]["body_acc_rms"]
+    project_acc = p["fuzzy_ideal"]["body_acc_rms"]
+    flipped_acc = fl["ideal"]["body_acc_rms"]
+
+    def _heave(entry: Mapping[str, Any]) -> str:
+        if entry["heave_hz"] is None:
+            return f"none: unstable, real root {entry['max_real_root']:+.2f} 1/s"
+        return f"{entry['heave_hz']:.2f}"
+
+    lines += [
         "",
         "## 2. The opposite sign convention",
         "",
         f"The rule surface's slopes at the origin are dU/dE = {s_e:.2f} and dU/dEC = {s_ec:.2f}",
-        "(normalised). Under the project's reading (e = extension, u pushes the body up) a",
-        "positive slope is negative stiffness and negative damping; read the other way",
-        "(e = compression) the same table adds stiffness and damping.",
+        "(normalised units). With the paper's scale factors that is, per corner, a stiffness",
+        "and a damping in parallel with the passive spring and damper: negative under the",
+        "project's reading (e = extension, u pushes the body up), positive under the opposite",
+        "one (e = compression, which is the same table with the force negated).",
         "",
         "| | passive | project's convention | opposite convention |",
         "|---|---|---|---|",
-        f"| small-signal heave mode [Hz] | {heave['passive']:.2f} | {heave['project']:.2f} | "
-        f"{heave['opposite']:.2f} |",
-        f"| body acc. RMS, ideal force [m/s²] | {_fmt(p['passive']['body_acc_rms'])} | "
-        f"{_fmt(p['fuzzy_ideal']['body_acc_rms'])} | {_fmt(fl['ideal']['body_acc_rms'])} |",
-        f"| body acc. RMS, MR damper [m/s²] | {_fmt(p['passive']['body_acc_rms'])} | "
+        f"| net front corner stiffness [N/m] | {linear_k(study, 0):.0f} | "
+        f"{proj['k_net'][0]:.0f} | {opp['k_net'][0]:.0f} |",
+        f"| net front corner damping [N s/m] | {linear_c(study, 0):.0f} | "
+        f"{proj['c_net'][0]:.0f} | {opp['c_net'][0]:.0f} |",
+        f"| small-signal heave mode [Hz] | {ss['passive_heave_hz']:.2f} | {_heave(proj)} | "
+        f"{_heave(opp)} |",
+        f"| body acc. RMS on the paper's road, ideal force [m/s²] | {_fmt(passive_acc)} | "
+        f"{_fmt(project_acc)} | {_fmt(flipped_acc)} |",
+        f"| body acc. RMS on the paper's road, MR damper [m/s²] | {_fmt(passive_acc)} | "
         f"{_fmt(p['fuzzy_mr']['body_acc_rms'])} | {_fmt(fl['mr']['body_acc_rms'])} |",
         "",
-        f"With the opposite reading the ideal controller changes body acceleration by "
-        f"{flipped_change:+.0f} % against passive: it is the project's reading, not the other,",
-        "that reproduces the paper's reported improvement (PAPER_NOTES, 'Sign convention').",
+    ]
+    if project_acc < passive_acc < flipped_acc:
+        lines += [
+            f"Read the opposite way, the ideal controller makes body acceleration "
+            f"{abs(100 * (flipped_acc / passive_acc - 1)):.0f} % higher than passive",
+            "instead of lower: only the project's reading reproduces the improvement the paper",
+            "reports, which is why it is kept (PAPER_NOTES, 'Sign convention').",
+        ]
+    else:
+        lines.append("Neither reading alone reproduces the paper's reported improvement.")
+    if proj["heave_hz"] is None:
+        lines += [
+            "",
+            "Under the project's reading the small-signal car is statically unstable: the",
+            "controller's negative stiffness exceeds the springs'. Only the controller's",
+            "saturation (its force is capped at 8/9 of k_u) holds it; section 3 shows what that",
+            "does once the road goes quiet.",
+        ]
+
+    lines += [
         "",
         "## 3. After a bump on a flat road",
         "",
@@ -269,7 +365,7 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
         "both axles have crossed it.",
         "",
         "| | body acc. RMS 3-5.5 s [m/s²] | 5.5-8 s [m/s²] | extension p-p 5.5-8 s [mm] | "
-        "mean extension 5.5-8 s [mm] | peak force [N] |",
+        "lowest mean extension 5.5-8 s [mm] | peak force [N] |",
         "|---|---|---|---|---|---|",
     ]
     for name in VARIANTS:
@@ -279,6 +375,7 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
             f"{1e3 * b['ext_p2p_last']:.2f} | {b['sag_mm']:.2f} | {b['peak_force']:.0f} |"
         )
     lines += ["", *(_bump_sentence(name, study.bump) for name in ("fuzzy_ideal", "fuzzy_mr"))]
+
     lines += [
         "",
         "## 4. Every controller on an ISO 8608 class C road at 20 m/s",
@@ -287,38 +384,83 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
         f"{', '.join(str(s) for s in next(iter(study.iso.values())))}; the mean over seeds. "
         "Travel and tyre load are the worst corner.",
         "",
-        "| controller / damper | Wk RMS [m/s²] | vs passive [%] | travel peak [mm] | "
+        "| controller / damper | Wk RMS [m/s²] | vs passive | travel peak [mm] | "
         "dyn. tyre load RMS [N] | controllable force RMS [N] |",
         "|---|---|---|---|---|---|",
     ]
     base = _mean_over_seeds(study.iso["passive"])
-    ranking = []
+    gains: dict[str, float] = {}
     for key, runs in study.iso.items():
         m = _mean_over_seeds(runs)
-        gain = 100 * (base["wk"] - m["wk"]) / base["wk"]
-        ranking.append((gain, key))
+        gains[key] = 100 * (base["wk"] - m["wk"]) / base["wk"]
         lines.append(
-            f"| {key} | {m['wk']:.3f} | {gain:+.1f} | {m['travel']:.1f} | {m['tyre']:.0f} | "
-            f"{m['force']:.0f} |"
+            f"| {key} | {m['wk']:.3f} | {_change(gains[key])} | {m['travel']:.1f} | "
+            f"{m['tyre']:.0f} | {m['force']:.0f} |"
         )
-    ranking.sort(reverse=True)
-    best = ", ".join(f"{k} ({g:+.1f} %)" for g, k in ranking[:3])
+    ranking = sorted(gains, key=gains.get, reverse=True)
+    best = ", ".join(f"{k} ({_change(gains[k])})" for k in ranking[:3])
+    mr_worse = [
+        k.split("/")[0]
+        for k in gains
+        if k.endswith("/mr") and gains[k] < 0 < gains.get(k.replace("/mr", "/clipped"), -1)
+    ]
     lines += [
         "",
-        f"Best comfort: {best}. `lqr` is an ideal active actuator (an upper bound no damper",
-        "can reach); `ideal` rows of the semi-active laws are unrealisable where they ask for",
-        "power, `clipped` is what a perfect damper could do, `mr` is this project's damper model.",
+        f"Best comfort: {best}. `lqr` is an ideal active actuator, an upper bound no damper",
+        "can reach. Skyhook, groundhook, hybrid, ADD and SH-ADD ask only for dissipative",
+        "forces by construction, so their `ideal` and `clipped` rows are the same; `clipped`",
+        "is what a perfect semi-active damper could do, `mr` is this project's MR damper model.",
     ]
+    if mr_worse:
+        lines += [
+            "",
+            f"Through the MR damper model, {', '.join(mr_worse)} lose their comfort gain and end",
+            "up below passive. Which property of the device costs it, for skyhook on seed "
+            f"{next(iter(study.iso['passive']))}:",
+            "",
+            "| MR device | Wk RMS [m/s²] | vs passive (same road) |",
+            "|---|---|---|",
+        ]
+        passive_wk = next(iter(study.iso["passive"].values()))["body_acc_wk_rms"]
+        ablation = {}
+        for label, m in study.mr_ablation.items():
+            ablation[label] = 100 * (passive_wk - m["body_acc_wk_rms"]) / passive_wk
+            lines.append(f"| {label} | {m['body_acc_wk_rms']:.3f} | {_change(ablation[label])} |")
+        seed0 = next(iter(study.iso["passive"]))
+        clipped_wk = study.iso["skyhook/clipped"][seed0]["body_acc_wk_rms"]
+        clipped_gain = 100 * (passive_wk - clipped_wk) / passive_wk
+        lag = ablation["no coil lag"] - ablation["MR damper as modelled"]
+        off = ablation["no off-state force"] - ablation["MR damper as modelled"]
+        lines += [
+            "",
+            f"Removing the 15 ms coil lag gains {lag:.1f} points of comfort, removing the",
+            f"off-state (zero-current) force {off:.1f}; without both the device is within",
+            f"{abs(ablation['neither'] - clipped_gain):.1f} points of the "
+            "perfect semi-active damper. A faster coil and a lower off-state force, not a",
+            "cleverer control law, are what the MR version of every law here needs first.",
+        ]
     if league_path:
         name = Path(league_path).name
         lines += [
             "",
             "## 5. League table over roads, speeds and seeds",
             "",
-            f"The Dask sweep's league table is in [{name}]({name}),",
-            "regenerated by the command given there.",
+            f"The Dask sweep's league table (`sweeps/iso_roads.toml`) is in [{name}]({name});",
+            "the command that regenerates it is given there.",
         ]
     return "\n".join(lines) + "\n"
+
+
+def linear_k(study: Study, corner: int) -> float:
+    """The paper car's spring stiffness at ``corner`` (for the table), N/m."""
+    del study
+    return float(VehicleParams.paper().k_susp[corner])
+
+
+def linear_c(study: Study, corner: int) -> float:
+    """The paper car's passive damping at ``corner``, N s/m."""
+    del study
+    return float(VehicleParams.paper().c_susp[corner])
 
 
 def _mean_over_seeds(runs: Mapping[int, Mapping[str, Any]]) -> dict[str, float]:
@@ -341,9 +483,16 @@ def _bump_sentence(name: str, bump: Mapping[str, Mapping[str, float]]) -> str:
             "bounded by the controller's saturated output)"
         )
     elif abs(b["sag_mm"] - passive["sag_mm"]) > 1.0:
+        ctl = FuzzyController.paper()
+        pull = 1e3 * (8 / 9) * ctl.ku / VehicleParams.paper().k_susp  # saturated force / spring
         what = (
-            f"**sags**: it settles {b['sag_mm'] - passive['sag_mm']:+.1f} mm from the passive pose"
+            f"**sags**: it comes to rest {b['sag_mm'] - passive['sag_mm']:+.1f} mm from the "
+            "passive pose. Its negative stiffness walks each corner away from equilibrium "
+            "until the controller saturates, and the saturated pull then holds the corner "
+            f"against its spring (at most {pull[0]:.1f} mm front, {pull[1]:.1f} mm rear)"
         )
+    elif b["acc_rms_second_half"] < passive["acc_rms_second_half"]:
+        what = "**settles**, and faster than the passive car"
     else:
         what = "**settles** like the passive car"
     label = (
@@ -352,8 +501,9 @@ def _bump_sentence(name: str, bump: Mapping[str, Mapping[str, float]]) -> str:
         else "fuzzy controller through the MR damper"
     )
     return (
-        f"* The {label} {what} (body acc. RMS {b['acc_rms_second_half']:.3g} m/s² in the last "
-        f"2.5 s against {passive['acc_rms_second_half']:.2g} m/s² passive)."
+        f"* The {label} {what}. Body acc. RMS in the last 2.5 s: "
+        f"{b['acc_rms_second_half']:.3g} m/s², against {passive['acc_rms_second_half']:.2g} m/s² "
+        "passive."
     )
 
 

@@ -328,7 +328,7 @@ def make_plant(scenario: Scenario, engine: str | None = None):
     raise ValueError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
 
 
-def simulate(scenario: Scenario, engine: str | None = None, *, controller=None):
+def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, damper=None):
     """Run a scenario.
 
     Args:
@@ -336,6 +336,8 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None):
         engine: ``"mujoco"`` or ``"linear"``; default the scenario's.
         controller: a controller object to use instead of the scenario's
             (for studies of controller variants that have no name).
+        damper: a damper-mode object to use instead of the scenario's (for
+            example an MR damper with other device parameters).
 
     Returns:
         A :class:`sim.runner.Trajectory`.
@@ -352,7 +354,7 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None):
     return run(
         plant,
         scenario.make_controller() if controller is None else controller,
-        make_damper(scenario.damper),
+        make_damper(scenario.damper) if damper is None else damper,
         scenario.make_road(),
         duration=scenario.duration,
         control_period=1.0 / scenario.control_rate,
