@@ -8,11 +8,6 @@ from scipy.integrate import solve_ivp
 from models.linear import FullCarLinear
 
 
-def nrmse(actual: np.ndarray, reference: np.ndarray) -> float:
-    """RMS error normalised by the reference's RMS (both shape (N,))."""
-    return float(np.sqrt(np.mean((actual - reference) ** 2) / np.mean(reference**2)))
-
-
 def linear_reference(lin: FullCarLinear, road, times: np.ndarray, force=None) -> np.ndarray:
     """The linear model integrated by scipy (DOP853, rtol 1e-10): X at ``times``, (N, 7)."""
     a, bu, bq = lin.state_space

@@ -8,11 +8,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import linear_reference, mujoco_open_loop, nrmse
+from helpers import linear_reference, mujoco_open_loop
 from models.conventions import CORNERS
 from models.linear import FullCarLinear
 from models.mjcf import NAMES, build_mjcf
 from models.params import VehicleParams
+from sim.metrics import nrmse
 from sim.mujoco_engine import MujocoCar, mujoco_modes
 from sim.road import SineRoad
 

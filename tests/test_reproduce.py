@@ -1,0 +1,73 @@
+"""``suspension reproduce``: the paper's experiment, its outputs and the paper's trends."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from models.conventions import CORNERS
+from sim.metrics import CROSSCHECK_SIGNALS
+from sim.reproduce import CROSSCHECK_FLOOR, VARIANTS, reproduce
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("paper")
+    doc, _ = reproduce(out, show_progress=False)
+    return out, doc
+
+
+def test_outputs_are_written(reproduced) -> None:
+    out, _ = reproduced
+    names = {p.name for p in out.iterdir()}
+    expected = {
+        "fig6_suspension_deflection.png",
+        "fig7_tyre_deflection.png",
+        "fig8_body_acceleration.png",
+        "metrics.json",
+        "metrics.md",
+        *(f"{name}.npz" for name in VARIANTS),
+    }
+    assert expected <= names
+    assert not [n for n in names if n.startswith(".")]  # no temporary left behind
+    assert "| body acc. RMS" in (out / "metrics.md").read_text()
+
+
+def test_metrics_document_has_the_issue_schema(reproduced) -> None:
+    out, _ = reproduced
+    doc = json.loads((out / "metrics.json").read_text())
+    for name in VARIANTS:
+        m = doc["variants"][name]
+        for key in ("body_acc_rms", "body_acc_wk_rms", "pitch_acc_rms", "roll_acc_rms"):
+            assert isinstance(m[key], float)
+        for key in ("susp_defl_rms", "tyre_defl_rms", "tyre_load_rms", "force_rms"):
+            assert set(m[key]) == set(CORNERS)
+        assert set(doc["crosscheck"][name]) == set(CROSSCHECK_SIGNALS)
+    assert set(doc["improvement_vs_passive"]) == {"fuzzy_ideal", "fuzzy_mr"}
+
+
+def test_mujoco_agrees_with_the_linear_model_within_the_floors(reproduced) -> None:
+    """Passive <= 1 %, controlled <= 3 % NRMSE on every signal (the issue's floors)."""
+    _, doc = reproduced
+    for name, errors in doc["crosscheck"].items():
+        assert max(errors.values()) <= CROSSCHECK_FLOOR[name], (name, errors)
+    assert max(doc["crosscheck"]["passive"].values()) < 1e-3  # measured 1.3e-4
+
+
+def test_the_papers_trends(reproduced) -> None:
+    """Section 5: the fuzzy controller lowers body acceleration and suspension deflection.
+
+    Independent of our code: the direction the paper reports. Its tyre claim
+    is not asserted, because it does not hold (docs/results.md).
+    """
+    _, doc = reproduced
+    v = doc["variants"]
+    for name in ("fuzzy_ideal", "fuzzy_mr"):
+        assert v[name]["body_acc_rms"] < v["passive"]["body_acc_rms"]
+        assert v[name]["body_acc_wk_rms"] < v["passive"]["body_acc_wk_rms"]
+        for corner in ("FL", "RL"):
+            assert v[name]["susp_defl_rms"][corner] < v["passive"]["susp_defl_rms"][corner]
+    assert v["passive"]["force_rms"]["FL"] == 0.0
+    assert v["passive"]["roll_acc_rms"] < 1e-9  # left = right: no roll
