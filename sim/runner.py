@@ -112,6 +112,10 @@ class Trajectory:
     params: VehicleParams
     meta: dict[str, Any]
 
+    def __post_init__(self) -> None:
+        for name in _ARRAYS:
+            getattr(self, name).setflags(write=False)  # frozen all the way down
+
     @property
     def body_acc(self) -> np.ndarray:
         """Body vertical acceleration at the CG, shape (N,), m/s^2."""

@@ -572,7 +572,10 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
             # (not 8787, which a second sweep or the user's own cluster may hold)
             dashboard_address=":0",
             scheduler_kwargs={"dashboard": False},
-            silence_logs=logging.ERROR,
+            # Workers report failures through their tasks (recorded as failed rows);
+            # their own log lines would break the one-line output, e.g. a
+            # heartbeat error while the cluster closes after Ctrl-C.
+            silence_logs=logging.CRITICAL,
             preload=["sim.sweep"],  # imports the simulator at start; runs dask_setup
         ) as cluster,
         Client(cluster) as client,

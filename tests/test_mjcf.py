@@ -104,26 +104,31 @@ def test_static_sag_matches_the_analytic_deflection(params: VehicleParams, linea
 
 
 def test_constant_damper_force_gives_k_inverse_b_u(params: VehicleParams, linear) -> None:
-    """A constant actuator force moves the equilibrium by K^-1 B u (1e-3 relative).
+    """A constant actuator force moves the equilibrium by K^-1 B u (1e-4 of the largest).
 
     The forces are chosen unequal so that heave, roll, pitch and every wheel move.
+    The displacements are ~2 cm and ~1e-2 rad, where MuJoCo's exact geometry
+    differs from the linear model's by ~1e-6 relative (measured 5e-6).
     """
     u = np.array([300.0, -150.0, 100.0, 250.0])
     car = MujocoCar(params)
     car.set_force(u)
     _settle(car)
     expected = linear.deflection_under_force(u)
-    np.testing.assert_allclose(
-        car.coords(), expected, rtol=1e-3, atol=1e-3 * np.abs(expected).max()
-    )
+    np.testing.assert_allclose(car.coords(), expected, rtol=0, atol=1e-4 * np.abs(expected).max())
 
 
 def test_linearised_modes_match_the_linear_model(params: VehicleParams, linear) -> None:
-    """mjd_transitionFD about equilibrium: frequencies and damping ratios within 0.5 %."""
+    """mjd_transitionFD about equilibrium: frequencies and damping ratios within 0.2 %.
+
+    The issue's floor is 0.5 %. What differs is the Euler transition at the
+    1e-4 s linearisation step, O(omega dt) on the damping of the 8.7 Hz rear
+    wheel modes: measured 2.4e-4 on frequency, 5.8e-4 on damping ratio.
+    """
     for ours, theirs in zip(linear.modes(), mujoco_modes(params), strict=True):
         assert ours.label == theirs.label
-        assert theirs.freq_hz == pytest.approx(ours.freq_hz, rel=5e-3)
-        assert theirs.damping_ratio == pytest.approx(ours.damping_ratio, rel=5e-3)
+        assert theirs.freq_hz == pytest.approx(ours.freq_hz, rel=2e-3)
+        assert theirs.damping_ratio == pytest.approx(ours.damping_ratio, rel=2e-3)
 
 
 def test_vertical_dofs_decouple_from_horizontal_ones(params: VehicleParams) -> None:
@@ -154,11 +159,12 @@ def test_modes_agree_for_other_vehicles(
 
 @pytest.mark.parametrize("antisymmetric", [False, True], ids=["paper_road", "antisymmetric"])
 def test_time_domain_matches_the_linear_model(params, linear, antisymmetric: bool) -> None:
-    """10 s of the paper's road, passive: NRMSE <= 1 % on every signal.
+    """10 s of the paper's road, passive: NRMSE <= 0.2 % on every signal (floor: 1 %).
 
     RK4 with the road held at each step's midpoint is second order in the
-    road input; at 1 ms the measured errors are ~1e-4, so 1 % is a floor with
-    a wide margin, not a tuned bound.
+    road input; at 1 ms the worst measured error is 1.4e-4 (paper road) and
+    3.9e-4 (antisymmetric). 0.2 % leaves 5x for rounding and platform
+    differences while still catching a first-order road timing (8 %).
     """
     road = SineRoad(params, antisymmetric=antisymmetric)
     t, x = mujoco_open_loop(MujocoCar(params), road, 10.0)
@@ -167,20 +173,25 @@ def test_time_domain_matches_the_linear_model(params, linear, antisymmetric: boo
     # An antisymmetric road moves only roll and the wheels; heave and pitch stay ~0.
     signals = {"roll": 1} if antisymmetric else {"heave": 0, "pitch": 2}
     for name, i in signals.items():
-        assert nrmse(x[:, i], ref[:, i]) <= 0.01, name
+        assert nrmse(x[:, i], ref[:, i]) <= 2e-3, name
     ext, ext_ref = x @ linear.T.T, ref @ linear.T.T
     for i, corner in enumerate(CORNERS):
-        assert nrmse(ext[:, i], ext_ref[:, i]) <= 0.01, f"extension {corner}"
-        assert nrmse(q[:, i] - x[:, 3 + i], q[:, i] - ref[:, 3 + i]) <= 0.01, f"tyre {corner}"
+        assert nrmse(ext[:, i], ext_ref[:, i]) <= 2e-3, f"extension {corner}"
+        assert nrmse(q[:, i] - x[:, 3 + i], q[:, i] - ref[:, 3 + i]) <= 2e-3, f"tyre {corner}"
     if not antisymmetric:
         assert np.abs(x[:, 1]).max() < 1e-12  # a symmetric road excites no roll
 
 
 def test_free_chassis_does_not_wander(params: VehicleParams) -> None:
-    """10 s of the paper's road (and an antisymmetric one): drift <= 1 mm, yaw <= 1e-4 rad."""
+    """10 s of the paper's road and an antisymmetric one: drift <= 0.1 mm, yaw <= 1e-6 rad.
+
+    The issue's floors are 1 mm and 1e-4 rad; the tendons hang the chassis
+    like a pendulum, so only second-order effects push it sideways (measured:
+    5e-6 m and 5e-8 rad on the antisymmetric road).
+    """
     for antisymmetric in (False, True):
         car = MujocoCar(params)
         mujoco_open_loop(car, SineRoad(params, antisymmetric=antisymmetric), 10.0)
         drift, yaw = car.horizontal_drift()
-        assert np.hypot(*drift) <= 1e-3
-        assert abs(yaw) <= 1e-4
+        assert np.hypot(*drift) <= 1e-4
+        assert abs(yaw) <= 1e-6
