@@ -266,10 +266,6 @@ class FullCarLinear:
             "tyre_defl": road - x[:, WHEEL_COORDS],
         }
 
-    def max_wheel_hop_hz(self) -> float:
-        """Highest natural frequency of the model, Hz (sets the timestep limit)."""
-        return max(m.freq_hz for m in self.modes())
-
 
 __all__ = [
     "CORNERS",

@@ -57,14 +57,13 @@ class LinearCar:
         phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
         gu = g0[:, :4]  # the force is held: only G0 applies to it
         gq0, gq1 = g0[:, 4:], g1[:, 4:]
-        lin = self.linear
-        m_inv = 1.0 / np.diag(lin.M)[:, None]
-        self._step_map = np.block(
-            [
-                [phi, gu, gq0 - gq1, gq1],
-                [-m_inv * lin.K, -m_inv * lin.C, m_inv * lin.B, m_inv * lin.Kt, np.zeros((7, 4))],
-            ]
-        )
+        advance = np.hstack((phi, gu, gq0 - gq1, gq1))  # (14, 26): s_k+1 from [s; U; Q; Q+]
+        rates_now = np.zeros((7, advance.shape[1]))
+        rates_now[:, 7:14] = np.eye(7)
+        # The step-average acceleration (X'_k+1 - X'_k) / dt: what MuJoCo's RK4
+        # leaves in qacc, so both plants record the same quantity (centred at
+        # t_k + dt / 2), exact for this discretisation.
+        self._step_map = np.vstack((advance, (advance[7:] - rates_now) / self._dt))
         self._tb = body_corner_matrix(params)
         self.reset()
 
@@ -86,11 +85,11 @@ class LinearCar:
         self._force = np.asarray(force, dtype=float)
 
     def step(self) -> None:
-        """Advance one timestep exactly; keeps the start-of-step acceleration.
+        """Advance one timestep exactly; keeps the step's average acceleration.
 
-        One product: ``[s'; X''] = W [s; U; Q_k; Q_k+1]`` with
-        ``s' = Phi s + G0 U + (G0 - G1) Q_k + G1 Q_k+1`` and
-        ``X'' = M^-1 (B U + Kt Q_k - C X' - K X)``.
+        One product: ``[s_k+1; X''] = W [s_k; U; Q_k; Q_k+1]`` with
+        ``s_k+1 = Phi s_k + G0 U + (G0 - G1) Q_k + G1 Q_k+1`` and
+        ``X'' = (X'_k+1 - X'_k) / dt``.
         """
         out = self._step_map.dot(
             np.concatenate((self._s, self._force, self._road, self._road_next))
@@ -146,7 +145,7 @@ class LinearCar:
         return self._s[7:].copy()
 
     def coord_accels(self) -> np.ndarray:
-        """X'' at the start of the last step, shape (7,)."""
+        """X'' averaged over the last step, shape (7,)."""
         return self._acc.copy()
 
     def extension(self) -> np.ndarray:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import scipy.signal
 
-from models.conventions import CORNERS
+from models.conventions import CORNERS, Coord
+from models.damper import delivered_power
 from models.linear import FullCarLinear
 
 # ISO 2631-1:1997, Table 3: frequency weighting Wk (vertical, seated), the
@@ -60,6 +61,10 @@ def wk_analog() -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
+MIN_SAMPLE_RATE = 400.0
+"""Lowest sample rate the Wk filter accepts, Hz (its f2 = 100 Hz edge must not fold)."""
+
+
 def wk_sos(fs: float) -> np.ndarray:
     """The Wk weighting as a digital filter (second-order sections) at sample rate ``fs``.
 
@@ -69,8 +74,10 @@ def wk_sos(fs: float) -> np.ndarray:
     Raises:
         ValueError: ``fs`` below 400 Hz (the f2 = 100 Hz band edge would fold).
     """
-    if fs < 400.0:
-        raise ValueError(f"ISO 2631 weighting needs a sample rate of at least 400 Hz, got {fs}")
+    if fs < MIN_SAMPLE_RATE:
+        raise ValueError(
+            f"ISO 2631 weighting needs a sample rate of at least {MIN_SAMPLE_RATE:g} Hz, got {fs}"
+        )
     num, den = wk_analog()
     bz, az = scipy.signal.bilinear(num, den, fs)
     return scipy.signal.tf2sos(bz, az)
@@ -90,13 +97,23 @@ def iso2631_wk(acc: np.ndarray, fs: float) -> np.ndarray:
 
 
 def rms(x: np.ndarray, axis: int = 0) -> np.ndarray:
-    """Root mean square along ``axis``."""
+    """Root mean square along ``axis`` (same unit as ``x``).
+
+    Args:
+        x: samples, any shape.
+        axis: the axis to reduce (default the first: time).
+    """
     x = np.asarray(x, dtype=float)
     return np.sqrt(np.mean(x * x, axis=axis))
 
 
 def vdv(acc_weighted: np.ndarray, fs: float) -> float:
-    """Vibration dose value ``(integral a_w^4 dt)^(1/4)``, m/s^1.75."""
+    """Vibration dose value ``(integral a_w^4 dt)^(1/4)``, m/s^1.75.
+
+    Args:
+        acc_weighted: weighted acceleration, shape (N,), m/s^2.
+        fs: sample rate, Hz.
+    """
     a = np.asarray(acc_weighted, dtype=float)
     return float((np.sum(a**4) / fs) ** 0.25)
 
@@ -136,8 +153,8 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
     window = t >= settle - 1e-12
     if window.sum() < 2:
         raise ValueError(f"metric window t >= {settle} s holds no samples (run ends at {t[-1]})")
-    fs = 1.0 / float(t[1] - t[0])
-    heave_acc = traj.xddot[:, 0]
+    fs = traj.sample_rate
+    heave_acc = traj.body_acc
     weighted = iso2631_wk(heave_acc, fs)[window]
     static_tyre = FullCarLinear(traj.params).static_loads()[1]
     dyn_load = traj.params.k_tyre * traj.tyre_defl[window]
@@ -148,8 +165,8 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
         "body_acc_vdv": vdv(weighted, fs),
         "comfort": comfort_band(wk_rms),
         "body_acc_peak": float(np.abs(heave_acc[window]).max()),
-        "pitch_acc_rms": float(rms(traj.xddot[window, 2])),
-        "roll_acc_rms": float(rms(traj.xddot[window, 1])),
+        "pitch_acc_rms": float(rms(traj.xddot[window, Coord.PITCH])),
+        "roll_acc_rms": float(rms(traj.xddot[window, Coord.ROLL])),
         "susp_defl_rms": _per_corner(rms(traj.ext[window])),
         "susp_travel_peak": _per_corner(np.abs(traj.ext[window]).max(axis=0)),
         "tyre_defl_rms": _per_corner(rms(traj.tyre_defl[window])),
@@ -157,7 +174,7 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
         "tyre_load_rel_rms": _per_corner(rms(dyn_load) / static_tyre),
         "force_rms": _per_corner(rms(traj.force[window])),
         "damper_power_mean": _per_corner(
-            np.mean(traj.force[window] * traj.ext_rate[window], axis=0)
+            np.mean(delivered_power(traj.force[window], traj.ext_rate[window]), axis=0)
         ),
     }
 
@@ -196,6 +213,7 @@ def nrmse(actual: np.ndarray, reference: np.ndarray) -> float:
 CROSSCHECK_SIGNALS: tuple[str, ...] = (
     "heave",
     "pitch",
+    "body_acc",
     *(f"susp_ext_{c}" for c in CORNERS),
     *(f"tyre_defl_{c}" for c in CORNERS),
 )
@@ -204,12 +222,17 @@ CROSSCHECK_SIGNALS: tuple[str, ...] = (
 def crosscheck(traj_a: Any, traj_b: Any, *, settle: float = 0.0) -> dict[str, float]:
     """NRMSE of ``traj_a`` against ``traj_b`` (the reference) per signal over ``t >= settle``.
 
-    Signals: heave, pitch, each suspension extension and each tyre deflection.
+    Signals: heave, pitch, body (CG) acceleration, each suspension extension and
+    each tyre deflection.
+
+    Returns:
+        ``{signal: NRMSE}`` (dimensionless).
     """
     window = traj_b.t >= settle - 1e-12
     out = {
-        "heave": nrmse(traj_a.x[window, 0], traj_b.x[window, 0]),
-        "pitch": nrmse(traj_a.x[window, 2], traj_b.x[window, 2]),
+        "heave": nrmse(traj_a.x[window, Coord.HEAVE], traj_b.x[window, Coord.HEAVE]),
+        "pitch": nrmse(traj_a.x[window, Coord.PITCH], traj_b.x[window, Coord.PITCH]),
+        "body_acc": nrmse(traj_a.body_acc[window], traj_b.body_acc[window]),
     }
     for i, corner in enumerate(CORNERS):
         out[f"susp_ext_{corner}"] = nrmse(traj_a.ext[window, i], traj_b.ext[window, i])

@@ -72,8 +72,6 @@ class MujocoCar:
         self._free_dof = int(free.dofadr[0])
         self.wheel_qpos = np.array([m.jnt_qposadr[j] for j in joint_ids])
         self.wheel_dof = np.array([m.jnt_dofadr[j] for j in joint_ids])
-        self.wheel_body = np.array([m.body(name).id for name in NAMES.wheels])
-        self.chassis_body = m.body(NAMES.chassis).id
         self.road_mocap = np.array([m.body_mocapid[m.body(name).id] for name in NAMES.roads])
         self.actuator = np.array([m.actuator(name).id for name in NAMES.actuators])
         # The tangent-space DOFs that are the seven coordinates, in their order
@@ -82,7 +80,6 @@ class MujocoCar:
             (self._free_dof + np.array([_DOF_Z, _DOF_RX, _DOF_RY]), self.wheel_dof)
         )
         self._ext = extension_matrix(params)
-        self._ride_height = params.ride_height
         # Hot-path views: the wheel joints are consecutive in qpos and qvel.
         self._wheel_slice = _as_slice(self.wheel_qpos)
         self._wheel_dof_slice = _as_slice(self.wheel_dof)
@@ -302,7 +299,12 @@ class MujocoCar:
         return self.data.qvel[self.coord_dofs]
 
     def coord_accels(self) -> np.ndarray:
-        """Accelerations X'' computed by the last step (for its start state), shape (7,)."""
+        """Accelerations X'' of the last step, shape (7,).
+
+        With RK4, ``qacc`` after ``mj_step`` is the step average
+        ``(v_k+1 - v_k) / dt`` (centred at ``t_k + dt / 2``), not the value at
+        the step's start.
+        """
         return self.data.qacc[self.coord_dofs]
 
     def extension(self) -> np.ndarray:

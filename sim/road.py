@@ -188,10 +188,16 @@ def iso8608_profile(
         Heights along distance, shape (round(length / dx),), m, zero mean.
 
     Raises:
-        ValueError: unknown class, or a non-positive length or spacing.
+        ValueError: unknown class, a non-positive length or spacing, or a
+            spacing whose Nyquist frequency is inside the band.
     """
     if not (length > 0 and dx > 0):
         raise ValueError(f"road length and dx must be positive, got {length} and {dx}")
+    if 0.5 / dx <= band[1]:
+        raise ValueError(
+            f"road spacing dx = {dx} m is too coarse for the band up to {band[1]} cycles/m: "
+            f"use dx < {0.5 / band[1]:.4f} m"
+        )
     rng = np.random.default_rng(seed)
     n_samples = round(length / dx)
     freqs = np.fft.rfftfreq(n_samples, d=dx)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import zipfile
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -20,10 +21,14 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from controllers.base import Controller, Observation
+from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
+
+MAX_STEPS = 10_000_000
+"""Most steps one run may take (the record holds ~600 bytes a step: 6 GB)."""
 
 STEPS_PER_PERIOD = 20
 """Fewest timesteps per period of the fastest (wheel-hop) mode a run accepts."""
@@ -32,6 +37,7 @@ RUNAWAY_EXTENSION = 0.5
 """Suspension extension or tyre deflection beyond which a run is diverging, m."""
 RUNAWAY_ANGLE = 0.5
 """Roll or pitch beyond which a run is diverging, rad (also heave or a wheel, m)."""
+ANGLES = slice(Coord.ROLL, Coord.PITCH + 1)
 _CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
 
 
@@ -85,8 +91,9 @@ class Trajectory:
         t: times, shape (N,), s.
         x: coordinates (heave, roll, pitch, wheels), shape (N, 7).
         xdot: their rates, shape (N, 7).
-        xddot: their accelerations, shape (N, 7); ``xddot[:, 0]`` is the body
-            (CG) vertical acceleration, m/s^2.
+        xddot: their accelerations averaged over each step (centred at
+            ``t + dt / 2``; both plants), shape (N, 7); ``xddot[:, 0]`` is the
+            body (CG) vertical acceleration, m/s^2.
         ext: suspension extensions, shape (N, 4), m.
         ext_rate: their rates, shape (N, 4), m/s.
         tyre_defl: tyre deflections ``q - x_wheel`` (compression +), shape (N, 4), m.
@@ -147,7 +154,7 @@ class Trajectory:
                 meta = json.loads(str(data["meta_json"]))
         except FileNotFoundError:
             raise ValueError(f"trajectory file {str(path)!r} not found") from None
-        except (KeyError, OSError, EOFError, ValueError) as exc:
+        except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise ValueError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
         return cls(**arrays, params=params, meta=meta)
 
@@ -171,6 +178,37 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
         )
 
 
+def step_count(duration: float, timestep: float) -> int:
+    """Physics steps in ``duration``.
+
+    Raises:
+        ValueError: fewer than two steps, or more than :data:`MAX_STEPS`.
+    """
+    n = round(duration / timestep)
+    if n < 2:
+        raise ValueError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
+    if n > MAX_STEPS:
+        raise ValueError(
+            f"duration {duration:g} s would take {n:,} steps of {timestep:g} s; the limit is "
+            f"{MAX_STEPS:,} (split the run, or use a coarser timestep)"
+        )
+    return n
+
+
+def control_steps(timestep: float, control_period: float) -> int:
+    """Physics steps per control period.
+
+    Raises:
+        ValueError: the period is not a whole multiple of the timestep (to 1e-9).
+    """
+    every = round(control_period / timestep)
+    if every < 1 or abs(every * timestep - control_period) > 1e-9 * control_period:
+        raise ValueError(
+            f"control period {control_period:g} s must be a multiple of the timestep {timestep:g} s"
+        )
+    return every
+
+
 def _divergence(
     t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
 ) -> str:
@@ -183,8 +221,8 @@ def _divergence(
         what = f"a suspension extension reached {np.abs(ext).max():.3g} m"
     elif np.abs(tyre).max() > RUNAWAY_EXTENSION:
         what = f"a tyre deflection reached {np.abs(tyre).max():.3g} m"
-    elif np.abs(x[1:3]).max() > RUNAWAY_ANGLE:
-        what = f"roll or pitch reached {np.abs(x[1:3]).max():.3g} rad"
+    elif np.abs(x[ANGLES]).max() > RUNAWAY_ANGLE:
+        what = f"roll or pitch reached {np.abs(x[ANGLES]).max():.3g} rad"
     elif np.abs(x).max() > RUNAWAY_ANGLE:
         what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
@@ -233,11 +271,8 @@ def run(
     check_timestep(params, dt)
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a positive number of seconds, got {duration}")
-    n = round(duration / dt)
-    period = dt if control_period is None else control_period
-    every = round(period / dt)
-    if every < 1 or abs(every * dt - period) > 1e-9 * period:
-        raise ValueError(f"control period {period:g} s must be a multiple of the timestep {dt:g} s")
+    n = step_count(duration, dt)
+    every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
     damper_mode = str(meta.get("damper", ""))
 
@@ -267,7 +302,14 @@ def run(
         for k in range(n):
             obs = plant.observe(t_list[k], q[k])
             if k % every == 0:
-                u_cmd = controller.command(obs)
+                try:
+                    u_cmd = controller.command(obs)
+                except ValueError:  # a controller refusing NaN input: the run diverged
+                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
+                                          u_cmd, damper_mode)  # fmt: skip
+                    if problem:
+                        raise SimulationDiverged(problem) from None
+                    raise
             force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
             plant.advance(k, force, q[k], q_mid[k], q[k + 1])
             cmd_log.append(u_cmd)
@@ -282,7 +324,7 @@ def run(
                 and not plant.diverged()
             ):
                 problem = _divergence(
-                    times[k], obs.x, obs.ext, q[k] - obs.x[3:], force, damper_mode
+                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
                 ) or (
                     f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
                     "likely cause: timestep too coarse or forces too large"
@@ -298,7 +340,7 @@ def run(
         times[n - 1],
         rec["x"][-1],
         rec["ext"][-1],
-        q[n - 1] - rec["x"][-1, 3:],
+        q[n - 1] - rec["x"][-1, WHEEL_COORDS],
         forces[-1],
         damper_mode,
     )
@@ -312,7 +354,7 @@ def run(
         xddot=rec["xddot"],
         ext=rec["ext"],
         ext_rate=rec["ext_rate"],
-        tyre_defl=q[:-1] - rec["x"][:, 3:],
+        tyre_defl=q[:-1] - rec["x"][:, WHEEL_COORDS],
         road=q[:-1],
         force_cmd=np.array(cmd_log),
         force=forces,

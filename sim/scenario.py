@@ -35,7 +35,7 @@ from typing import Any
 from controllers.registry import CONTROLLER_NAMES, make_controller
 from models.damper import DAMPER_MODES, make_damper
 from models.params import VehicleParams, read_toml
-from sim.road import ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
+from sim.road import ISO8608_BAND, ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
 
 ENGINES = ("mujoco", "linear")
 
@@ -57,6 +57,13 @@ def _unit_interval(v: float) -> str:
 
 def _any(_: object) -> str:
     return ""
+
+
+def _road_spacing(v: float) -> str:
+    top = ISO8608_BAND[1]
+    if 0 < v < 0.5 / top:
+        return ""
+    return f"must be below {0.5 / top:.3f} m (the ISO 8608 band reaches {top} cycles/m)"
 
 
 def _road_class(v: str) -> str:
@@ -87,7 +94,7 @@ _ROAD_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple[type, ...], Any]]] = {
         "speed": (20.0, _NUMBER, _positive),
         "seed": (0, int, _non_negative),
         "correlation": (0.0, _NUMBER, _unit_interval),
-        "dx": (0.05, _NUMBER, _positive),
+        "dx": (0.05, _NUMBER, _road_spacing),
     },
 }
 
@@ -193,7 +200,7 @@ class Scenario:
         if not isinstance(road, Mapping):
             raise ValueError(f"[road] must be a table, got {road!r}")
         road_type = road.get("type", "sine")
-        if road_type not in _ROAD_SCHEMA:
+        if not isinstance(road_type, str) or road_type not in _ROAD_SCHEMA:
             raise ValueError(
                 f"[road] type must be one of {', '.join(_ROAD_SCHEMA)}, got {road_type!r}"
             )
@@ -242,14 +249,27 @@ class Scenario:
         Raises:
             ValueError: naming the key.
         """
-        from sim.runner import check_timestep
+        from sim.metrics import MIN_SAMPLE_RATE
+        from sim.runner import check_timestep, control_steps, step_count
 
         check_timestep(self.vehicle, self.timestep)
-        steps_per_control = 1.0 / (self.control_rate * self.timestep)
-        if abs(steps_per_control - round(steps_per_control)) > 1e-6 or steps_per_control < 0.5:
+        step_count(self.duration, self.timestep)
+        if self.timestep > 1.0 / MIN_SAMPLE_RATE:
+            raise ValueError(
+                f"timestep {self.timestep:g} s is too coarse for the ISO 2631 comfort "
+                f"weighting: use at most {1 / MIN_SAMPLE_RATE:g} s"
+            )
+        try:
+            control_steps(self.timestep, 1.0 / self.control_rate)
+        except ValueError:
             raise ValueError(
                 f"control_rate {self.control_rate:g} Hz must divide the physics rate "
                 f"{1 / self.timestep:g} Hz"
+            ) from None
+        if self.control_rate * self.duration < 1.0:
+            raise ValueError(
+                f"control_rate {self.control_rate:g} Hz calls the controller less than once "
+                f"in {self.duration:g} s"
             )
         if self.settle >= self.duration:
             raise ValueError(
@@ -286,8 +306,8 @@ class Scenario:
         """
         try:
             return make_controller(self.controller, self.vehicle, **self.controller_options)
-        except TypeError as exc:
-            raise ValueError(f"[controller] {exc}") from None
+        except (TypeError, AttributeError) as exc:  # an option of the wrong kind
+            raise ValueError(f"[controller] {self.controller}: bad options: {exc}") from None
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with ``changes``, validated again."""
@@ -351,6 +371,11 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
     engine = scenario.engine if engine is None else engine
     plant = make_plant(scenario, engine)
     meta = scenario.describe() | {"engine": engine}
+    if controller is not None:
+        meta["controller"] = getattr(controller, "name", type(controller).__name__)
+        meta["controller_options"] = {}
+    if damper is not None:
+        meta["damper"] = getattr(damper, "mode", type(damper).__name__)
     return run(
         plant,
         scenario.make_controller() if controller is None else controller,

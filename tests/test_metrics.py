@@ -87,3 +87,64 @@ def test_nrmse() -> None:
 def test_sample_rate_too_low_is_refused() -> None:
     with pytest.raises(ValueError, match="at least 400 Hz"):
         wk_sos(100.0)
+
+
+def _synthetic(params) -> tuple:
+    """A Trajectory of known sinusoids, with garbage before t = 2 s in the corner signals."""
+    from sim.runner import Trajectory
+
+    fs, f = 1000.0, 5.0
+    t = np.arange(0.0, 12.0, 1 / fs)
+    s, c = np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t)
+    amp = np.array([0.01, 0.02, 0.03, 0.04])
+    xddot = np.zeros((t.size, 7))
+    xddot[:, 0], xddot[:, 1], xddot[:, 2] = 2.0 * s, 0.3 * c, 0.5 * s
+    early = (t < 2.0)[:, None]
+    ext = np.where(early, 100.0, amp * s[:, None])
+    tyre = np.where(early, 100.0, 0.1 * amp * s[:, None])
+    force = np.where(early, 1e6, 1000 * amp * c[:, None])
+    ext_rate = np.where(early, 1e3, amp * c[:, None])
+    zeros4, zeros7 = np.zeros((t.size, 4)), np.zeros((t.size, 7))
+    traj = Trajectory(
+        t=t, x=zeros7, xdot=zeros7.copy(), xddot=xddot, ext=ext, ext_rate=ext_rate,
+        tyre_defl=tyre, road=zeros4, force_cmd=force.copy(), force=force,
+        current=np.full((t.size, 4), np.nan), params=params, meta={},
+    )  # fmt: skip
+    return traj, amp
+
+
+def test_trajectory_metrics_in_closed_form(params) -> None:
+    """Every metric of a synthetic run against its closed form, window t >= 2 s.
+
+    Whole periods of 5 Hz in 10 s: the RMS of a sine is exactly A / sqrt 2, so
+    the plain metrics must agree to 1e-9; the weighted ones within the
+    filter's 1 % (Table 3 at 5 Hz: 1.039).
+    """
+    from models.conventions import CORNERS
+    from sim.metrics import trajectory_metrics
+
+    traj, amp = _synthetic(params)
+    m = trajectory_metrics(traj, settle=2.0)
+    root2 = np.sqrt(2.0)
+    assert m["body_acc_rms"] == pytest.approx(2.0 / root2, rel=1e-9)
+    assert m["roll_acc_rms"] == pytest.approx(0.3 / root2, rel=1e-9)
+    assert m["pitch_acc_rms"] == pytest.approx(0.5 / root2, rel=1e-9)
+    assert m["body_acc_peak"] == pytest.approx(2.0, rel=1e-6)
+    assert m["body_acc_wk_rms"] == pytest.approx(2.0 * 1.039 / root2, rel=1e-2)
+    assert m["body_acc_vdv"] == pytest.approx(2.0 * 1.039 * (3 * 10.0 / 8) ** 0.25, rel=1e-2)
+    # Static tyre load by hand: the wheel plus its share of the body (lever rule).
+    g, share = params.gravity, params.m_body * params.gravity / params.wheelbase / 2
+    static = [
+        params.m_wheel_front * g + share * params.b,
+        params.m_wheel_rear * g + share * params.a,
+    ]
+    for i, corner in enumerate(CORNERS):
+        assert m["susp_defl_rms"][corner] == pytest.approx(amp[i] / root2, rel=1e-9)
+        assert m["susp_travel_peak"][corner] == pytest.approx(amp[i], rel=1e-6)
+        assert m["tyre_defl_rms"][corner] == pytest.approx(0.1 * amp[i] / root2, rel=1e-9)
+        load = params.k_tyre * 0.1 * amp[i] / root2
+        assert m["tyre_load_rms"][corner] == pytest.approx(load, rel=1e-9)
+        assert m["tyre_load_rel_rms"][corner] == pytest.approx(load / static[i % 2], rel=1e-9)
+        assert m["force_rms"][corner] == pytest.approx(1000 * amp[i] / root2, rel=1e-9)
+        # u d' = 1000 a^2 cos^2: mean half of that, positive (this force feeds power in).
+        assert m["damper_power_mean"][corner] == pytest.approx(500 * amp[i] ** 2, rel=1e-9)

@@ -72,7 +72,14 @@ def test_discretise_recovers_a_scalar_system() -> None:
 
 @pytest.mark.parametrize(
     ("controller", "damper", "floor"),
-    [("passive", "ideal", 0.01), ("fuzzy", "ideal", 0.03), ("skyhook", "clipped", 0.03)],
+    [
+        ("passive", "ideal", 0.01),
+        ("fuzzy", "ideal", 0.03),
+        ("skyhook", "clipped", 0.03),
+        ("add", "clipped", 0.03),  # reads body acceleration: the plants must agree on it
+        ("sh_add", "mr", 0.03),
+        ("lqr", "ideal", 0.03),
+    ],
 )
 def test_engines_agree_in_closed_loop(controller: str, damper: str, floor: float) -> None:
     """The same controller object type on both plants: NRMSE within the issue's floors."""
@@ -202,3 +209,18 @@ def test_trajectory_round_trip(tmp_path, params) -> None:
     (tmp_path / "junk.npz").write_text("not a trajectory")
     with pytest.raises(ValueError, match="not a saved trajectory"):
         Trajectory.load(tmp_path / "junk.npz")
+    (tmp_path / "cut.npz").write_bytes(path.read_bytes()[:2000])  # a truncated file
+    with pytest.raises(ValueError, match="not a saved trajectory"):
+        Trajectory.load(tmp_path / "cut.npz")
+    with pytest.raises(ValueError, match="read-only"):
+        traj.x[0, 0] = 1.0  # frozen all the way down
+
+
+def test_both_plants_record_the_step_average_acceleration(params) -> None:
+    """``xddot[k] = (xdot[k+1] - xdot[k]) / dt`` on both plants (RK4's qacc is that average)."""
+    for plant in (MujocoCar(params), LinearCar(params)):
+        traj = run(plant, Constant([50.0, -20.0, 0.0, 10.0]), make_damper("ideal"),
+                   SineRoad(params), duration=1.0)  # fmt: skip
+        average = np.diff(traj.xdot, axis=0) / plant.timestep
+        scale = np.abs(average).max()
+        np.testing.assert_allclose(traj.xddot[:-1], average, rtol=0, atol=1e-9 * scale)

@@ -45,6 +45,11 @@ def test_shipped_scenarios_are_valid(path: Path) -> None:
         ({"control_rate": 300.0}, "control_rate 300 Hz must divide the physics rate"),
         ({"settle": 20.0}, "settle (20 s) must be shorter than duration"),
         ({"duration": float("nan")}, "duration must be finite"),
+        ({"road": {"type": ["sine"]}}, "[road] type must be one of"),
+        ({"controller": {"name": "lqr", "weights": 1.0}}, "[controller] lqr: bad options"),
+        ({"timestep": 0.004, "control_rate": 250.0}, "too coarse for the ISO 2631"),
+        ({"road": {"type": "iso8608", "dx": 0.2}}, "[road] dx must be below 0.177 m"),
+        ({"control_rate": 0.05}, "calls the controller less than once"),
     ],
 )
 def test_bad_scenarios_name_the_key(data: dict, fragment: str) -> None:
@@ -101,6 +106,22 @@ def test_simulate_refuses_bad_files_and_writes_nothing(tmp_path: Path, text: str
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and fragment in lines[0], result.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("duration = 0.0004\nsettle = 0.0\n", "shorter than two timesteps"),
+        ("duration = 1e9\nsettle = 0.0\n", "the limit is 10,000,000"),
+    ],
+)
+def test_impossible_durations_are_refused(tmp_path: Path, text: str, fragment: str) -> None:
+    scenario = tmp_path / "odd.toml"
+    scenario.write_text(text)
+    result = _cli("simulate", str(scenario), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2 and fragment in result.stderr, result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
 
 
 def test_diverging_run_exits_1_with_one_line(tmp_path: Path) -> None:
