@@ -368,7 +368,7 @@ class FuzzyController:
         kec: extension-rate scale factors per corner, shape (4,), m/s.
         ku: force scale factors per corner, shape (4,), N.
         rules: rule table (default :data:`PAPER_RULES`).
-        table_size: lookup-table nodes per axis (``n - 1`` a multiple of 6).
+        table_size: lookup-table nodes per axis (``n - 1`` a multiple of 12).
     """
 
     name = "fuzzy"

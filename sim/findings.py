@@ -87,7 +87,7 @@ def small_signal(params: VehicleParams, sign: float) -> dict[str, Any]:
     Returns:
         ``k_net`` and ``c_net`` per corner (spring + controller, N/m and
         N s/m), ``heave_hz`` (the heave mode's frequency, or None when the
-        small-signal car has no oscillatory heave mode) and
+        small-signal car is unstable or has no oscillatory heave mode) and
         ``max_real_root`` (largest real part of any eigenvalue, 1/s; > 0 is
         unstable).
     """

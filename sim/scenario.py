@@ -141,6 +141,15 @@ def _unknown(section: str, keys: Any, known: Any) -> None:
             raise ValueError(f"unknown key {key!r} in {where} (known: {', '.join(sorted(known))})")
 
 
+def _road_schema(road: Mapping[str, Any]) -> dict[str, Any]:
+    """The parameter schema of a road table's type; refuses a bad type or an unknown key."""
+    road_type = road.get("type")
+    if not isinstance(road_type, str) or road_type not in _ROAD_SCHEMA:
+        raise ValueError(f"[road] type must be one of {', '.join(_ROAD_SCHEMA)}, got {road_type!r}")
+    _unknown("road", road, {"type", *_ROAD_SCHEMA[road_type]})
+    return _ROAD_SCHEMA[road_type]
+
+
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """A validated scenario (see the module docstring for the file format).
@@ -200,12 +209,7 @@ class Scenario:
         if not isinstance(road, Mapping):
             raise ValueError(f"[road] must be a table, got {road!r}")
         road_type = road.get("type", "sine")
-        if not isinstance(road_type, str) or road_type not in _ROAD_SCHEMA:
-            raise ValueError(
-                f"[road] type must be one of {', '.join(_ROAD_SCHEMA)}, got {road_type!r}"
-            )
-        schema = _ROAD_SCHEMA[road_type]
-        _unknown("road", road, {"type", *schema})
+        schema = _road_schema({**road, "type": road_type})
         road_values: dict[str, Any] = {"type": road_type}
         for key, (default, kind, check) in schema.items():
             road_values[key] = (
@@ -227,7 +231,6 @@ class Scenario:
             controller_options=options,
             **values,
         )
-        scenario.validate()
         return scenario
 
     @classmethod
@@ -243,14 +246,28 @@ class Scenario:
         except ValueError as exc:
             raise ValueError(f"scenario file {str(path)!r}: {exc}") from None
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        """Cross-field checks: timestep against the wheel hop, control rate, settle window.
+        """Every field, then the cross-field checks (timestep against the wheel hop,
+        control rate, settle window); runs on construction and on :meth:`replace`.
 
         Raises:
             ValueError: naming the key.
         """
         from sim.metrics import MIN_SAMPLE_RATE
         from sim.runner import check_timestep, control_steps, step_count
+
+        for key, (_, kind, check) in _TOP_SCHEMA.items():
+            _check("", key, getattr(self, key), kind, check)
+        if self.controller not in CONTROLLER_NAMES:
+            raise ValueError(
+                f"controller must be one of {', '.join(CONTROLLER_NAMES)}, got {self.controller!r}"
+            )
+        for key, (_, kind, check) in _road_schema(self.road).items():
+            if key in self.road:
+                _check("road", key, self.road[key], kind, check)
 
         check_timestep(self.vehicle, self.timestep)
         step_count(self.duration, self.timestep)
@@ -310,10 +327,8 @@ class Scenario:
             raise ValueError(f"[controller] {self.controller}: bad options: {exc}") from None
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with ``changes``, validated again."""
-        new = dataclasses.replace(self, **changes)
-        new.validate()
-        return new
+        """A copy with ``changes``, validated again (on construction)."""
+        return dataclasses.replace(self, **changes)
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready summary (vehicle overrides only where they differ from the paper)."""

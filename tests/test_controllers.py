@@ -259,8 +259,9 @@ def test_lqr_and_fuzzy_lower_body_acceleration_on_the_linear_model() -> None:
     # 10 s at 1 kHz on the analytic model (ZOH-exact), ideal force source.
     # Measured heave-acceleration RMS ratios to passive: LQR 0.48 on a random
     # road; the fuzzy controller 0.27 on the paper's 13 rad/s sine (the
-    # paper's claim, under PAPER_NOTES' sign convention). Asserted with a wide
-    # margin (0.75, 0.6) so only a broken sign or gain fails.
+    # paper's claim, under PAPER_NOTES' sign convention). Asserted at 0.6 and
+    # 0.4: deterministic runs, margin for platform rounding, while a weaker
+    # design or a wrong sign fails.
     dt, n = 1e-3, 10_000
     skip = 2_000  # transient
     random = random_road(n, dt, seed=21)
@@ -272,8 +273,8 @@ def test_lqr_and_fuzzy_lower_body_acceleration_on_the_linear_model() -> None:
         result = run_loop(PARAMS, make_controller(name, PARAMS), road, dt)
         return float(np.sqrt(np.mean(result.body_acc[skip:] ** 2)))
 
-    assert acc_rms("lqr", random) < 0.75 * acc_rms("passive", random)
-    assert acc_rms("fuzzy", sine) < 0.6 * acc_rms("passive", sine)
+    assert acc_rms("lqr", random) < 0.6 * acc_rms("passive", random)
+    assert acc_rms("fuzzy", sine) < 0.4 * acc_rms("passive", sine)
 
 
 def test_design_on_another_car_is_stable() -> None:

@@ -119,7 +119,8 @@ def test_exact_centroid_matches_fine_sampled_centroid() -> None:
 def test_matches_scikit_fuzzy(domain: tuple[float, float, float]) -> None:
     # 601 samples per universe put every term vertex (multiples of 1/3) on a
     # sample, so scikit-fuzzy's only error is sampling the aggregated output
-    # between kinks: measured 6.3e-6 of the half-range. The bar is 1e-3.
+    # between kinks: measured 6.3e-6 of the half-range. The bar is 1e-3;
+    # 1e-4 keeps a 15x margin and still fails a wrong rule or term.
     ke, kec, ku = domain
     rng = np.random.default_rng(3)
     grid = np.linspace(-1.0, 1.0, 13)  # term centres and mid-points
@@ -131,7 +132,7 @@ def test_matches_scikit_fuzzy(domain: tuple[float, float, float]) -> None:
     sim.compute()
     theirs = sim.output["u"] / ku
     ours = fis().evaluate(E, EC)
-    assert np.max(np.abs(ours - theirs)) <= 1e-3
+    assert np.max(np.abs(ours - theirs)) <= 1e-4
     # and the controller's scaling (eq. 3) puts the same numbers in newtons
     corner = 0 if domain == FRONT_DOMAIN else 1
     e4 = np.zeros((len(E), 4))

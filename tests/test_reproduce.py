@@ -53,7 +53,7 @@ def test_mujoco_agrees_with_the_linear_model_within_the_floors(reproduced) -> No
     _, doc = reproduced
     for name, errors in doc["crosscheck"].items():
         assert max(errors.values()) <= CROSSCHECK_FLOOR[name], (name, errors)
-    assert max(doc["crosscheck"]["passive"].values()) < 1e-3  # measured 1.3e-4
+    assert max(doc["crosscheck"]["passive"].values()) < 5e-4  # measured 1.3e-4
 
 
 def test_the_papers_trends(reproduced) -> None:

@@ -180,9 +180,12 @@ def test_bad_sweep_file_is_refused_before_any_case_runs(tmp_path) -> None:
 
 
 def _broken(case):
-    """The same case with an engine that :func:`simulate` refuses (the scenario checks
-    engines only at run time), so the case raises inside :func:`run_case`."""
-    return dataclasses.replace(case, scenario=case.scenario.replace(engine="warp"))
+    """The same case with a skyhook gain far too high for its control rate: a valid
+    scenario whose run diverges, so the case raises inside :func:`run_case`."""
+    scenario = case.scenario.replace(
+        controller="skyhook", controller_options={"c_sky": 5e6}, damper="ideal"
+    )
+    return dataclasses.replace(case, scenario=scenario)
 
 
 def test_a_row_holds_the_inputs_and_every_metric_flattened_bit_for_bit() -> None:
@@ -205,7 +208,7 @@ def test_a_raising_case_becomes_a_failed_row_with_its_message() -> None:
     case = load_sweep(SMOKE).cases[0]
     row = run_case(_broken(case))
     assert row["status"] == "failed"
-    assert row["error"].startswith("ValueError: unknown engine 'warp'")
+    assert row["error"].startswith("SimulationDiverged: simulation diverged at t =")
     assert "body_acc_wk_rms" not in row
 
 
@@ -347,7 +350,7 @@ def test_failed_case_is_recorded_the_others_go_on_and_a_rerun_retries_it(
     assert (report.ok, report.failed) == (SMOKE_CASES - 1, 1)
     table = pd.read_parquet(tmp_path / "results.parquet").set_index("case_id")
     assert table.loc[victim, "status"] == "failed"
-    assert "unknown engine 'warp'" in table.loc[victim, "error"]
+    assert "simulation diverged at t =" in table.loc[victim, "error"]
     assert (table.drop(victim)["status"] == "ok").all()
     assert "(7 ok, 1 failed)" in (tmp_path / "league.md").read_text()
 
