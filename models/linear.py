@@ -45,6 +45,20 @@ def _congruence(t: np.ndarray, diagonal: np.ndarray) -> np.ndarray:
     return 0.5 * (product + product.T)
 
 
+def state_matrix(m: np.ndarray, c: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """``A`` of ``s' = A s`` for ``M X'' + C X' + K X = 0``, ``s = [X; X']``.
+
+    Args:
+        m, c, k: mass, damping and stiffness matrices, each (n, n).
+
+    Returns:
+        Shape (2n, 2n).
+    """
+    n = m.shape[0]
+    m_inv = np.linalg.inv(m)
+    return np.block([[np.zeros((n, n)), np.eye(n)], [-m_inv @ k, -m_inv @ c]])
+
+
 @dataclasses.dataclass(frozen=True)
 class Mode:
     """One vibration mode of the full car.
@@ -161,6 +175,11 @@ class FullCarLinear:
         self.Kt = np.zeros((N_COORDS, 4))
         self.Kt[WHEEL_COORDS, :] = np.diag(params.k_tyres)
 
+    @property
+    def mass_diag(self) -> np.ndarray:
+        """Diagonal of ``M``, shape (7,), kg and kg m^2."""
+        return np.diag(self.M).copy()
+
     @cached_property
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """First-order form ``s' = A s + Bu U + Bq Q`` with ``s = [X; X']``.
@@ -170,17 +189,13 @@ class FullCarLinear:
         """
         n = N_COORDS
         m_inv = np.linalg.inv(self.M)
-        a = np.zeros((2 * n, 2 * n))
-        a[:n, n:] = np.eye(n)
-        a[n:, :n] = -m_inv @ self.K
-        a[n:, n:] = -m_inv @ self.C
         bu = np.vstack((np.zeros((n, 4)), m_inv @ self.B))
         bq = np.vstack((np.zeros((n, 4)), m_inv @ self.Kt))
-        return a, bu, bq
+        return state_matrix(self.M, self.C, self.K), bu, bq
 
     def modes(self) -> list[Mode]:
         """The seven damped modes, sorted by natural frequency."""
-        return modes_from_state_matrix(self.state_space[0], np.diag(self.M))
+        return modes_from_state_matrix(self.state_space[0], self.mass_diag)
 
     def acceleration(
         self, x: np.ndarray, xdot: np.ndarray, u: np.ndarray, q: np.ndarray
@@ -275,4 +290,5 @@ __all__ = [
     "extension_matrix",
     "label_mode",
     "modes_from_state_matrix",
+    "state_matrix",
 ]

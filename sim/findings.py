@@ -24,7 +24,7 @@ from controllers.fuzzy import FuzzyController, MamdaniFIS
 from controllers.registry import CONTROLLER_NAMES
 from models.conventions import CORNERS
 from models.damper import MRDamperMode
-from models.linear import FullCarLinear, modes_from_state_matrix
+from models.linear import FullCarLinear, modes_from_state_matrix, state_matrix
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
 from sim.metrics import improvement, rms, trajectory_metrics
@@ -96,15 +96,12 @@ def small_signal(params: VehicleParams, sign: float) -> dict[str, Any]:
     k_net = params.k_susp - sign * ctl.ku * s_e / ctl.ke
     c_net = params.c_susp - sign * ctl.ku * s_ec / ctl.kec
     lin = FullCarLinear(params)
-    t = lin.T
-    k = t.T @ np.diag(k_net) @ t
-    k[3:, 3:] += np.diag(params.k_tyres)
-    c = t.T @ np.diag(c_net) @ t
-    n = 7
-    m_inv = np.linalg.inv(lin.M)
-    a = np.block([[np.zeros((n, n)), np.eye(n)], [-m_inv @ k, -m_inv @ c]])
+    t = lin.T  # the controller force acts like the strut's own: through B = T'
+    k = lin.K + t.T @ np.diag(k_net - params.k_susp) @ t
+    c = lin.C + t.T @ np.diag(c_net - params.c_susp) @ t
+    a = state_matrix(lin.M, c, k)
     eig = np.linalg.eigvals(a)
-    heave = [m.freq_hz for m in modes_from_state_matrix(a, np.diag(lin.M)) if m.label == "heave"]
+    heave = [m.freq_hz for m in modes_from_state_matrix(a, lin.mass_diag) if m.label == "heave"]
     oscillatory = bool(heave) and float(eig.real.max()) <= 0.0
     return {
         "k_net": k_net.tolist(),

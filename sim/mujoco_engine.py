@@ -13,7 +13,13 @@ import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
-from models.linear import Mode, body_corner_matrix, extension_matrix, modes_from_state_matrix
+from models.linear import (
+    FullCarLinear,
+    Mode,
+    body_corner_matrix,
+    extension_matrix,
+    modes_from_state_matrix,
+)
 from models.mjcf import NAMES, build_mjcf
 from models.params import VehicleParams
 
@@ -381,5 +387,4 @@ def mujoco_modes(params: VehicleParams, *, timestep: float = 1e-4) -> list[Mode]
     # small timestep is as close to the continuous flow as the docstring says.
     car = MujocoCar(params, timestep=timestep, integrator="Euler")
     a = car.linearize()
-    mass = np.concatenate(([params.m_body, params.i_roll, params.i_pitch], params.wheel_mass))
-    return modes_from_state_matrix(a, mass)
+    return modes_from_state_matrix(a, FullCarLinear(params).mass_diag)

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sim.metrics import rms
+
 RUN_COLOURS = ("#555555", "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd")
 """Colour of each run (strip-chart line, panel-label swatch), in panel order."""
 _DPI = 100.0
@@ -239,8 +241,8 @@ def strip_chart(
     for (label, t, acc), colour in zip(series, colours, strict=False):
         keep = t <= t_end
         steady = keep & (t >= window)
-        rms = float(np.sqrt(np.mean(np.square(acc[steady])))) if steady.any() else float("nan")
-        ax.plot(t[keep], acc[keep], color=colour, lw=1.0, label=f"{label}: {rms:.2f}")
+        value = float(rms(acc[steady])) if steady.any() else float("nan")
+        ax.plot(t[keep], acc[keep], color=colour, lw=1.0, label=f"{label}: {value:.2f}")
     ax.set_xlim(0.0, t_end)
     ax.set_xlabel("time [s]", fontsize=font, labelpad=1)
     ax.set_ylabel("body acc. [m/s²]", fontsize=font, labelpad=2)
