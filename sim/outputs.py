@@ -14,6 +14,16 @@ from pathlib import Path
 from typing import Any
 
 
+def _file_mode() -> int:
+    """Permissions of a new file under the process umask (mkstemp's are 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+FILE_MODE = _file_mode()
+
+
 def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
     """Create ``path`` atomically; ``write(handle)`` fills the temporary file.
 
@@ -30,6 +40,7 @@ def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from models.params import VehicleParams
+from sim.outputs import FILE_MODE
 from sim.progress import Progress
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
@@ -416,9 +417,7 @@ def render_video(
                     if (k + 1) % every == 0 or k + 1 == len(times):
                         progress.advance(f"frame {k + 1}", count=k + 1 - progress.done)
             loop_s = time.perf_counter() - loop_start  # includes the encoder finishing
-            umask = os.umask(0)
-            os.umask(umask)
-            tmp.chmod(0o666 & ~umask)  # mkstemp made it private; a video is for sharing
+            tmp.chmod(FILE_MODE)  # mkstemp made it private; a video is for sharing
             os.replace(tmp, path)
         except BaseException:
             tmp.unlink(missing_ok=True)
