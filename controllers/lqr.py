@@ -30,7 +30,7 @@ import scipy.linalg
 from controllers.base import Observation
 from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
-from models.params import VehicleParams
+from models.params import VehicleParams, check_numbers
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,10 +53,7 @@ class LQRWeights:
     road_pole: float = 1.0
 
     def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if not (np.isfinite(value) and value > 0.0):
-                raise ValueError(f"LQR weight {field.name!r} must be positive, got {value}")
+        check_numbers(self, what="LQR weight", positive=[f.name for f in dataclasses.fields(self)])
 
 
 @dataclasses.dataclass(frozen=True)

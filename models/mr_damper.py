@@ -28,6 +28,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from models.params import check_numbers
+
 
 @dataclasses.dataclass(frozen=True)
 class MRDamperParams:
@@ -63,13 +65,13 @@ class MRDamperParams:
     tau: float = 0.015
 
     def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"MR damper {field.name!r} must be non-negative, got {value}")
-        for name in ("v0", "i_max", "fy_per_amp"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"MR damper {name!r} must be positive, got {getattr(self, name)}")
+        positive = ("v0", "i_max", "fy_per_amp")
+        check_numbers(
+            self,
+            what="MR damper",
+            positive=positive,
+            non_negative=[f.name for f in dataclasses.fields(self) if f.name not in positive],
+        )
 
     @property
     def max_yield_force(self) -> float:

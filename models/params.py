@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,38 @@ _POSITIVE = (
 )
 # Fields that may be zero but not negative.
 _NON_NEGATIVE = ("c_front", "c_rear")
+
+
+def check_numbers(
+    obj: Any,
+    *,
+    what: str,
+    positive: Iterable[str] = (),
+    non_negative: Iterable[str] = (),
+) -> None:
+    """Refuse a dataclass whose fields are not finite numbers in range, naming the field.
+
+    Args:
+        obj: a dataclass instance whose fields are all numbers.
+        what: how the message names a field (``"vehicle parameter"``, ...).
+        positive: fields that must be > 0.
+        non_negative: fields that must be >= 0.
+
+    Raises:
+        ValueError: ``"{what} 'name' must be ..., got value"``.
+    """
+    for field in dataclasses.fields(obj):
+        value = getattr(obj, field.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{what} {field.name!r} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{what} {field.name!r} must be finite, got {value}")
+    for name in positive:
+        if getattr(obj, name) <= 0.0:
+            raise ValueError(f"{what} {name!r} must be positive, got {getattr(obj, name)}")
+    for name in non_negative:
+        if getattr(obj, name) < 0.0:
+            raise ValueError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
 
 
 def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
@@ -125,24 +157,9 @@ class VehicleParams:
     gravity: float = 9.81
 
     def __post_init__(self) -> None:
-        for field in dataclasses.fields(self):
-            value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(
-                    f"vehicle parameter {field.name!r} must be a number, got {value!r}"
-                )
-            if not math.isfinite(value):
-                raise ValueError(f"vehicle parameter {field.name!r} must be finite, got {value}")
-        for name in _POSITIVE:
-            if getattr(self, name) <= 0.0:
-                raise ValueError(
-                    f"vehicle parameter {name!r} must be positive, got {getattr(self, name)}"
-                )
-        for name in _NON_NEGATIVE:
-            if getattr(self, name) < 0.0:
-                raise ValueError(
-                    f"vehicle parameter {name!r} must not be negative, got {getattr(self, name)}"
-                )
+        check_numbers(
+            self, what="vehicle parameter", positive=_POSITIVE, non_negative=_NON_NEGATIVE
+        )
 
     @classmethod
     def paper(cls) -> VehicleParams:
