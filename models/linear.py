@@ -14,7 +14,15 @@ from functools import cached_property
 
 import numpy as np
 
-from models.conventions import BODY_COORDS, CORNERS, IS_FRONT, IS_LEFT, N_COORDS, WHEEL_COORDS
+from models.conventions import (
+    BODY_COORDS,
+    CORNERS,
+    IS_FRONT,
+    IS_LEFT,
+    N_COORDS,
+    WHEEL_COORDS,
+    Coord,
+)
 from models.params import VehicleParams
 
 
@@ -25,9 +33,9 @@ def extension_matrix(params: VehicleParams) -> np.ndarray:
         Array of shape (4, 7); row i is ``[1, y_i, p_i, -e_i]``.
     """
     t = np.zeros((4, N_COORDS))
-    t[:, 0] = 1.0
-    t[:, 1] = params.corner_y
-    t[:, 2] = params.corner_p
+    t[:, Coord.HEAVE] = 1.0
+    t[:, Coord.ROLL] = params.corner_y
+    t[:, Coord.PITCH] = params.corner_p
     t[:, WHEEL_COORDS] = -np.eye(4)
     return t
 
@@ -225,7 +233,7 @@ class FullCarLinear:
         """
         g = self.params.gravity if gravity is None else gravity
         weights = -g * np.diag(self.M).copy()
-        weights[1:3] = 0.0  # rotational coordinates carry no weight
+        weights[Coord.ROLL] = weights[Coord.PITCH] = 0.0  # rotations carry no weight
         return np.linalg.solve(self.K, weights)
 
     def static_loads(self) -> tuple[np.ndarray, np.ndarray]:
@@ -276,7 +284,7 @@ class FullCarLinear:
         road = np.exp(-1j * w[:, None] * delay[None, :])  # (F, 4)
         x = np.einsum("fij,fj->fi", self.receptance(freqs), road)
         return {
-            "body_acc": -(w**2) * x[:, 0],
+            "body_acc": -(w**2) * x[:, Coord.HEAVE],
             "susp_ext": x @ self.T.T,
             "tyre_defl": road - x[:, WHEEL_COORDS],
         }

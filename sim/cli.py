@@ -2,8 +2,9 @@
 
 Every user error (bad file, unknown key, invalid value) becomes one line on
 stderr naming the problem and exit status 2; a failure while running (a
-diverging simulation, a missing render driver) exits 1. No traceback reaches
-the user.
+diverging simulation, a missing render driver) exits 1; ``reproduce`` exits 3
+when everything but the video was written; Ctrl-C exits 130. No traceback
+reaches the user.
 """
 
 from __future__ import annotations
@@ -22,10 +23,6 @@ EXIT_USAGE = 2
 EXIT_FAILURE = 1
 EXIT_NO_VIDEO = 3
 """``reproduce``: everything was written except the video (no OpenGL driver)."""
-
-
-class UserError(ValueError):
-    """Bad input from the user: reported in one line, exit status 2."""
 
 
 def _load_vehicle(path: str | None) -> VehicleParams:

@@ -12,6 +12,7 @@ import numpy as np
 import scipy.linalg
 
 from controllers.base import Observation
+from models.conventions import WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
 
@@ -170,7 +171,7 @@ class LinearCar:
             ext=self.linear.T @ x,
             ext_rate=self.linear.T @ xdot,
             body_vel=tb @ xdot,
-            wheel_vel=xdot[3:].copy(),
+            wheel_vel=xdot[WHEEL_COORDS].copy(),
             body_acc=tb @ self._acc,
             x=x,
             xdot=xdot,

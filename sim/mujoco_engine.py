@@ -289,7 +289,7 @@ class MujocoCar:
                 self._ext @ x_map,
                 self._ext @ rate_map,
                 tb @ rate_map,
-                rate_map[3:],
+                rate_map[WHEEL_COORDS],
                 tb @ acc_map,
                 x_map,
                 rate_map,

@@ -126,7 +126,7 @@ class Trajectory:
     @property
     def body_acc(self) -> np.ndarray:
         """Body vertical acceleration at the CG, shape (N,), m/s^2."""
-        return self.xddot[:, 0]
+        return self.xddot[:, Coord.HEAVE]
 
     @property
     def sample_rate(self) -> float:
