@@ -85,7 +85,14 @@ def collect_metrics(
     settle: float,
     scenario: Scenario,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` document (see the issue's schema)."""
+    """The ``metrics.json`` document.
+
+    Returns:
+        ``scenario``, ``metric_window_s``, ``variants`` (name -> the metrics of
+        :func:`sim.metrics.trajectory_metrics`), ``crosscheck`` (name ->
+        signal -> NRMSE of MuJoCo against the linear model over the whole
+        run), ``crosscheck_floor`` and ``improvement_vs_passive``.
+    """
     variants = {name: trajectory_metrics(t, settle=settle) for name, t in mujoco_runs.items()}
     checks = {
         name: crosscheck(mujoco_runs[name], linear_runs[name], settle=0.0) for name in mujoco_runs

@@ -75,7 +75,6 @@ _ARRAYS = (
     "xddot",
     "ext",
     "ext_rate",
-    "tyre_defl",
     "road",
     "force_cmd",
     "force",
@@ -96,7 +95,6 @@ class Trajectory:
             body (CG) vertical acceleration, m/s^2.
         ext: suspension extensions, shape (N, 4), m.
         ext_rate: their rates, shape (N, 4), m/s.
-        tyre_defl: tyre deflections ``q - x_wheel`` (compression +), shape (N, 4), m.
         road: road heights under the wheels, shape (N, 4), m.
         force_cmd: controller's desired damper forces, shape (N, 4), N.
         force: forces the damper delivered, shape (N, 4), N.
@@ -111,7 +109,6 @@ class Trajectory:
     xddot: np.ndarray
     ext: np.ndarray
     ext_rate: np.ndarray
-    tyre_defl: np.ndarray
     road: np.ndarray
     force_cmd: np.ndarray
     force: np.ndarray
@@ -122,6 +119,11 @@ class Trajectory:
     def __post_init__(self) -> None:
         for name in _ARRAYS:
             getattr(self, name).setflags(write=False)  # frozen all the way down
+
+    @property
+    def tyre_defl(self) -> np.ndarray:
+        """Tyre deflections ``q - x_wheel`` (compression +), shape (N, 4), m."""
+        return self.road - self.x[:, WHEEL_COORDS]
 
     @property
     def body_acc(self) -> np.ndarray:
@@ -354,7 +356,6 @@ def run(
         xddot=rec["xddot"],
         ext=rec["ext"],
         ext_rate=rec["ext_rate"],
-        tyre_defl=q[:-1] - rec["x"][:, WHEEL_COORDS],
         road=q[:-1],
         force_cmd=np.array(cmd_log),
         force=forces,

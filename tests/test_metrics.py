@@ -34,24 +34,31 @@ def test_analogue_wk_reproduces_table_3() -> None:
 
 
 def test_digital_wk_at_1khz_matches_the_standard() -> None:
-    """Bilinear warping grows with f/fs: within 1 % to 40 Hz and 5 % to 80 Hz at 1 kHz."""
+    """Bilinear warping grows with f/fs: within 0.6 % to 40 Hz and 4 % to 80 Hz at 1 kHz.
+
+    Measured: 0.44 % and 3.1 % (the table itself is rounded to 3 digits).
+    """
     fs = 1000.0
     f = np.array(list(WK_TABLE))
     _, h = scipy.signal.sosfreqz(wk_sos(fs), worN=f, fs=fs)
     table = np.array(list(WK_TABLE.values())) / 1000
     low = f <= 40
-    np.testing.assert_allclose(np.abs(h[low]), table[low], rtol=1e-2)
-    np.testing.assert_allclose(np.abs(h), table, rtol=5e-2)
+    np.testing.assert_allclose(np.abs(h[low]), table[low], rtol=6e-3)
+    np.testing.assert_allclose(np.abs(h), table, rtol=4e-2)
 
 
 @pytest.mark.parametrize("freq", [1.0, 5.0, 12.5])
 def test_weighted_rms_of_a_sine(freq: float) -> None:
-    """A steady sine of amplitude A weighs A Wk(f) / sqrt 2 (after the filter settles)."""
+    """A steady sine of amplitude A weighs A Wk(f) / sqrt 2 (after the filter settles).
+
+    2e-3: the table's 3-digit rounding (<= 1e-3 at 1 Hz) plus the digital
+    filter's warping at these frequencies (< 5e-4); measured <= 5.7e-4.
+    """
     fs, amplitude = 1000.0, 2.0
     t = np.arange(0, 40.0, 1 / fs)
     weighted = iso2631_wk(amplitude * np.sin(2 * np.pi * freq * t), fs)
     expected = amplitude * WK_TABLE[freq] / 1000 / np.sqrt(2)
-    assert rms(weighted[t > 20.0]) == pytest.approx(expected, rel=1e-2)
+    assert rms(weighted[t > 20.0]) == pytest.approx(expected, rel=2e-3)
 
 
 def test_rms_and_vdv_closed_forms() -> None:
@@ -104,10 +111,10 @@ def _synthetic(params) -> tuple:
     tyre = np.where(early, 100.0, 0.1 * amp * s[:, None])
     force = np.where(early, 1e6, 1000 * amp * c[:, None])
     ext_rate = np.where(early, 1e3, amp * c[:, None])
-    zeros4, zeros7 = np.zeros((t.size, 4)), np.zeros((t.size, 7))
+    zeros7 = np.zeros((t.size, 7))
     traj = Trajectory(
         t=t, x=zeros7, xdot=zeros7.copy(), xddot=xddot, ext=ext, ext_rate=ext_rate,
-        tyre_defl=tyre, road=zeros4, force_cmd=force.copy(), force=force,
+        road=tyre, force_cmd=force.copy(), force=force,  # wheels at 0: deflection = road
         current=np.full((t.size, 4), np.nan), params=params, meta={},
     )  # fmt: skip
     return traj, amp
@@ -117,8 +124,8 @@ def test_trajectory_metrics_in_closed_form(params) -> None:
     """Every metric of a synthetic run against its closed form, window t >= 2 s.
 
     Whole periods of 5 Hz in 10 s: the RMS of a sine is exactly A / sqrt 2, so
-    the plain metrics must agree to 1e-9; the weighted ones within the
-    filter's 1 % (Table 3 at 5 Hz: 1.039).
+    the plain metrics must agree to 1e-9; the weighted ones within 1e-3 of
+    Table 3's 1.039 at 5 Hz (its rounding; measured 1.4e-4).
     """
     from models.conventions import CORNERS
     from sim.metrics import trajectory_metrics
@@ -130,8 +137,8 @@ def test_trajectory_metrics_in_closed_form(params) -> None:
     assert m["roll_acc_rms"] == pytest.approx(0.3 / root2, rel=1e-9)
     assert m["pitch_acc_rms"] == pytest.approx(0.5 / root2, rel=1e-9)
     assert m["body_acc_peak"] == pytest.approx(2.0, rel=1e-6)
-    assert m["body_acc_wk_rms"] == pytest.approx(2.0 * 1.039 / root2, rel=1e-2)
-    assert m["body_acc_vdv"] == pytest.approx(2.0 * 1.039 * (3 * 10.0 / 8) ** 0.25, rel=1e-2)
+    assert m["body_acc_wk_rms"] == pytest.approx(2.0 * 1.039 / root2, rel=1e-3)
+    assert m["body_acc_vdv"] == pytest.approx(2.0 * 1.039 * (3 * 10.0 / 8) ** 0.25, rel=1e-3)
     # Static tyre load by hand: the wheel plus its share of the body (lever rule).
     g, share = params.gravity, params.m_body * params.gravity / params.wheelbase / 2
     static = [

@@ -60,15 +60,16 @@ def test_generated_psd_matches_the_class(road_class: str) -> None:
     """Welch's estimate of a 4 km profile against Gd(n) over the band.
 
     Welch with 64 segments has ~13 % standard error per bin; averaging the
-    ratio over ~300 bins in log space brings that to <1 %, so a 5 % band on
-    the mean catches a wrong amplitude (a factor of 2 is 100 %) with margin.
+    ratio over ~400 bins in log space brings that to <1 %. Measured 0.991 (the
+    Hann window's leakage on the n^-2 slope and the log-average bias), so a
+    2 % band catches a wrong amplitude (a factor of sqrt 2 in height is 100 %).
     """
     dx = 0.05
     profile = iso8608_profile(road_class, 4000.0, dx, seed=7)
     n, psd = scipy.signal.welch(profile, fs=1 / dx, nperseg=4096)
     band = (n > 0.05) & (n < 2.0)
     ratio = psd[band] / iso8608_psd(n[band], road_class)
-    assert np.exp(np.mean(np.log(ratio))) == pytest.approx(1.0, rel=0.05)
+    assert np.exp(np.mean(np.log(ratio))) == pytest.approx(1.0, rel=0.02)
     # Far outside the band the profile has no content.
     above = n > 1.2 * ISO8608_BAND[1]
     assert psd[above].max() < 1e-3 * iso8608_psd(np.array([ISO8608_BAND[1]]), road_class)[0]

@@ -31,12 +31,6 @@ class Stamp:
     rgb: np.ndarray
     alpha: np.ndarray
 
-    @classmethod
-    def from_rgba(cls, rgba: np.ndarray) -> Stamp:
-        """From an RGBA uint8 image, shape (h, w, 4)."""
-        rgba = np.asarray(rgba, dtype=np.float32)
-        return cls(rgb=rgba[..., :3], alpha=rgba[..., 3:] / 255.0)
-
     @property
     def shape(self) -> tuple[int, int]:
         """(height, width), pixels."""
