@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from models.conventions import IS_FRONT, IS_LEFT
+from models.schema import read_toml
 
 # Fields that must be strictly positive (masses, inertias, stiffnesses, lengths).
 _POSITIVE = (
@@ -75,27 +75,6 @@ def check_numbers(
     for name in non_negative:
         if getattr(obj, name) < 0.0:
             raise ValueError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
-
-
-def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
-    """Parse a TOML file, every failure as one ``ValueError`` naming the file.
-
-    Args:
-        path: the file.
-        kind: what it is, for the message (``"vehicle"``, ``"scenario"``, ...).
-
-    Raises:
-        ValueError: missing, unreadable or invalid TOML.
-    """
-    path = Path(path)
-    try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{kind} file {str(path)!r} not found") from None
-    except OSError as exc:
-        raise ValueError(f"{kind} file {str(path)!r} cannot be read: {exc.strerror}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{kind} file {str(path)!r} is not valid TOML: {exc}") from None
 
 
 @dataclasses.dataclass(frozen=True)

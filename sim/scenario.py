@@ -34,7 +34,8 @@ from typing import Any
 
 from controllers.registry import CONTROLLER_NAMES, make_controller
 from models.damper import DAMPER_MODES, make_damper
-from models.params import VehicleParams, read_toml
+from models.params import VehicleParams
+from models.schema import read_toml
 from sim.road import ISO8608_BAND, ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
 
 ENGINES = ("mujoco", "linear")

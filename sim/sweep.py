@@ -68,7 +68,8 @@ from typing import Any
 from controllers.registry import CONTROLLER_NAMES
 from models.conventions import CORNERS
 from models.damper import DAMPER_MODES
-from models.params import VehicleParams, read_toml
+from models.params import VehicleParams
+from models.schema import read_toml
 from sim.road import ISO8608_CLASSES
 from sim.scenario import Scenario
 
