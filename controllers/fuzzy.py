@@ -393,6 +393,8 @@ class FuzzyController:
             (float(s / ke_i), float(s / kec_i), float(ku_i))
             for ke_i, kec_i, ku_i in zip(self.ke, self.kec, self.ku, strict=True)
         )
+        # The same factors as arrays for :meth:`force_stacked` (a batch stacks them to (N, 4)).
+        self._gx, self._gy, self._ku = s / self.ke, s / self.kec, self.ku.copy()
 
     @classmethod
     def paper(cls, *, table_size: int = 601) -> FuzzyController:
@@ -420,6 +422,8 @@ class FuzzyController:
         if type(e) is not np.ndarray or type(ec) is not np.ndarray:
             e = np.asarray(e, dtype=float)
             ec = np.asarray(ec, dtype=float)
+        if e.ndim == 2:  # a stacked observation of N cars
+            return self.force_stacked(e, ec)
         surface = self.surface
         flat = surface.flat
         anti = surface.flat_anti
@@ -467,6 +471,60 @@ class FuzzyController:
                 v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
             out.append(ku * v)
         return np.array(out)
+
+    def force_stacked(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
+        """Desired forces of N cars at once: :meth:`force`'s arithmetic on arrays.
+
+        Every operation is the scalar path's, in the same order, on float64
+        arrays (no fused or reordered arithmetic), so each car's forces equal
+        :meth:`force` on its row bit for bit (tested). ``self._gx``,
+        ``self._gy`` and ``self._ku`` may be stacked to (N, 4) by a batch.
+
+        Args:
+            e: suspension extensions, shape (N, 4), m.
+            ec: extension rates, shape (N, 4), m/s.
+
+        Returns:
+            Forces, shape (N, 4), N.
+
+        Raises:
+            ValueError: an input is NaN.
+        """
+        surface = self.surface
+        flat = surface.table.ravel()
+        anti = surface.anti.ravel()
+        s = surface.scale
+        n = surface.n
+        top = float(n - 1)
+        x = e * self._gx + s
+        y = ec * self._gy + s
+        if np.isnan(x).any() or np.isnan(y).any():
+            raise ValueError(f"fuzzy controller input is not a number: e = {e}, ec = {ec}")
+        x = np.clip(x, 0.0, top)
+        y = np.clip(y, 0.0, top)
+        i = np.minimum(x.astype(np.intp), n - 2)
+        j = np.minimum(y.astype(np.intp), n - 2)
+        fx = x - i
+        fy = y - j
+        k = i * n + j
+        f00 = flat[k]
+        f01 = flat[k + 1]
+        f10 = flat[k + n]
+        f11 = flat[k + n + 1]
+        v = np.where(
+            anti[k],
+            np.where(
+                fx + fy <= 1.0,
+                f00 + (f10 - f00) * fx + (f01 - f00) * fy,
+                f11 + (f01 - f11) * (1.0 - fx) + (f10 - f11) * (1.0 - fy),
+            ),
+            np.where(
+                fx >= fy,
+                f00 + (f10 - f00) * fx + (f11 - f10) * fy,
+                f00 + (f01 - f00) * fy + (f11 - f01) * fx,
+            ),
+        )
+        return self._ku * v
 
     def force_reference(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
         """The same forces from the exact :class:`MamdaniFIS` (slow; for tests).

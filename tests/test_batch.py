@@ -1,0 +1,168 @@
+"""The batch engine against single runs: bit for bit on MuJoCo, 1e-12 on the linear plant."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers.fuzzy import FuzzyController
+from models.damper import MRDamperMode
+from models.mr_damper import MRDamper, MRDamperParams
+from models.params import VehicleParams
+from sim.batch import StackedMR, batch_metrics, lockstep_groups, simulate_batch
+from sim.metrics import trajectory_metrics
+from sim.runner import SimulationDiverged
+from sim.scenario import Scenario, simulate
+
+FIELDS = ("t", "x", "xdot", "xddot", "ext", "ext_rate", "road", "force_cmd", "force", "current")
+
+
+def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
+    """Scenarios differing in road, vehicle, controller, options and damper mode."""
+    heavy = dataclasses.replace(VehicleParams.paper(), m_body=1.3 * VehicleParams.paper().m_body)
+    iso = {
+        "type": "iso8608",
+        "road_class": "C",
+        "speed": 20.0,
+        "seed": 3,
+        "dx": 0.05,
+        "correlation": 0.0,
+    }
+    bump = {"type": "bump", "height": 0.04, "length": 0.5, "speed": 10.0, "start": 0.1}
+    base = Scenario(engine=engine, duration=duration, settle=0.2)
+    return [
+        base.replace(name="fuzzy-mr", controller="fuzzy", damper="mr"),
+        base.replace(name="fuzzy-ideal-iso", controller="fuzzy", road=iso),
+        base.replace(name="sky-clip", controller="skyhook", damper="clipped", road=iso),
+        base.replace(
+            name="sky-gain-mr",
+            controller="skyhook",
+            damper="mr",
+            controller_options={"c_sky": 1500.0},
+            road=bump,
+        ),  # fmt: skip
+        base.replace(
+            name="sky-onoff",
+            controller="skyhook",
+            damper="mr",
+            controller_options={"variant": "on_off"},
+            vehicle=heavy,
+        ),  # fmt: skip
+        base.replace(
+            name="hybrid",
+            controller="hybrid",
+            damper="clipped",
+            controller_options={"alpha": 0.3},
+            road=bump,
+        ),  # fmt: skip
+        base.replace(name="add-heavy", controller="add", damper="mr", vehicle=heavy, road=iso),
+        base.replace(name="shadd", controller="sh_add", damper="clipped"),
+        base.replace(name="lqr", controller="lqr", damper="ideal", road=iso),
+        base.replace(name="passive-heavy", controller="passive", vehicle=heavy, road=bump),
+        base.replace(name="ground-mr", controller="groundhook", damper="mr"),
+    ]
+
+
+def test_mujoco_batch_equals_single_runs_bit_for_bit():
+    scenarios = _mixed("mujoco")
+    batch = simulate_batch(scenarios)
+    for s, traj in zip(scenarios, batch, strict=True):
+        single = simulate(s)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
+                                          err_msg=f"{s.name}: {name}")  # fmt: skip
+        assert traj.meta == single.meta
+
+
+def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
+    scale = np.nanmax(np.abs(b)) if np.isfinite(b).any() else 1.0
+    return 0.0 if scale == 0 else float(np.nanmax(np.abs(a - b)) / scale)
+
+
+def test_linear_batch_equals_single_runs_to_1e12():
+    # Stacked matrix products sum in another order than the single run's
+    # matrix-vector products: rounding (1e-16) carried by a stable system.
+    scenarios = _mixed("linear", duration=2.0)
+    batch = simulate_batch(scenarios)
+    # The MR coil current is the inverse model's (demand - a0) / a1 with a1
+    # proportional to |d'|: near d' = 0 it amplifies the extension rate's
+    # rounding (measured 3.8e-11); it is held to 1e-9, every other field to 1e-12.
+    worst = {}
+    for s, traj in zip(scenarios, batch, strict=True):
+        single = simulate(s)
+        for name in FIELDS:
+            a, b = getattr(traj, name), getattr(single, name)
+            np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+            if not np.isnan(b).all():
+                worst[name] = max(worst.get(name, 0.0), _max_rel(a, b))
+    assert worst.pop("current") <= 1e-9
+    assert max(worst.values()) <= 1e-12, worst
+
+
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_metrics_only_equals_trajectory_metrics(engine):
+    # Running sums in windows against whole-record numpy reductions: the same
+    # numbers summed in another order, 1e-15 relative; 1e-12 leaves room.
+    scenarios = _mixed(engine, duration=1.3)[:6]
+    rows = batch_metrics(scenarios)
+    for s, row in zip(scenarios, rows, strict=True):
+        ref = trajectory_metrics(simulate(s), settle=s.settle)
+        assert row.keys() == ref.keys()
+        for key, value in ref.items():
+            if isinstance(value, dict):
+                for corner, v in value.items():
+                    assert row[key][corner] == pytest.approx(v, rel=1e-12, abs=1e-300), key
+            elif isinstance(value, float):
+                assert row[key] == pytest.approx(value, rel=1e-12), key
+            else:
+                assert row[key] == value
+
+
+def test_stacked_fuzzy_equals_scalar_path():
+    ctl = FuzzyController.paper()
+    rng = np.random.default_rng(7)
+    e = rng.uniform(-1.3, 1.3, (4000, 4)) * ctl.ke  # some beyond the domain: saturation
+    ec = rng.uniform(-1.3, 1.3, (4000, 4)) * ctl.kec
+    scalar = np.array([ctl.force(a, b) for a, b in zip(e, ec, strict=True)])
+    np.testing.assert_array_equal(ctl.force(e, ec), scalar)
+    with pytest.raises(ValueError, match="not a number"):
+        ctl.force(np.full((2, 4), np.nan), ec[:2])
+
+
+def test_stacked_mr_equals_scalar_damper_over_a_sequence():
+    rng = np.random.default_rng(11)
+    params = [MRDamperParams(), MRDamperParams(tau=0.0), MRDamperParams(c0_off=50.0, v0=0.05)]
+    singles = [MRDamperMode(MRDamper(p)) for p in params]
+    stacked = StackedMR([MRDamperMode(MRDamper(p)) for p in params])
+    for _ in range(200):
+        u = rng.normal(0.0, 600.0, (3, 4))
+        v = rng.normal(0.0, 0.3, (3, 4))
+        v[0, 0] = 0.0  # at rest: the damper's minimum
+        force, current = stacked.deliver(u, v, 0.001)
+        for i, d in enumerate(singles):
+            f, c = d.deliver(u[i], v[i], 0.001)
+            np.testing.assert_array_equal(force[i], f)
+            np.testing.assert_array_equal(current[i], c)
+
+
+def test_a_diverging_car_fails_alone():
+    # An ideal on-off damper of 1e6 N s/m at 1 kHz: diverges at t = 0.02 s.
+    ok, other = _mixed("mujoco", duration=0.5)[:2]
+    wild = other.replace(name="wild", controller="add", damper="ideal",
+                         controller_options={"c_on": 1e6})  # fmt: skip
+    with pytest.raises(SimulationDiverged) as single_error:
+        simulate(wild)
+    out = simulate_batch([wild, ok], errors="return")
+    assert isinstance(out[0], SimulationDiverged)
+    assert str(out[0]) == str(single_error.value)
+    np.testing.assert_array_equal(out[1].x, simulate(ok).x)
+    with pytest.raises(SimulationDiverged, match="scenario 'wild'"):
+        simulate_batch([wild, ok])
+
+
+def test_lockstep_groups_split_by_timestep_and_duration():
+    base = Scenario(duration=0.5, settle=0.1)
+    scenarios = [base, base.replace(duration=0.4), base, base.replace(timestep=0.0005)]
+    assert lockstep_groups(scenarios) == [[0, 2], [1], [3]]
