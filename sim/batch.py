@@ -157,7 +157,10 @@ class _PerCarController:
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         return np.array(
-            [c.command(_observation(t, o, r)) for c, o, r in zip(self.controllers, obs, road)]
+            [
+                c.command(_observation(t, o, r))
+                for c, o, r in zip(self.controllers, obs, road, strict=True)
+            ]
         )
 
 
@@ -241,7 +244,7 @@ class _PerCarDamper:
             d.reset()
 
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        out = [d.deliver(ui, vi, dt) for d, ui, vi in zip(self.dampers, u, v)]
+        out = [d.deliver(ui, vi, dt) for d, ui, vi in zip(self.dampers, u, v, strict=True)]
         force = np.array([f for f, _ in out])
         current = np.array([np.full(4, np.nan) if c is None else c for _, c in out])
         return force, current

@@ -42,21 +42,21 @@ def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
             damper="mr",
             controller_options={"c_sky": 1500.0},
             road=bump,
-        ),  # fmt: skip
+        ),
         base.replace(
             name="sky-onoff",
             controller="skyhook",
             damper="mr",
             controller_options={"variant": "on_off"},
             vehicle=heavy,
-        ),  # fmt: skip
+        ),
         base.replace(
             name="hybrid",
             controller="hybrid",
             damper="clipped",
             controller_options={"alpha": 0.3},
             road=bump,
-        ),  # fmt: skip
+        ),
         base.replace(name="add-heavy", controller="add", damper="mr", vehicle=heavy, road=iso),
         base.replace(name="shadd", controller="sh_add", damper="clipped"),
         base.replace(name="lqr", controller="lqr", damper="ideal", road=iso),
