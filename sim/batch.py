@@ -176,12 +176,16 @@ class StackedMR:
 
     Args:
         dampers: one :class:`MRDamperMode` per car (their device parameters may differ).
+        exact: ``math.tanh`` element by element (bit for bit, about 0.7 us per
+            corner); otherwise ``numpy.tanh`` (last-bit differences; for the
+            linear plant, which is compared to 1e-12 anyway).
     """
 
     mode = "mr"
 
-    def __init__(self, dampers: Sequence[MRDamperMode]) -> None:
+    def __init__(self, dampers: Sequence[MRDamperMode], *, exact: bool = True) -> None:
         params = [d.device.params for d in dampers]
+        self.exact = exact
 
         def col(name: str) -> np.ndarray:
             return np.array([getattr(p, name) for p in params], dtype=float)[:, None]
@@ -205,7 +209,10 @@ class StackedMR:
             ]
         w = np.abs(v)
         arg = w * self.inv_v0
-        shape = np.array([math.tanh(a) for a in arg.ravel().tolist()]).reshape(arg.shape)
+        if self.exact:
+            shape = np.array([math.tanh(a) for a in arg.ravel().tolist()]).reshape(arg.shape)
+        else:
+            shape = np.tanh(arg)
         a0 = self.c0_off * w + self.fy_off * shape
         a1 = self.c0_amp * w + self.fy_amp * shape
         positive = v > 0.0
@@ -258,14 +265,14 @@ def _damper_key(damper: Any) -> tuple:
     return ("per car",)
 
 
-def _stacked_damper(dampers: Sequence[Any]) -> Any:
+def _stacked_damper(dampers: Sequence[Any], *, exact: bool) -> Any:
     kind = type(dampers[0])
     if len({type(d) for d in dampers}) > 1:
         return _PerCarDamper(dampers)
     if kind in (IdealDamper, ClippedDamper):
         return _StackedElementwise(dampers[0])
     if kind is MRDamperMode:
-        return StackedMR(dampers)
+        return StackedMR(dampers, exact=exact)
     return _PerCarDamper(dampers)
 
 
@@ -297,7 +304,10 @@ class _MujocoBatch:
         from sim.mujoco_engine import MujocoCar
 
         templates: dict[VehicleParams, MujocoCar] = {}
-        self.cars = [templates.setdefault(v, MujocoCar(v, timestep=timestep)) for v in vehicles]
+        for v in vehicles:
+            if v not in templates:
+                templates[v] = MujocoCar(v, timestep=timestep)
+        self.cars = [templates[v] for v in vehicles]
         self.n = len(vehicles)
         self.datas = [mujoco.MjData(car.model) for car in self.cars]
         car = self.cars[0]
@@ -313,8 +323,11 @@ class _MujocoBatch:
                 mujoco.mjtWarning.mjWARN_BADCTRL,
             )
         ]
+        # Live views of each car's counters of the warnings that mean "unstable".
+        self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = False  # MuJoCo may warn: every car's counters are checked
+        self.exact = True  # bit for bit with the single run
 
     def reset(self, steps: int) -> None:
         """The design pose at rest (as :meth:`MujocoCar.reset`) and a record of ``steps``."""
@@ -360,8 +373,7 @@ class _MujocoBatch:
             omap.dot(row, out=obs[i])
 
     def warnings(self, i: int) -> str:
-        d = self.datas[i]
-        if any(d.warning[k].number for k in self._kinds):
+        if any(stat.number for stat in self._stats[i]):
             return "MuJoCo reported unstable accelerations"
         return ""
 
@@ -409,6 +421,7 @@ class _LinearBatch:
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
+        self.exact = False  # compared to 1e-12: numpy's own tanh
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
@@ -585,7 +598,7 @@ def _run(
             (_index(idx, count), (_StackedController if stacked else _PerCarController)(group))
         )
     dmp_groups = [
-        (_index(idx, count), _stacked_damper([dampers[i] for i in idx]))
+        (_index(idx, count), _stacked_damper([dampers[i] for i in idx], exact=plant.exact))
         for idx in _groups(dampers, _damper_key)
     ]
     modes = [str(getattr(d, "mode", "")) for d in dampers]
@@ -637,17 +650,17 @@ def _run(
             for k in range(lo, hi):
                 j = k - lo
                 if k % every == 0:
-                    finite = np.isfinite(obs).all(axis=1)
-                    if not finite[alive].all():
-                        for i in np.flatnonzero(alive & ~finite):
+                    if not alive.all():
+                        obs[~alive] = 0.0  # a failed car's row never reaches a controller
+                    if not math.isfinite(obs.sum()):  # one sum: the common case is cheap
+                        for i in np.flatnonzero(~np.isfinite(obs).all(axis=1)):
                             o = obs[i]
                             problem = _divergence(
                                 t_list[k], o[_OBS["x"]], o[_OBS["ext"]],
                                 q[j, i] - o[_OBS["x"]][WHEEL_COORDS], u_cmd[i], modes[i],
                             )  # fmt: skip
                             kill(i, SimulationDiverged(problem or "the state became NaN"))
-                    if not alive.all():
-                        obs[~alive] = 0.0  # a failed car's row never reaches a controller
+                        obs[~alive] = 0.0
                     for idx, c in ctl_groups:
                         u_cmd[idx] = c.command(t_list[k], obs[idx], q[j][idx])
                 for idx, d in dmp_groups:

@@ -1,0 +1,207 @@
+"""Throughput of the batch engine against single runs and a bare ``mj_step`` loop, one run.
+
+Every batch is the paper's closed loop (sine road, the four fuzzy controllers
+through the MR damper, 1 kHz), metrics only (:func:`sim.batch.batch_metrics`,
+what sweeps use), one thread (BLAS limited to one; MuJoCo stepped in this
+thread), so car-steps per second are per core.
+
+Figures (one JSON line):
+
+* ``car_steps_per_s_per_core``: per engine, for N = 1, 64, 1024;
+* ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
+* ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 over a
+  bare loop of ``mj_step`` with only the road driven, same model, same run (floor 1.2);
+* ``single_ratio``: one closed-loop run (:func:`sim.runner.run`) over the
+  same bare loop (floor 1.5);
+* ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
+  batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
+  no controller at all), 1 and 2 threads, beside the bare loop's figure;
+* ``max_rel_diff_batch_vs_single``: over a mixed batch (every controller,
+  every damper mode, three roads, two vehicles), the largest difference of
+  any trajectory field from the single run over that field's largest
+  magnitude; per engine, and on ``linear`` without the MR coil current;
+* ``peak_mib``: the Python heap's peak (``tracemalloc``) for 64 linear cars
+  of 10 s, full trajectories and metrics only, and what that makes per car.
+
+Run: ``python benchmarks/bench_batch.py`` (about 40 s on 2 cores).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from models.damper import make_damper
+from models.params import VehicleParams
+from sim.batch import batch_metrics, simulate_batch
+from sim.mujoco_engine import MujocoCar
+from sim.road import SineRoad
+from sim.runner import run
+from sim.scenario import Scenario, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_batch import FIELDS, _mixed  # noqa: E402  (the test's mixed batch)
+
+# Simulated seconds per batch size: about 1-2 s of wall time each.
+DURATIONS = {
+    "linear": {1: 2.0, 64: 2.0, 1024: 1.0},
+    "mujoco": {1: 1.0, 64: 0.5, 1024: 0.12},
+}
+
+
+def _paper(engine: str, duration: float) -> Scenario:
+    return Scenario(engine=engine, controller="fuzzy", damper="mr", duration=duration, settle=0.0)
+
+
+def _bare_us(car: MujocoCar, steps: int) -> float:
+    """Microseconds per bare ``mj_step`` with only the road pads driven (best of 3)."""
+    model, data = car.model, car.data
+    heights = SineRoad(car.params).heights(np.arange(steps) * car.timestep)
+    mocap_z = data.mocap_pos[:, 2]
+    best = np.inf
+    for _ in range(3):
+        car.reset()
+        t0 = time.perf_counter()
+        for h in heights:
+            mocap_z[:] = h
+            mujoco.mj_step(model, data)
+        best = min(best, time.perf_counter() - t0)
+    return 1e6 * best / steps
+
+
+def _single_us(car: MujocoCar, steps: int) -> float:
+    """Microseconds per step of one closed-loop run (best of 3)."""
+    controller = Scenario(controller="fuzzy").make_controller()
+    road = SineRoad(car.params)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
+        best = min(best, time.perf_counter() - t0)
+    return 1e6 * best / steps
+
+
+def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
+    """Microseconds per car-step of ``mujoco.rollout`` stepping n cars one step per call."""
+    m = car.model
+    car.reset()
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros((n, mujoco.mj_stateSize(m, spec)))
+    mujoco.mj_getState(m, car.data, state[0], spec)
+    state[:] = state[0]
+    cspec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
+    control = np.zeros((n, 1, mujoco.mj_stateSize(m, cspec)))
+    datas = [mujoco.MjData(m) for _ in range(threads)]
+    with rollout.Rollout(nthread=threads) as r:
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            out, _ = r.rollout(m, datas, state, control, control_spec=cspec, nstep=1)
+            state = out[:, 0]
+        return 1e6 * (time.perf_counter() - t0) / (steps * n)
+
+
+def _wall(engine: str, n: int, duration: float) -> float:
+    scenarios = [_paper(engine, duration)] * n
+    t0 = time.perf_counter()
+    rows = batch_metrics(scenarios)
+    wall = time.perf_counter() - t0
+    assert not any(isinstance(r, Exception) for r in rows)
+    return wall
+
+
+def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, float]]]:
+    """Car-steps per second in the steady state, and the set-up time of each batch, s.
+
+    The set-up (one ``MjData`` per car, about 1.5 ms each here; controllers,
+    roads) is timed by a batch of 10 steps and taken out of the rate.
+    """
+    rate: dict[str, dict[int, float]] = {}
+    setup: dict[str, dict[int, float]] = {}
+    for engine, sizes in DURATIONS.items():
+        rate[engine], setup[engine] = {}, {}
+        for n, duration in sizes.items():
+            short = _wall(engine, n, 0.01)
+            wall = _wall(engine, n, duration)
+            steps = round(duration / 0.001) - 10
+            rate[engine][n] = n * steps / (wall - short)
+            setup[engine][n] = short
+    return rate, setup
+
+
+def _max_rel_diff() -> dict[str, float]:
+    out = {}
+    for engine, duration in (("mujoco", 0.6), ("linear", 2.0)):
+        scenarios = _mixed(engine, duration=duration)
+        worst: dict[str, float] = {}
+        for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
+            single = simulate(s)
+            for name in FIELDS:
+                a, b = getattr(traj, name), getattr(single, name)
+                if np.isnan(b).all():
+                    continue
+                scale = np.nanmax(np.abs(b))
+                diff = float(np.nanmax(np.abs(a - b)) / scale) if scale else 0.0
+                worst[name] = max(worst.get(name, 0.0), diff)
+        out[engine] = max(worst.values())
+        if engine == "linear":
+            out["linear_without_current"] = max(v for k, v in worst.items() if k != "current")
+    return out
+
+
+def _peak_mib(n: int = 64, duration: float = 10.0) -> dict[str, float]:
+    scenarios = [_paper("linear", duration)] * n
+    out = {}
+    for mode, fn in (("full", simulate_batch), ("metrics", batch_metrics)):
+        tracemalloc.start()
+        result = fn(scenarios)
+        out[f"{mode}_n{n}_10s"] = tracemalloc.get_traced_memory()[1] / 2**20
+        tracemalloc.stop()
+        del result
+    out["full_per_car_10s"] = out[f"full_n{n}_10s"] / n
+    out["metrics_per_car_10s"] = out[f"metrics_n{n}_10s"] / n
+    return {k: round(v, 2) for k, v in out.items()}
+
+
+def main() -> dict:
+    """Run the benchmark; return (and print) the result."""
+    start = time.perf_counter()
+    car = MujocoCar(VehicleParams.paper(), timestep=0.001)
+    bare = _bare_us(car, 2000)
+    single = _single_us(car, 2000)
+    throughput, setup = _throughput()
+    linear_us = 1e6 / throughput["linear"][1024]
+    mujoco_us = 1e6 / throughput["mujoco"][1024]
+    rollout_us = {f"{t}_threads": round(_rollout_us(car, 256, 100, t), 2) for t in (1, 2)}
+    result = {
+        "benchmark": "batch",
+        "cpus": os.cpu_count(),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
+        "car_steps_per_s_per_core": {
+            e: {str(n): round(v) for n, v in d.items()} for e, d in throughput.items()
+        },
+        "batch_setup_s": {e: {str(n): round(v, 3) for n, v in d.items()} for e, d in setup.items()},
+        "linear_us_per_car_step": round(linear_us, 3),
+        "mujoco_us_per_car_step": round(mujoco_us, 2),
+        "bare_mj_step_us": round(bare, 2),
+        "mujoco_batch_ratio": round(mujoco_us / bare, 3),
+        "single_us_per_step": round(single, 2),
+        "single_ratio": round(single / bare, 3),
+        "rollout_us_per_car_step": rollout_us,
+        "max_rel_diff_batch_vs_single": _max_rel_diff(),
+        "peak_mib": _peak_mib(),
+    }
+    result["wall_s"] = round(time.perf_counter() - start, 1)
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
