@@ -48,7 +48,7 @@ from sim.runner import run
 from sim.scenario import Scenario, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_batch import FIELDS, _mixed  # noqa: E402  (the test's mixed batch)
+from test_batch import FIELDS, _mixed  # the tests' mixed batch
 
 # Simulated seconds per batch size: about 1-2 s of wall time each.
 DURATIONS = {

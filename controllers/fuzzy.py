@@ -32,7 +32,11 @@ from __future__ import annotations
 
 import array
 import functools
+import hashlib
+import os
+import tempfile
 from collections.abc import Mapping
+from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
@@ -266,14 +270,71 @@ class MamdaniFIS:
         return out.reshape(shape)
 
 
+TABLE_CACHE_ENV = "MR_SUSPENSION_CACHE"
+"""Folder of the cached fuzzy tables (default ``~/.cache/mr-suspension``; empty: no cache)."""
+_TABLE_VERSION = "fuzzy-table-1"  # bump when the table's arithmetic changes
+
+
+def build_table(rules: Mapping[tuple[str, str], str], n: int) -> np.ndarray:
+    """The surface on an ``n`` x ``n`` grid of ``[-1, 1]^2``, computed (about 1 s at n = 601).
+
+    Returns:
+        ``U[i, j]`` at ``(E, EC) = (grid[i], grid[j])``, shape (n, n).
+    """
+    grid = np.linspace(-1.0, 1.0, n)
+    return MamdaniFIS(rules).evaluate(grid[:, None], grid[None, :])
+
+
+def _table_key(rules_key: tuple, n: int) -> str:
+    """The checksum naming a table: the rules, the size and the algorithm's version."""
+    return hashlib.sha256(repr((_TABLE_VERSION, rules_key, n)).encode()).hexdigest()[:24]
+
+
+def _cache_dir() -> Path | None:
+    folder = os.environ.get(TABLE_CACHE_ENV)
+    if folder is None:
+        return Path.home() / ".cache" / "mr-suspension"
+    return Path(folder) if folder else None
+
+
+def cached_table(rules: Mapping[tuple[str, str], str], n: int) -> np.ndarray:
+    """:func:`build_table`, read from the cache when a file for these rules exists.
+
+    The file is named by a checksum of Table 1 (the rules), ``n`` and the
+    algorithm's version, and holds the table's own SHA-256: a file that is
+    missing, truncated, or fails either check is rebuilt and rewritten
+    (atomically: a temporary file, then a rename). An unwritable cache folder
+    only costs the build.
+    """
+    rules_key = tuple(sorted(rules.items()))
+    folder = _cache_dir()
+    if folder is None:
+        return build_table(rules, n)
+    path = folder / f"fuzzy-{_table_key(rules_key, n)}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            table, digest = data["table"], str(data["sha256"])
+        if table.shape == (n, n) and hashlib.sha256(table.tobytes()).hexdigest() == digest:
+            return table
+    except (OSError, KeyError, ValueError, EOFError):
+        pass  # absent or unreadable: rebuild
+    table = build_table(rules, n)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, suffix=".tmp", delete=False) as f:
+            np.savez(f, table=table, sha256=hashlib.sha256(table.tobytes()).hexdigest())
+        os.replace(f.name, path)
+    except OSError:
+        pass  # a read-only home: no cache, same table
+    return table
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled_table(
     rules_key: tuple[tuple[tuple[str, str], str], ...], n: int
 ) -> tuple[np.ndarray, np.ndarray, array.array, bytes]:
     """Table, triangulation flags and their hot-path copies, built once per process."""
-    fis = MamdaniFIS(dict(rules_key))
-    grid = np.linspace(-1.0, 1.0, n)
-    table = fis.evaluate(grid[:, None], grid[None, :])
+    table = cached_table(dict(rules_key), n)
     table.setflags(write=False)
     m = (n - 1) // (N_TERMS - 1)  # sub-cells per input cell
     idx = np.arange(n) % m
@@ -583,10 +644,13 @@ __all__ = [
     "LABELS",
     "PAPER_RULES",
     "REAR_DOMAIN",
+    "TABLE_CACHE_ENV",
     "TERM_CENTRES",
     "FuzzyController",
     "FuzzySurface",
     "MamdaniFIS",
+    "build_table",
+    "cached_table",
     "centroid_exact",
     "centroid_sampled",
     "membership",
