@@ -323,6 +323,7 @@ class _MujocoBatch:
                 mujoco.mjtWarning.mjWARN_BADCTRL,
             )
         ]
+        self._pos_vel = int(mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL)
         # Live views of each car's counters of the warnings that mean "unstable".
         self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
         self.alive = np.ones(self.n, dtype=bool)
@@ -347,7 +348,7 @@ class _MujocoBatch:
             base = None if car._flat_base else car._road_base
             self._hot.append(
                 (car.model, d, d.ctrl[car._actuator_slice], d.mocap_pos[:, 2], car._road_slice,
-                 base, d.qpos, d.qvel, d.qacc, car._obs_map, rows)
+                 base, d.qacc, car._obs_map, rows, self.obs[i])
             )  # fmt: skip
 
     def restart(self) -> None:
@@ -357,20 +358,19 @@ class _MujocoBatch:
 
     def advance(self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any) -> None:
         """Row ``j`` of the window: force and midpoint road held, one ``mj_step`` per car."""
-        nq, nqv = self.nq, self.nq + self.nv
-        obs, alive = self.obs, self.alive
-        step = mujoco.mj_step
-        for i, (m, d, ctrl, mz, road, base, qpos, qvel, qacc, omap, rows) in enumerate(self._hot):
+        nqv = self.nq + self.nv
+        alive = self.alive
+        step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, self._pos_vel
+        for i, (m, d, ctrl, mz, road, base, qacc, omap, rows, obs) in enumerate(self._hot):
             if not alive[i]:
                 continue
             ctrl[:] = force[i]
             mz[road] = mid[i] if base is None else mid[i] + base
             step(m, d)
             row = rows[j + 1]
-            row[:nq] = qpos
-            row[nq:nqv] = qvel
+            get_state(m, d, row[:nqv], spec)  # qpos, qvel: one call instead of two copies
             row[nqv:-1] = qacc
-            omap.dot(row, out=obs[i])
+            omap.dot(row, out=obs)
 
     def warnings(self, i: int) -> str:
         if any(stat.number for stat in self._stats[i]):
