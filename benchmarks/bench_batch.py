@@ -52,8 +52,8 @@ from test_batch import FIELDS, _mixed  # the tests' mixed batch
 
 # Simulated seconds per batch size: about 1-2 s of wall time each.
 DURATIONS = {
-    "linear": {1: 2.0, 64: 2.0, 1024: 1.0},
-    "mujoco": {1: 1.0, 64: 0.5, 1024: 0.12},
+    "linear": {1: 1.0, 64: 1.0, 1024: 0.5},
+    "mujoco": {1: 0.5, 64: 0.3, 1024: 0.1},
 }
 
 

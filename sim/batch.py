@@ -765,7 +765,16 @@ def _dispatch(
         group = [scenarios[i] for i in idx]
         eng = group[0].engine if engine is None else engine
         group_settle = None if settle is None else [settle[i] for i in idx]
-        for i, r in zip(idx, _run(group, eng, metrics=metrics, settle=group_settle), strict=True):
+        try:
+            out = _run(group, eng, metrics=metrics, settle=group_settle)
+        except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own
+            if not metrics or len(group) == 1:
+                out = [exc] * len(group)
+            else:
+                out = [_dispatch([s], engine, metrics=True,
+                                 settle=None if group_settle is None else [group_settle[k]])[0]
+                       for k, s in enumerate(group)]  # fmt: skip
+        for i, r in zip(idx, out, strict=True):
             results[i] = r
     return results
 
@@ -791,6 +800,8 @@ def simulate_batch(
     Raises:
         SimulationDiverged or ValueError: a car failed and ``errors="raise"``.
     """
+    if errors not in ("raise", "return"):
+        raise ValueError(f"errors must be 'raise' or 'return', got {errors!r}")
     results = _dispatch(scenarios, engine, metrics=False, settle=None)
     return _raise_first(scenarios, results) if errors == "raise" else results
 
