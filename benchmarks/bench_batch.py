@@ -9,8 +9,10 @@ Figures (one JSON line):
 
 * ``car_steps_per_s_per_core``: per engine, for N = 1, 64, 1024;
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
-* ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 over a
-  bare loop of ``mj_step`` with only the road driven, same model, same run (floor 1.2);
+* ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (best
+  of two, the set-up of its ``MjData`` taken out) over a bare loop of
+  ``mj_step`` with only the road driven, same model, same run (best of six,
+  before and after the batches) (floor 1.2);
 * ``single_ratio``: one closed-loop run (:func:`sim.runner.run`) over the
   same bare loop (floor 1.5);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
@@ -100,12 +102,15 @@ def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
     cspec = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_MOCAP_POS
     control = np.zeros((n, 1, mujoco.mj_stateSize(m, cspec)))
     datas = [mujoco.MjData(m) for _ in range(threads)]
+    best = np.inf
     with rollout.Rollout(nthread=threads) as r:
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            out, _ = r.rollout(m, datas, state, control, control_spec=cspec, nstep=1)
-            state = out[:, 0]
-        return 1e6 * (time.perf_counter() - t0) / (steps * n)
+        for _ in range(2):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                out, _ = r.rollout(m, datas, state, control, control_spec=cspec, nstep=1)
+                state = out[:, 0]
+            best = min(best, time.perf_counter() - t0)
+    return 1e6 * best / (steps * n)
 
 
 def _wall(engine: str, n: int, duration: float) -> float:
@@ -128,10 +133,14 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
     for engine, sizes in DURATIONS.items():
         rate[engine], setup[engine] = {}, {}
         for n, duration in sizes.items():
-            short = _wall(engine, n, 0.01)
-            wall = _wall(engine, n, duration)
-            steps = round(duration / 0.001) - 10
-            rate[engine][n] = n * steps / (wall - short)
+            repeats = 2 if n == 1024 else 1  # the figures the ratios use: best of two
+            best = 0.0
+            for _ in range(repeats):
+                short = _wall(engine, n, 0.01)
+                wall = _wall(engine, n, duration)
+                steps = round(duration / 0.001) - 10
+                best = max(best, n * steps / (wall - short))
+            rate[engine][n] = best
             setup[engine][n] = short
     return rate, setup
 
@@ -174,9 +183,12 @@ def main() -> dict:
     """Run the benchmark; return (and print) the result."""
     start = time.perf_counter()
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
-    bare = _bare_us(car, 2000)
+    # The machine's load moves between measurements: the bare loop is timed
+    # before and after the batches, and the best of all counts.
+    bare_before = _bare_us(car, 2000)
     single = _single_us(car, 2000)
     throughput, setup = _throughput()
+    bare = min(bare_before, _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
     mujoco_us = 1e6 / throughput["mujoco"][1024]
     rollout_us = {f"{t}_threads": round(_rollout_us(car, 256, 100, t), 2) for t in (1, 2)}
