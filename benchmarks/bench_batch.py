@@ -1,6 +1,8 @@
 """Throughput of the batch engine against single runs and a bare ``mj_step`` loop, one run.
 
-Every batch is the paper's closed loop (sine road, the four fuzzy controllers
+Times are CPU seconds of this process (``time.process_time``), not wall
+time: on a machine shared with other jobs a process's wall time mostly
+measures the others. Every batch is the paper's closed loop (sine road, the four fuzzy controllers
 through the MR damper, 1 kHz), metrics only (:func:`sim.batch.batch_metrics`,
 what sweeps use), one thread (BLAS limited to one; MuJoCo stepped in this
 thread), so car-steps per second are per core.
@@ -52,6 +54,10 @@ from sim.scenario import Scenario, simulate
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_batch import FIELDS, _mixed  # the tests' mixed batch
 
+_clock = time.process_time
+"""Every timing is CPU seconds of this process (all its threads): per core, and
+blind to the other processes of a shared machine, which wall time is not."""
+
 # Simulated seconds per batch size: about 1-2 s of wall time each.
 DURATIONS = {
     "linear": {1: 1.0, 64: 1.0, 1024: 0.5},
@@ -71,11 +77,11 @@ def _bare_us(car: MujocoCar, steps: int) -> float:
     best = np.inf
     for _ in range(3):
         car.reset()
-        t0 = time.perf_counter()
+        t0 = _clock()
         for h in heights:
             mocap_z[:] = h
             mujoco.mj_step(model, data)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, _clock() - t0)
     return 1e6 * best / steps
 
 
@@ -85,9 +91,9 @@ def _single_us(car: MujocoCar, steps: int) -> float:
     road = SineRoad(car.params)
     best = np.inf
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0 = _clock()
         run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, _clock() - t0)
     return 1e6 * best / steps
 
 
@@ -105,19 +111,19 @@ def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
     best = np.inf
     with rollout.Rollout(nthread=threads) as r:
         for _ in range(2):
-            t0 = time.perf_counter()
+            t0 = _clock()
             for _ in range(steps):
                 out, _ = r.rollout(m, datas, state, control, control_spec=cspec, nstep=1)
                 state = out[:, 0]
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, _clock() - t0)
     return 1e6 * best / (steps * n)
 
 
 def _wall(engine: str, n: int, duration: float) -> float:
     scenarios = [_paper(engine, duration)] * n
-    t0 = time.perf_counter()
+    t0 = _clock()
     rows = batch_metrics(scenarios)
-    wall = time.perf_counter() - t0
+    wall = _clock() - t0
     assert not any(isinstance(r, Exception) for r in rows)
     return wall
 
