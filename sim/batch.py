@@ -377,6 +377,11 @@ class _MujocoBatch:
             return "MuJoCo reported unstable accelerations"
         return ""
 
+    def signals(self, rows: int) -> dict[str, np.ndarray]:
+        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
+        recs = [self.recorded(i, rows) for i in range(self.n)]
+        return {k: np.stack([r[k] for r in recs]) for k in recs[0]}
+
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         """Car ``i``'s first ``rows`` steps, as :meth:`MujocoCar.recorded`."""
         car, r = self.cars[i], self.rows[i][: rows + 1]
@@ -450,6 +455,18 @@ class _LinearBatch:
 
     def warnings(self, i: int) -> str:
         return ""
+
+    def signals(self, rows: int) -> dict[str, np.ndarray]:
+        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
+        r = self.rows[: rows + 1].transpose(1, 0, 2)  # (N, rows + 1, 21)
+        x, xdot = r[:, :-1, :7], r[:, :-1, 7:14]
+        ext = np.empty((self.n, rows, 4))
+        ext_rate = np.empty((self.n, rows, 4))
+        for idx, _, _ in self.groups:
+            t = self.t_of[np.arange(self.n)[idx][0]]
+            ext[idx] = x[idx] @ t.T
+            ext_rate[idx] = xdot[idx] @ t.T
+        return {"x": x, "xdot": xdot, "xddot": r[:, 1:, 14:], "ext": ext, "ext_rate": ext_rate}
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         r = self.rows[: rows + 1, i]
@@ -562,8 +579,10 @@ def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) ->
 def _heights(roads: Sequence[Any], t: np.ndarray) -> np.ndarray:
     """Road heights of every car at times ``t``: shape (len(t), N, 4)."""
     out = np.empty((len(t), len(roads), 4))
+    first: dict[int, int] = {}
     for i, road in enumerate(roads):
-        out[:, i] = road.heights(t)
+        j = first.setdefault(id(road), i)
+        out[:, i] = road.heights(t) if j == i else out[:, j]
     return out
 
 
@@ -602,7 +621,13 @@ def _run(
         for idx in _groups(dampers, _damper_key)
     ]
     modes = [str(getattr(d, "mode", "")) for d in dampers]
-    roads = [s.make_road() for s in scenarios]
+    made: dict[tuple, Any] = {}  # cars on the same road share one road object
+    roads = []
+    for s in scenarios:
+        key = (repr(sorted(s.road.items())), s.vehicle, s.duration)
+        if key not in made:
+            made[key] = s.make_road()
+        roads.append(made[key])
     times = np.arange(n + 1) * dt
     t_list = times.tolist()
     window = CHUNK_STEPS if metrics else n
@@ -639,7 +664,8 @@ def _run(
             q_mid = _heights(roads, times[lo:hi] + dt / 2)
             if roads_full is None and not metrics:
                 roads_full = q
-            for i in np.flatnonzero(alive):
+            suspect = ~np.isfinite(q).all(axis=(0, 2)) | ~np.isfinite(q_mid).all(axis=(0, 2))
+            for i in np.flatnonzero(alive & suspect):
                 bad = ~(np.isfinite(q[:, i]).all(axis=1))
                 bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
                 if bad.any() or bad_mid.any():
@@ -694,20 +720,22 @@ def _run(
                         kill(i, SimulationDiverged(problem))
             if metrics:
                 m = hi - lo
-                live = np.flatnonzero(alive)
-                recs = {i: plant.recorded(i, m) for i in live}
-                sig = {name: np.zeros((count, m, 4)) for name in ("ext", "tyre", "ext_rate")}
-                sig |= {name: np.zeros((count, m)) for name in ("acc", "pitch", "roll")}
-                for i, r in recs.items():
-                    sig["acc"][i] = r["xddot"][:, Coord.HEAVE]
-                    sig["pitch"][i] = r["xddot"][:, Coord.PITCH]
-                    sig["roll"][i] = r["xddot"][:, Coord.ROLL]
-                    sig["ext"][i] = r["ext"]
-                    sig["ext_rate"][i] = r["ext_rate"]
-                    sig["tyre"][i] = q[:m, i] - r["x"][:, WHEEL_COORDS]
-                sig["force"] = logs[1, :m].transpose(1, 0, 2)
+                r = plant.signals(m)  # (N, m, ...) arrays
+                xddot = r["xddot"]
+                sig = {
+                    "acc": xddot[:, :, Coord.HEAVE],
+                    "pitch": xddot[:, :, Coord.PITCH],
+                    "roll": xddot[:, :, Coord.ROLL],
+                    "ext": r["ext"],
+                    "ext_rate": r["ext_rate"],
+                    "tyre": q[:m].transpose(1, 0, 2) - r["x"][:, :, WHEEL_COORDS],
+                    "force": logs[1, :m].transpose(1, 0, 2),
+                }
+                if not alive.all():  # a failed car's numbers are not summed into anything
+                    for value in sig.values():
+                        value[~alive] = 0.0
                 acc.add(times[lo:hi], sig)
-                last = {i: (r["x"][-1], r["ext"][-1], q[m - 1, i]) for i, r in recs.items()}
+                last = {i: (r["x"][i, -1], r["ext"][i, -1], q[m - 1, i]) for i in range(count)}
                 last_force = logs[1, m - 1].copy()
 
     results: list[Any] = []
