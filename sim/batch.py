@@ -4,8 +4,9 @@
 equal to :func:`sim.scenario.simulate` of that scenario alone: bit for bit on
 MuJoCo, to rounding (<= 1e-12 relative) on the linear plant (tested).
 :func:`batch_metrics` runs the same loop but keeps only a short window of
-steps at a time and reduces it into running sums, so a batch of 1024 cars of
-10 s holds tens of MB instead of gigabytes; it returns what
+steps at a time and reduces it into running sums: about 0.2 MB a car whatever
+the duration (plus about 0.5 MB for each MuJoCo ``MjData``), against 5 MB a car
+for 10 s of full trajectories (``benchmarks/bench_batch.py``); it returns what
 :func:`sim.metrics.trajectory_metrics` would (to 1e-12, tested).
 
 How a batch is grouped:
