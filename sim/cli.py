@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -116,6 +117,31 @@ def _cmd_render(args: argparse.Namespace) -> int:
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     print(stats.summary())
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    """The interactive viewer on a saved run or a scenario; exit 1 without a display."""
+    from sim.render import RenderUnavailable, load_runs
+    from sim.render.viewer import NoDisplay, check_display, view
+
+    try:
+        check_display()  # before a scenario is simulated
+        runs = load_runs(args.source)
+        if len(runs) > 1:
+            raise ValueError(f"{args.source!r} holds {len(runs)} runs: view one of its .npz files")
+        stats = view(
+            runs[0][1],
+            speed=args.speed,
+            frames=args.frames,
+            screenshot=args.screenshot,
+            camera=args.camera,
+        )
+    except (NoDisplay, RenderUnavailable) as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    shot = f"; wrote {stats.screenshot}" if stats.screenshot else ""
+    print(f"viewed {stats.frames} frames (last: frame {stats.last_frame}){shot}")
     return 0
 
 
@@ -226,6 +252,19 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
     ren.set_defaults(func=_cmd_render)
 
+    viewer = sub.add_parser(
+        "view",
+        help="replay a saved run (.npz) or a scenario in the interactive MuJoCo viewer",
+        description="The MuJoCo viewer (GLFW: needs a display) replaying a run in the render "
+        "scene; space pauses, backspace restarts. Exit status 1: no display.",
+    )
+    viewer.add_argument("source", metavar="RESULT_OR_SCENARIO", help=".npz or .toml")
+    viewer.add_argument("--speed", type=_positive_float, default=1.0, help="(default 1: real time)")
+    viewer.add_argument("--frames", type=int, metavar="N", help="play N frames (30 fps) and exit")
+    viewer.add_argument("--screenshot", metavar="FILE.png", help="write the last frame shown")
+    viewer.add_argument("--camera", choices=NAMES.cameras, default="chase", help="(default chase)")
+    viewer.set_defaults(func=_cmd_view)
+
     simulate = sub.add_parser("simulate", help="run one scenario file")
     simulate.add_argument("scenario", metavar="SCENARIO.toml")
     simulate.add_argument("--out", required=True, help="output folder")
@@ -254,6 +293,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``suspension`` console script; returns the exit status."""
     from sim.render.gl import select_backend
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["view"]:
+        os.environ["MUJOCO_GL"] = "glfw"  # the interactive viewer needs a window, not EGL
     select_backend()  # MUJOCO_GL (default egl) before anything imports mujoco
     parser = build_parser()
     args = parser.parse_args(argv)
