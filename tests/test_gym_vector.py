@@ -1,0 +1,88 @@
+"""The vector MRSuspension-v0: each car is the single environment's, autoreset, seeds."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+import sim  # noqa: F401  (registers the environment)
+from sim.gym_env import ENV_ID, MRSuspensionEnv
+from sim.gym_vector import LinearBatch, MRSuspensionVectorEnv, PlantLoop
+
+RANDOM_ROAD = {"road": {"type": "iso8608"}, "duration": 0.4, "settle": 0.1}
+
+
+def _make_vec(n: int, **options):
+    return gymnasium.make_vec(
+        ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **options
+    )
+
+
+@pytest.mark.parametrize(
+    ("engine", "damper", "rtol"),
+    [
+        # the stacked product sums in another order than one car's: rounding only
+        ("linear", "ideal", 1e-12),
+        # the batch MR damper is the single one's vectorised reference: rounding
+        ("linear", "mr", 1e-9),
+        ("mujoco", "clipped", 0.0),  # the same plant objects, the same calls: identical
+    ],
+)
+def test_each_car_is_the_single_environment(engine, damper, rtol):
+    options = {"engine": engine, "damper": damper, **RANDOM_ROAD}
+    n, steps = 3, 150
+    venv = _make_vec(n, **options)
+    assert isinstance(venv, MRSuspensionVectorEnv)
+    assert isinstance(venv.batch, LinearBatch if engine == "linear" else PlantLoop)
+    assert venv.observation_space.shape == (n, 39)
+    assert venv.action_space.shape == (n, 4)
+    actions = np.random.default_rng(0).uniform(-1.2, 1.2, (steps, n, 4))
+    obs, info = venv.reset(seed=5)
+    batch_obs, batch_rewards = [obs], []
+    for a in actions:
+        obs, rewards, terminated, truncated, _ = venv.step(a)
+        assert not (terminated.any() or truncated.any())
+        batch_obs.append(obs)
+        batch_rewards.append(rewards)
+    batch_obs, batch_rewards = np.array(batch_obs), np.array(batch_rewards)
+    assert len(set(info["road_seed"].tolist())) == n  # a road of its own per car
+    single = MRSuspensionEnv(**options)
+    for i in range(n):
+        o, _ = single.reset(options={"road_seed": int(info["road_seed"][i])})
+        got, rewards = [o], []
+        for a in actions:
+            o, r, *_ = single.step(a[i])
+            got.append(o)
+            rewards.append(r)
+        scale = np.abs(got).max()
+        np.testing.assert_allclose(batch_obs[:, i], got, rtol=0, atol=rtol * scale)
+        np.testing.assert_allclose(batch_rewards[:, i], rewards, rtol=max(rtol, 1e-15) * 10)
+
+
+def test_next_step_autoreset_and_episode_costs():
+    venv = _make_vec(2, engine="linear", duration=0.05, settle=0.0)  # 50 steps
+    t_col = venv.unwrapped.layout.slices["t"].start
+    venv.reset(seed=0)
+    zero = np.zeros((2, 4))
+    for _ in range(49):
+        obs, _, terminated, truncated, info = venv.step(zero)
+        assert not (terminated.any() or truncated.any())
+    obs, rewards, terminated, truncated, info = venv.step(zero)
+    assert truncated.all() and not terminated.any()
+    np.testing.assert_allclose(obs[:, t_col], 0.05)
+    assert (info["episode_cost_comfort"] > 0).all() and info["_episode_cost_comfort"].all()
+    obs, rewards, terminated, truncated, _ = venv.step(np.ones((2, 4)))  # ignored: reset
+    np.testing.assert_array_equal(obs[:, t_col], 0.0)
+    np.testing.assert_array_equal(rewards, 0.0)
+    np.testing.assert_array_equal(obs[:, venv.unwrapped.layout.slices["x"]], 0.0)
+
+
+def test_same_seed_same_roads():
+    def first_obs(seed):
+        venv = _make_vec(4, engine="linear", **RANDOM_ROAD)
+        _, info = venv.reset(seed=seed)
+        return info["road_seed"]
+
+    np.testing.assert_array_equal(first_obs(1), first_obs(1))
+    assert not np.array_equal(first_obs(1), first_obs(2))
