@@ -181,7 +181,8 @@ def build_trajectory(
 ) -> Trajectory:
     """The :class:`~sim.runner.Trajectory` of the first ``n`` steps, as :func:`sim.runner.run`
     builds it; any further array the plant records under a field's name is passed on."""
-    rec = {name: values[:n] for name, values in plant.recorded().items()}
+    with np.errstate(all="ignore"):  # mid-episode, the record's tail is not written yet
+        rec = {name: values[:n] for name, values in plant.recorded().items()}
     fields = {f.name for f in dataclasses.fields(Trajectory)}
     currents = np.full((n, 4), np.nan) if current[0] is None else np.array(current[:n], dtype=float)
     given = {
@@ -285,8 +286,10 @@ class CostTerms:
         self._wheel = slice(wheels.start + WHEEL_COORDS.start, wheels.start + WHEEL_COORDS.stop)
         static = FullCarLinear(params).static_loads()[1]
         self._load = np.asarray(params.k_tyres, dtype=float) / static  # per metre of deflection
-        self._inv_acc2 = 1.0 / reward.acc_scale**2
-        self._inv_ext2 = 1.0 / reward.travel_scale**2
+        n = self._acc.stop - self._acc.start  # corners: the means below are sums over n
+        self._load = self._load / np.sqrt(n)
+        self._inv_acc2 = 1.0 / (n * reward.acc_scale**2)
+        self._inv_ext2 = 1.0 / (n * reward.travel_scale**2)
         self.weights = np.array([reward.comfort, reward.road_holding, reward.travel])
 
     def terms(self, vector: np.ndarray) -> np.ndarray:
@@ -295,14 +298,11 @@ class CostTerms:
         acc = v[..., self._acc]
         load = (v[..., self._road] - v[..., self._wheel]) * self._load
         ext = v[..., self._ext]
-        return np.stack(
-            (
-                np.mean(acc * acc, axis=-1) * self._inv_acc2,
-                np.mean(load * load, axis=-1),
-                np.mean(ext * ext, axis=-1) * self._inv_ext2,
-            ),
-            axis=-1,
-        )
+        out = np.empty((*v.shape[:-1], 3))
+        out[..., 0] = (acc * acc).sum(axis=-1) * self._inv_acc2
+        out[..., 1] = (load * load).sum(axis=-1)
+        out[..., 2] = (ext * ext).sum(axis=-1) * self._inv_ext2
+        return out
 
 
 class ControllerPolicy:

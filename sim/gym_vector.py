@@ -256,6 +256,10 @@ class MRSuspensionVectorEnv(VectorEnv):
             raise UserError(f"{ENV_ID}: unknown engine {self.engine!r} (valid: mujoco, linear)")
         self.scale = force_scales(force_scale)
         self.reward_config = reward_config(reward)
+        if not (np.isfinite(divergence_penalty) and divergence_penalty >= 0):
+            raise UserError(
+                f"{ENV_ID}: divergence_penalty must be finite and >= 0, got {divergence_penalty}"
+            )
         self.divergence_penalty = float(divergence_penalty)
         self.batch = make_batch_plant(s, self.engine, num_envs)
         self.damper = BatchDamper(s.damper, num_envs)
@@ -397,14 +401,17 @@ class MRSuspensionVectorEnv(VectorEnv):
             self._restart(was)
             rewards = np.where(was, 0.0, rewards)
         self._autoreset = terminated | truncated
-        observations = np.nan_to_num(self._obs, nan=0.0, posinf=0.0, neginf=0.0)
+        observations = self._obs.copy()
+        if bad.any():
+            observations = np.nan_to_num(observations, nan=0.0, posinf=0.0, neginf=0.0)
         return observations, rewards, terminated, truncated, info
 
     def policy(self, controller: Any = None):
         """A project controller acting for every car: (N, size) -> (N, 4) actions.
 
-        One controller object per car (controllers may keep state), each
-        called on its car's observation.
+        Args:
+            controller: one object for every car (a stateless controller); by
+                default one of the scenario's per car (controllers may keep state).
         """
         from sim.gym_env import ControllerPolicy
 
