@@ -4,7 +4,9 @@ vectorization_mode="vector_entry_point")``.
 Every car runs the same scenario (each a random road of its own where the road
 is random); spaces, action scale, reward and info are those of
 :class:`sim.gym_env.MRSuspensionEnv`, batched over a leading axis of ``N``.
-A car that diverges or reaches the scenario's duration is reset on the next
+A car diverges when its extensions, coordinates or forces leave the runner's
+bounds (checked every physics step, on arrays) or its engine warns. A car that
+diverges or reaches the scenario's duration is reset on the next
 step (Gymnasium's ``NEXT_STEP`` autoreset: that step ignores its action and
 returns its first observation with reward 0).
 
@@ -364,13 +366,17 @@ class MRSuspensionVectorEnv(VectorEnv):
         cost = np.zeros((self.num_envs, 3))
         force_sum = np.zeros((self.num_envs, 4))
         bad = np.zeros(self.num_envs, dtype=bool)
-        k = self._k
+        # In lockstep (every car at the same step: the usual case) one step index
+        # and plain slices; otherwise one index per car.
+        lockstep = bool((self._k == self._k[0]).all())
+        k: Any = int(self._k[0]) if lockstep else self._k
+        cars: Any = slice(None) if lockstep else rows
         for _ in range(self.every):
             force = damper.deliver(u_cmd, obs[:, self._ext_rate], dt)
             kk = np.minimum(k, n - 1)  # a car past its end idles until its reset
-            batch.step(force, q[rows, kk], q_mid[rows, kk], q[rows, kk + 1])
+            batch.step(force, q[cars, kk], q_mid[cars, kk], q[cars, kk + 1])
             k = np.minimum(k + 1, n)
-            obs = batch.observe(times[k], q[rows, k])
+            obs = batch.observe(np.broadcast_to(times[k], (self.num_envs,)), q[cars, k])
             cost += self.costs.terms(obs)
             force_sum += force
             bad |= ~(
@@ -382,7 +388,8 @@ class MRSuspensionVectorEnv(VectorEnv):
         cost /= self.every
         rewards = -(cost @ self.costs.weights)
         bad |= ~np.isfinite(rewards)
-        self._k, self._obs = k, obs
+        self._k, self._obs = np.broadcast_to(k, (self.num_envs,)).copy(), obs
+        k = self._k
         self._sums += cost
         was = self._autoreset  # ended last step: restarted below, this step ignored
         terminated = bad & ~was

@@ -86,3 +86,36 @@ def test_same_seed_same_roads():
 
     np.testing.assert_array_equal(first_obs(1), first_obs(1))
     assert not np.array_equal(first_obs(1), first_obs(2))
+
+
+def test_a_diverged_car_restarts_alone_and_the_others_go_on():
+    """Car 0 is driven to a runaway; after its reset the cars are out of step."""
+    options = {"engine": "linear", "force_scale": 1e6, "duration": 0.3, "settle": 0.0}
+    venv = _make_vec(2, **options)
+    layout = venv.unwrapped.layout
+    t_col = layout.slices["t"].start
+    venv.reset(seed=0)
+    push = np.array([[1.0] * 4, [0.0] * 4])
+    single = MRSuspensionEnv(**options)
+    single.reset()
+    steps = 0
+    for _ in range(200):
+        obs, rewards, terminated, _, info = venv.step(push)
+        steps += 1
+        expected, *_ = single.step(push[1])
+        np.testing.assert_allclose(obs[1], expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+        if terminated[0]:
+            break
+    assert not terminated[1] and rewards[0] == -venv.unwrapped.divergence_penalty
+    assert np.isfinite(info["episode_cost_comfort"][0]) and np.isnan(
+        info["episode_cost_comfort"][1]
+    )
+    obs, rewards, terminated, _, _ = venv.step(push)  # car 0 restarts, car 1 goes on
+    expected, *_ = single.step(push[1])
+    assert obs[0, t_col] == 0.0 and rewards[0] == 0.0
+    assert obs[1, t_col] == pytest.approx((steps + 1) * 0.001)
+    for _ in range(5):  # out of step now: one step index per car
+        obs, *_ = venv.step(np.zeros((2, 4)))
+        expected, *_ = single.step(np.zeros(4))
+        np.testing.assert_allclose(obs[1], expected, rtol=0, atol=1e-12 * np.abs(expected).max())
+    assert obs[0, t_col] == pytest.approx(0.005)
