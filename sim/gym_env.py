@@ -234,10 +234,16 @@ def load_scenario(scenario: str | Path | Scenario | Mapping[str, Any] | None, **
         raise UserError(f"{source}: {exc}") from None
 
 
+# The two functions that read the scenario's road table (the scenario schema's seam).
+def has_random_road(scenario: Scenario) -> bool:
+    """Whether the scenario's road is random (``iso8608``: a seed draws it)."""
+    return dict(scenario.road)["type"] == "iso8608"
+
+
 def episode_road(scenario: Scenario, seed: int | None) -> Any:
     """The scenario's road, with ``seed`` for a random road (``None``: the scenario's)."""
     road = dict(scenario.road)
-    if road["type"] != "iso8608" or seed is None:
+    if not has_random_road(scenario) or seed is None:
         return scenario.make_road()
     return iso8608_road(
         scenario.vehicle,
@@ -385,7 +391,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             -np.inf, np.inf, shape=(self.layout.size,), dtype=np.float64
         )
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float64)
-        self._fixed_road = None if s.road["type"] == "iso8608" else self._road_heights(None)
+        self._fixed_road = None if has_random_road(s) else self._road_heights(None)
         self._done = True
 
     # -- episode ---------------------------------------------------------

@@ -52,6 +52,7 @@ from sim.gym_env import (
     Reward,
     episode_road,
     force_scales,
+    has_random_road,
     load_scenario,
     plant_observe,
     plant_step,
@@ -277,7 +278,7 @@ class MRSuspensionVectorEnv(VectorEnv):
         self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(4,), dtype=np.float64)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._random_road = s.road["type"] == "iso8608"
+        self._random_road = has_random_road(s)
         q, q_mid = self._heights(None)
         self._q = np.repeat(q[None], num_envs, axis=0)  # (N, n + 1, 4)
         self._q_mid = np.repeat(q_mid[None], num_envs, axis=0)
