@@ -8,11 +8,14 @@ and zero (the damper's minimum; the passive damper stays in parallel).
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
-from controllers.base import Observation
+from controllers.base import CornerOption, Observation
 from controllers.skyhook import corner_gain, corner_sprung_mass, sky_gain
 from models.params import VehicleParams
+from models.schema import Schema
 
 
 def add_force(body_acc: np.ndarray, ext_rate: np.ndarray, gain: np.ndarray) -> np.ndarray:
@@ -87,6 +90,21 @@ def crossover_frequency(params: VehicleParams) -> np.ndarray:
     return np.sqrt(2.0 * params.k_susp / corner_sprung_mass(params))
 
 
+class ADDOptions(Schema):
+    """``[controller] name = "add"`` options (see :class:`ADDController`)."""
+
+    schema_name: ClassVar[str] = "add options"
+    c_on: CornerOption = None
+
+
+class SHADDOptions(Schema):
+    """``[controller] name = "sh_add"`` options (see :class:`SHADDController`)."""
+
+    schema_name: ClassVar[str] = "sh_add options"
+    c_on: CornerOption = None
+    alpha: CornerOption = None
+
+
 class ADDController:
     """Acceleration-driven damper (Savaresi, Silani & Bittanti,
     "Acceleration-Driven-Damper (ADD): an optimal control algorithm for
@@ -102,6 +120,8 @@ class ADDController:
     """
 
     name = "add"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = ADDOptions
 
     def __init__(self, params: VehicleParams, *, c_on: float | np.ndarray | None = None) -> None:
         self.c_on = corner_gain(c_on, on_state_gain(params), "c_on")
@@ -127,6 +147,8 @@ class SHADDController:
     """
 
     name = "sh_add"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = SHADDOptions
 
     def __init__(
         self,

@@ -7,9 +7,41 @@ engine and the linear model. Corner order and signs: :mod:`models.conventions`.
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Annotated, Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
+import pydantic
+
+from models.conventions import N_CORNERS
+from models.schema import Schema
+
+
+def _corner_values(value: Any) -> tuple[float, ...] | None:
+    """A scalar or (4,) option as a 4-tuple of finite non-negative floats (None stays None)."""
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (bool, str)):
+        raise ValueError("must be a number or a list of 4 numbers")
+    items = list(value) if isinstance(value, (list, tuple)) else [value] * N_CORNERS
+    if len(items) != N_CORNERS or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in items
+    ):
+        raise ValueError("must be a number or a list of 4 numbers (FL, RL, FR, RR)")
+    if not all(np.isfinite(v) and v >= 0.0 for v in items):
+        raise ValueError("must be finite and non-negative")
+    return tuple(float(v) for v in items)
+
+
+CornerOption = Annotated[Any, pydantic.PlainValidator(_corner_values)]
+"""A per-corner controller option in a schema: a number, 4 numbers (corner order) or None."""
+
+
+class NoOptions(Schema):
+    """A controller that takes no options."""
+
+    schema_name: ClassVar[str] = "controller options"
 
 
 class Observation(NamedTuple):
@@ -47,6 +79,11 @@ class Controller(Protocol):
     """A corner-force controller, called once per control step by the runners."""
 
     name: str
+    ignores_damper: ClassVar[bool]
+    """True for a controller that is an ideal actuator by design (passive,
+    LQR): studies and sweeps run it once, in ``ideal`` mode, not per damper mode."""
+    Options: ClassVar[type[Schema]]
+    """The schema of its keyword options (what a scenario's ``[controller]`` table may set)."""
 
     def reset(self) -> None:
         """Forget any internal state (filters, last commands)."""

@@ -23,7 +23,7 @@ plain Python floats: for four points, scalar arithmetic is about ten times
 faster than :meth:`FuzzySurface.evaluate`'s chain of tiny numpy operations
 (8 us against 90 us per call on the development machine).
 
-Sign convention (PAPER_NOTES): ``e`` is the suspension extension
+Sign convention (``docs/paper.md``): ``e`` is the suspension extension
 ``z_body - x_wheel`` (m), ``ec`` its rate (m/s), and ``u`` > 0 pushes the body
 up and the wheel down.
 """
@@ -34,11 +34,15 @@ import array
 import functools
 from collections.abc import Mapping
 from types import MappingProxyType
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
+import pydantic
 
-from controllers.base import Observation
+from controllers.base import CornerOption, Observation
 from models.conventions import IS_FRONT, N_CORNERS
+from models.errors import UserError
+from models.schema import Schema
 
 LABELS: tuple[str, ...] = ("NB", "NM", "NS", "ZE", "PS", "PM", "PB")
 """The seven linguistic terms, most negative first (index = term number)."""
@@ -74,9 +78,9 @@ PAPER_RULES: Mapping[tuple[str, str], str] = MappingProxyType(_parse_table1())
 """Table 1 of the paper: ``{(e_label, ec_label): u_label}``, 49 entries."""
 
 FRONT_DOMAIN: tuple[float, float, float] = (0.04, 0.5, 300.0)
-"""Front dampers' scale factors ``(k_e m, k_ec m/s, k_u N)`` (PAPER_NOTES erratum 7)."""
+"""Front dampers' scale factors ``(k_e m, k_ec m/s, k_u N)`` (``docs/paper.md``, erratum 7)."""
 REAR_DOMAIN: tuple[float, float, float] = (0.04, 1.0, 400.0)
-"""Rear dampers' scale factors ``(k_e m, k_ec m/s, k_u N)`` (PAPER_NOTES erratum 7)."""
+"""Rear dampers' scale factors ``(k_e m, k_ec m/s, k_u N)`` (``docs/paper.md``, erratum 7)."""
 
 
 def membership(x: np.ndarray) -> np.ndarray:
@@ -356,6 +360,30 @@ class FuzzySurface:
         return np.where(self.anti[i, j], anti, main)
 
 
+def _positive_corners(value: Any) -> Any:
+    if value is not None and any(v == 0.0 for v in value):
+        raise ValueError("must be positive")
+    return value
+
+
+class FuzzyOptions(Schema):
+    """``[controller] name = "fuzzy"`` options: the three scale factors (all or none)
+    and the lookup-table size."""
+
+    schema_name: ClassVar[str] = "fuzzy options"
+    ke: Annotated[CornerOption, pydantic.AfterValidator(_positive_corners)] = None
+    kec: Annotated[CornerOption, pydantic.AfterValidator(_positive_corners)] = None
+    ku: CornerOption = None
+    table_size: int = pydantic.Field(601, strict=True, ge=13, le=10_001)
+
+    @pydantic.model_validator(mode="after")
+    def _all_or_none(self) -> FuzzyOptions:
+        given = [k for k in ("ke", "kec", "ku") if getattr(self, k) is not None]
+        if given and len(given) != 3:
+            raise ValueError("give all of ke, kec, ku or none (the paper's domains)")
+        return self
+
+
 class FuzzyController:
     """Four Mamdani controllers, one per damper (paper section 3).
 
@@ -372,6 +400,8 @@ class FuzzyController:
     """
 
     name = "fuzzy"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = FuzzyOptions
 
     def __init__(
         self,
@@ -396,7 +426,7 @@ class FuzzyController:
 
     @classmethod
     def paper(cls, *, table_size: int = 601) -> FuzzyController:
-        """The paper's controllers: front and rear domains of PAPER_NOTES erratum 7."""
+        """The paper's controllers: front and rear domains of ``docs/paper.md``, erratum 7."""
         dom = np.array([FRONT_DOMAIN if front else REAR_DOMAIN for front in IS_FRONT])
         return cls(dom[:, 0], dom[:, 1], dom[:, 2], table_size=table_size)
 
@@ -516,7 +546,7 @@ def skfuzzy_simulation(
 def _corner_vector(value: np.ndarray, label: str, *, allow_zero: bool = False) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(value, dtype=float), (N_CORNERS,)).copy()
     if not np.all(np.isfinite(arr)) or np.any(arr < 0.0) or (not allow_zero and np.any(arr == 0)):
-        raise ValueError(f"{label} must be {'non-negative' if allow_zero else 'positive'}: {arr}")
+        raise UserError(f"{label} must be {'non-negative' if allow_zero else 'positive'}: {arr}")
     return arr
 
 

@@ -23,6 +23,7 @@ or ``mr`` damper modes it becomes a clipped-optimal semi-active law.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -30,12 +31,12 @@ import scipy.linalg
 from controllers.base import Observation
 from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
-from models.params import VehicleParams, check_numbers
+from models.params import VehicleParams
+from models.schema import Schema, number
 
 
-@dataclasses.dataclass(frozen=True)
-class LQRWeights:
-    """Acceptable magnitudes of each cost signal (Bryson's rule).
+class LQRWeights(Schema):
+    """Acceptable magnitudes of each cost signal (Bryson's rule); each positive.
 
     Attributes:
         acc_ref: body-corner acceleration, m/s^2.
@@ -46,14 +47,19 @@ class LQRWeights:
             (1 rad/s: a road whose spectrum flattens below about 0.16 Hz).
     """
 
-    acc_ref: float = 1.0
-    travel_ref: float = 0.05
-    tyre_ref: float = 0.01
-    force_ref: float = 2000.0
-    road_pole: float = 1.0
+    schema_name: ClassVar[str] = "LQR weights"
+    acc_ref: float = number(1.0, unit="m/s^2", gt=0.0)
+    travel_ref: float = number(0.05, unit="m", gt=0.0)
+    tyre_ref: float = number(0.01, unit="m", gt=0.0)
+    force_ref: float = number(2000.0, unit="N", gt=0.0)
+    road_pole: float = number(1.0, unit="rad/s", gt=0.0)
 
-    def __post_init__(self) -> None:
-        check_numbers(self, what="LQR weight", positive=[f.name for f in dataclasses.fields(self)])
+
+class LQROptions(Schema):
+    """``[controller] name = "lqr"`` options: a ``[controller.weights]`` table."""
+
+    schema_name: ClassVar[str] = "lqr options"
+    weights: LQRWeights | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,6 +187,8 @@ class LQRController:
     """
 
     name = "lqr"
+    ignores_damper: ClassVar[bool] = True
+    Options: ClassVar[type[Schema]] = LQROptions
 
     def __init__(self, params: VehicleParams, *, weights: LQRWeights | None = None) -> None:
         self.design = design_lqr(FullCarLinear(params), weights)

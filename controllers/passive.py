@@ -1,15 +1,17 @@
 """The passive baseline: no controllable force.
 
 The passive spring and damper of :class:`models.params.VehicleParams` stay in
-every configuration (PAPER_NOTES, "The passive suspension"); this controller
+every configuration (``docs/paper.md``, "The passive suspension"); this controller
 adds nothing to them. It is curve 1 of the paper's Figures 6-8.
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
-from controllers.base import Observation
+from controllers.base import NoOptions, Observation
 from models.conventions import N_CORNERS
 
 
@@ -17,6 +19,8 @@ class PassiveController:
     """Zero desired force at every corner (the paper's passive suspension)."""
 
     name = "passive"
+    ignores_damper: ClassVar[bool] = True
+    Options: ClassVar[type[NoOptions]] = NoOptions
 
     def reset(self) -> None:
         """No internal state."""

@@ -14,11 +14,16 @@ Default gains are sized for the car from :class:`models.params.VehicleParams`
 
 from __future__ import annotations
 
-import numpy as np
+from typing import ClassVar, Literal
 
-from controllers.base import Observation
+import numpy as np
+import pydantic
+
+from controllers.base import CornerOption, Observation
 from models.conventions import IS_FRONT
+from models.errors import UserError
 from models.params import VehicleParams
+from models.schema import Schema
 
 VARIANTS = ("continuous", "on_off")
 
@@ -56,19 +61,19 @@ def corner_gain(value: float | np.ndarray | None, default: np.ndarray, label: st
     """A per-corner gain, shape (4,): ``default`` when ``value`` is None, else ``value`` broadcast.
 
     Raises:
-        ValueError: a negative or non-finite value (named by ``label``).
+        UserError: a negative or non-finite value (named by ``label``).
     """
     if value is None:
         return default
     arr = np.broadcast_to(np.asarray(value, dtype=float), (4,)).copy()
     if not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
-        raise ValueError(f"{label} must be finite and non-negative, got {arr}")
+        raise UserError(f"{label} must be finite and non-negative, got {arr}")
     return arr
 
 
 def _variant(variant: str) -> str:
     if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r} (valid: {', '.join(VARIANTS)})")
+        raise UserError(f"unknown variant {variant!r} (valid: {', '.join(VARIANTS)})")
     return variant
 
 
@@ -127,6 +132,34 @@ def groundhook_force(
     return np.where(on, active, 0.0)
 
 
+Variant = Literal["continuous", "on_off"]
+
+
+class SkyhookOptions(Schema):
+    """``[controller] name = "skyhook"`` options (see :class:`SkyhookController`)."""
+
+    schema_name: ClassVar[str] = "skyhook options"
+    c_sky: CornerOption = None
+    variant: Variant = "continuous"
+
+
+class GroundhookOptions(Schema):
+    """``[controller] name = "groundhook"`` options (see :class:`GroundhookController`)."""
+
+    schema_name: ClassVar[str] = "groundhook options"
+    c_ground: CornerOption = None
+    variant: Variant = "continuous"
+
+
+class HybridOptions(Schema):
+    """``[controller] name = "hybrid"`` options (see :class:`HybridController`)."""
+
+    schema_name: ClassVar[str] = "hybrid options"
+    alpha: float = pydantic.Field(0.5, strict=True, ge=0.0, le=1.0)
+    c_sky: CornerOption = None
+    c_ground: CornerOption = None
+
+
 class SkyhookController:
     """Semi-active skyhook (Karnopp, Crosby & Harwood, "Vibration control using
     semi-active force generators", J. Eng. Ind. 96(2):619-626, 1974).
@@ -140,6 +173,8 @@ class SkyhookController:
     """
 
     name = "skyhook"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = SkyhookOptions
 
     def __init__(
         self,
@@ -172,6 +207,8 @@ class GroundhookController:
     """
 
     name = "groundhook"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = GroundhookOptions
 
     def __init__(
         self,
@@ -206,10 +243,12 @@ class HybridController:
         c_ground: groundhook gain, default :func:`ground_gain`.
 
     Raises:
-        ValueError: ``alpha`` outside [0, 1].
+        UserError: ``alpha`` outside [0, 1].
     """
 
     name = "hybrid"
+    ignores_damper: ClassVar[bool] = False
+    Options: ClassVar[type[Schema]] = HybridOptions
 
     def __init__(
         self,
@@ -220,7 +259,7 @@ class HybridController:
         c_ground: float | np.ndarray | None = None,
     ) -> None:
         if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+            raise UserError(f"alpha must be in [0, 1], got {alpha}")
         self.alpha = float(alpha)
         self.c_sky = corner_gain(c_sky, sky_gain(params), "c_sky")
         self.c_ground = corner_gain(c_ground, ground_gain(params), "c_ground")

@@ -13,7 +13,7 @@ A damper mode realises them, once per control step:
   even at zero current.
 
 In every mode the passive spring and damper of the vehicle stay in parallel
-(PAPER_NOTES, "The passive suspension"); the force returned here is only the
+(``docs/paper.md``, "The passive suspension"); the force returned here is only the
 controllable part. Signs: :mod:`models.conventions` (``u`` > 0 pushes the
 body up and the wheel down; the damper delivers power ``u * d'`` to the car).
 """
@@ -21,14 +21,47 @@ body up and the wheel down; the damper delivers power ``u * d'`` to the car).
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import Any, ClassVar, Literal, Protocol, get_args, runtime_checkable
 
 import numpy as np
+import pydantic
 
 from models.conventions import N_CORNERS
+from models.errors import UserError
 from models.mr_damper import MRDamper, MRDamperParams
+from models.schema import Schema
 
-DAMPER_MODES: tuple[str, ...] = ("ideal", "clipped", "mr")
+DamperModeName = Literal["ideal", "clipped", "mr"]
+DAMPER_MODES: tuple[str, ...] = get_args(DamperModeName)
+
+
+class DamperSpec(Schema):
+    """A scenario's damper: ``damper = "mr"``, or a table ``[damper] mode = "mr"``
+    with an optional ``[damper.device]`` table of :class:`MRDamperParams` (mode ``mr`` only).
+
+    Attributes:
+        mode: one of :data:`DAMPER_MODES`.
+        device: the MR device's parameters (None: the defaults).
+    """
+
+    schema_name: ClassVar[str] = "damper"
+    mode: DamperModeName = "ideal"
+    device: MRDamperParams | None = None
+
+    @pydantic.model_validator(mode="before")
+    @classmethod
+    def _from_name(cls, data: Any) -> Any:
+        return {"mode": data} if isinstance(data, str) else data
+
+    @pydantic.model_validator(mode="after")
+    def _device_needs_mr(self) -> DamperSpec:
+        if self.device is not None and self.mode != "mr":
+            raise ValueError(f"a [damper.device] table needs mode 'mr', got mode {self.mode!r}")
+        return self
+
+    def build(self) -> Damper:
+        """A fresh damper of this mode."""
+        return make_damper(self.mode, mr_params=self.device)
 
 
 @runtime_checkable
@@ -185,7 +218,7 @@ def make_damper(mode: str, *, mr_params: MRDamperParams | None = None) -> Damper
         mr_params: MR device parameters for ``mr`` (default :class:`MRDamperParams`).
 
     Raises:
-        ValueError: an unknown mode (named, with the valid ones).
+        UserError: an unknown mode (named, with the valid ones).
     """
     if mode == "ideal":
         return IdealDamper()
@@ -193,13 +226,14 @@ def make_damper(mode: str, *, mr_params: MRDamperParams | None = None) -> Damper
         return ClippedDamper()
     if mode == "mr":
         return MRDamperMode(MRDamper(mr_params))
-    raise ValueError(f"unknown damper mode {mode!r} (valid: {', '.join(DAMPER_MODES)})")
+    raise UserError(f"unknown damper mode {mode!r} (valid: {', '.join(DAMPER_MODES)})")
 
 
 __all__ = [
     "DAMPER_MODES",
     "ClippedDamper",
     "Damper",
+    "DamperSpec",
     "IdealDamper",
     "MRDamperMode",
     "delivered_power",

@@ -24,54 +24,49 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import ClassVar
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from models.params import check_numbers
+from models.schema import Schema, number
 
 
-@dataclasses.dataclass(frozen=True)
-class MRDamperParams:
+class MRDamperParams(Schema):
     """Algebraic MR damper, SI units. Defaults: sized for the paper's car.
+
+    Settable from a scenario's ``[damper.device]`` table (``[damper] mode = "mr"``).
 
     Sizing (``docs/controllers.md``): the largest controller demand is the rear
     fuzzy scale ``k_u = 400 N``; the yield force at full current,
-    ``fy_off + fy_per_amp * i_max = 1000 N``, is 2.5 times that (the issue asks
-    for at least 1.5), so demands stay inside the achievable band at any
+    ``fy_off + fy_per_amp * i_max = 1000 N``, is 2.5 times that (at least 1.5
+    is wanted), so demands stay inside the achievable band at any
     extension rate above about 0.02 m/s. The off-state (zero current) force is
     small but not zero: ``c0_off v + fy_off tanh(v / v0)`` (about 50 N at
     0.3 m/s), acting in parallel with the passive damper.
 
-    Attributes:
-        c0_off: viscous coefficient at zero current, N s/m.
-        c0_per_amp: its growth with current, N s/m per A.
-        fy_off: yield (friction-like) force at zero current, N.
-        fy_per_amp: its growth with current, N per A.
-        v0: velocity scale of the tanh yield transition, m/s.
-        i_max: maximum coil current, A.
-        tau: coil/field time constant of the first-order lag, s. MR dampers'
+    Attributes (accepted range in brackets):
+        c0_off: viscous coefficient at zero current, N s/m [0, 1e6].
+        c0_per_amp: its growth with current, N s/m per A [0, 1e6].
+        fy_off: yield (friction-like) force at zero current, N [0, 1e6].
+        fy_per_amp: its growth with current, N per A (0, 1e6].
+        v0: velocity scale of the tanh yield transition, m/s (0, 10].
+        i_max: maximum coil current, A (0, 100].
+        tau: coil/field time constant of the first-order lag, s [0, 1]. MR dampers'
             measured response times are of order 10-25 ms (Koo, Goncalves &
             Ahmadian, "A comprehensive analysis of the response time of MR
             dampers", Smart Mater. Struct. 15:351-358, 2006); 15 ms is taken.
     """
 
-    c0_off: float = 100.0
-    c0_per_amp: float = 250.0
-    fy_off: float = 20.0
-    fy_per_amp: float = 490.0
-    v0: float = 0.02
-    i_max: float = 2.0
-    tau: float = 0.015
+    schema_name: ClassVar[str] = "MR damper"
 
-    def __post_init__(self) -> None:
-        positive = ("v0", "i_max", "fy_per_amp")
-        check_numbers(
-            self,
-            what="MR damper",
-            positive=positive,
-            non_negative=[f.name for f in dataclasses.fields(self) if f.name not in positive],
-        )
+    c0_off: float = number(100.0, unit="N s/m", ge=0.0, le=1e6)
+    c0_per_amp: float = number(250.0, unit="N s/(m A)", ge=0.0, le=1e6)
+    fy_off: float = number(20.0, unit="N", ge=0.0, le=1e6)
+    fy_per_amp: float = number(490.0, unit="N/A", gt=0.0, le=1e6)
+    v0: float = number(0.02, unit="m/s", gt=0.0, le=10.0)
+    i_max: float = number(2.0, unit="A", gt=0.0, le=100.0)
+    tau: float = number(0.015, unit="s", ge=0.0, le=1.0)
 
     @property
     def max_yield_force(self) -> float:
@@ -98,7 +93,7 @@ class MRDamperParams:
             raise ValueError(f"margin must be at least 1.5, got {margin}")
         base = cls(**overrides)
         fy_per_amp = (margin * max_demand - base.fy_off) / base.i_max
-        return dataclasses.replace(base, fy_per_amp=fy_per_amp)
+        return cls(**{**base.model_dump(), "fy_per_amp": fy_per_amp})
 
 
 class MRDamper:
@@ -176,30 +171,36 @@ class MRDamper:
         return command + (current - command) * decay
 
 
-@dataclasses.dataclass(frozen=True)
-class SpencerParams:
+_PER_CM = 100.0  # N/cm -> N/m, N s/cm -> N s/m
+
+
+class SpencerParams(Schema):
     """Spencer et al. (1997) modified Bouc-Wen parameters, SI units.
 
-    Attributes (``u`` the filtered voltage, V): ``c0 = c0a + c0b u`` (N s/m),
+    The defaults are the published ones (:meth:`published`). Attributes
+    (``u`` the filtered voltage, V): ``c0 = c0a + c0b u`` (N s/m),
     ``k0`` (N/m), ``c1 = c1a + c1b u`` (N s/m), ``k1`` (N/m), ``x0`` (m),
     ``alpha = alpha_a + alpha_b u`` (N/m), ``gamma``, ``beta`` (m^-2),
-    ``A`` (-), ``n`` (-), ``eta`` (1/s).
+    ``A`` (-), ``n`` (-), ``eta`` (1/s); every one non-negative and below
+    1e9 (``n`` in [1, 10]).
     """
 
-    c0a: float
-    c0b: float
-    k0: float
-    c1a: float
-    c1b: float
-    k1: float
-    x0: float
-    alpha_a: float
-    alpha_b: float
-    gamma: float
-    beta: float
-    A: float
-    n: float
-    eta: float
+    schema_name: ClassVar[str] = "Spencer damper"
+
+    c0a: float = number(21.0 * _PER_CM, unit="N s/m", gt=0.0, le=1e9)
+    c0b: float = number(3.50 * _PER_CM, unit="N s/(m V)", ge=0.0, le=1e9)
+    k0: float = number(46.9 * _PER_CM, unit="N/m", ge=0.0, le=1e9)
+    c1a: float = number(283.0 * _PER_CM, unit="N s/m", gt=0.0, le=1e9)
+    c1b: float = number(2.95 * _PER_CM, unit="N s/(m V)", ge=0.0, le=1e9)
+    k1: float = number(5.00 * _PER_CM, unit="N/m", ge=0.0, le=1e9)
+    x0: float = number(14.3e-2, unit="m", ge=-10.0, le=10.0)
+    alpha_a: float = number(140.0 * _PER_CM, unit="N/m", ge=0.0, le=1e9)
+    alpha_b: float = number(695.0 * _PER_CM, unit="N/(m V)", ge=0.0, le=1e9)
+    gamma: float = number(363.0e4, unit="m^-2", ge=0.0, le=1e12)  # cm^-2 -> m^-2
+    beta: float = number(363.0e4, unit="m^-2", ge=0.0, le=1e12)
+    A: float = number(301.0, unit="-", ge=0.0, le=1e9)
+    n: float = number(2.0, unit="-", ge=1.0, le=10.0)
+    eta: float = number(190.0, unit="1/s", gt=0.0, le=1e9)
 
     @classmethod
     def published(cls) -> SpencerParams:
@@ -212,23 +213,7 @@ class SpencerParams:
         values the paper's Table 1 gives and the MR-damper literature quotes;
         they were transcribed from that literature, not re-identified here.
         """
-        per_cm = 100.0  # N/cm -> N/m, N s/cm -> N s/m
-        return cls(
-            c0a=21.0 * per_cm,
-            c0b=3.50 * per_cm,
-            k0=46.9 * per_cm,
-            c1a=283.0 * per_cm,
-            c1b=2.95 * per_cm,
-            k1=5.00 * per_cm,
-            x0=14.3e-2,
-            alpha_a=140.0 * per_cm,
-            alpha_b=695.0 * per_cm,
-            gamma=363.0e4,  # cm^-2 -> m^-2
-            beta=363.0e4,
-            A=301.0,
-            n=2.0,
-            eta=190.0,
-        )
+        return cls()
 
 
 @dataclasses.dataclass(frozen=True)

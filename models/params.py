@@ -2,7 +2,7 @@
 
 The linear model (:mod:`models.linear`) and the MJCF model (:mod:`models.mjcf`)
 are both derived from :class:`VehicleParams`; nothing else holds a vehicle
-number. Table 2 of the paper gives the defaults (see docs: paper errata).
+number. Table 2 of the paper gives the defaults (``docs/paper.md``, the errata).
 """
 
 from __future__ import annotations
@@ -11,38 +11,13 @@ import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from models.conventions import IS_FRONT, IS_LEFT
-from models.schema import read_toml
-
-# Fields that must be strictly positive (masses, inertias, stiffnesses, lengths).
-_POSITIVE = (
-    "m_body",
-    "i_roll",
-    "i_pitch",
-    "i_yaw",
-    "m_wheel_front",
-    "m_wheel_rear",
-    "a",
-    "b",
-    "track_front",
-    "track_rear",
-    "k_front",
-    "k_rear",
-    "k_tyre",
-    "wheel_radius",
-    "wheel_width",
-    "ride_height",
-    "body_length",
-    "body_width",
-    "body_height",
-    "gravity",
-)
-# Fields that may be zero but not negative.
-_NON_NEGATIVE = ("c_front", "c_rear")
+from models.errors import UserError
+from models.schema import Schema, field_ranges, number, read_toml, validate
 
 
 def check_numbers(
@@ -56,89 +31,92 @@ def check_numbers(
 
     Args:
         obj: a dataclass instance whose fields are all numbers.
-        what: how the message names a field (``"vehicle parameter"``, ...).
+        what: how the message names a field (``"LQR weight"``, ...).
         positive: fields that must be > 0.
         non_negative: fields that must be >= 0.
 
     Raises:
-        ValueError: ``"{what} 'name' must be ..., got value"``.
+        UserError: ``"{what} 'name' must be ..., got value"``.
     """
     for field in dataclasses.fields(obj):
         value = getattr(obj, field.name)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{what} {field.name!r} must be a number, got {value!r}")
+            raise UserError(f"{what} {field.name!r} must be a number, got {value!r}")
         if not math.isfinite(value):
-            raise ValueError(f"{what} {field.name!r} must be finite, got {value}")
+            raise UserError(f"{what} {field.name!r} must be finite, got {value}")
     for name in positive:
         if getattr(obj, name) <= 0.0:
-            raise ValueError(f"{what} {name!r} must be positive, got {getattr(obj, name)}")
+            raise UserError(f"{what} {name!r} must be positive, got {getattr(obj, name)}")
     for name in non_negative:
         if getattr(obj, name) < 0.0:
-            raise ValueError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
+            raise UserError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
 
 
-@dataclasses.dataclass(frozen=True)
-class VehicleParams:
-    """Full-car parameters, SI units.
+class VehicleParams(Schema):
+    """Full-car parameters, SI units, each inside a documented physical range.
 
     Table 2 of the paper supplies the dynamics; the fields marked
     *assumption* are what a free 3-D body and a picture need beyond the paper.
+    Every field has a range (in brackets below, and in its ``number(...)``
+    declaration, which is what validation reads) wide enough for any road
+    vehicle from a small car to a loaded heavy truck; a value outside it is
+    refused in one line naming the key. Adding a parameter is one line:
+    ``name: float = number(default, unit=..., ge=..., le=...)``.
 
     Attributes:
-        m_body: sprung (chassis) mass m1, kg.
-        i_roll: chassis roll inertia m2 about the forward axis through the CG, kg m^2.
-        i_pitch: chassis pitch inertia m3 about the lateral axis through the CG, kg m^2.
-        i_yaw: chassis yaw inertia, kg m^2. *Assumption*: the paper gives none;
-            yaw is never excited (PAPER_NOTES erratum 5).
-        m_wheel_front: unsprung mass of each front wheel (m4, m6), kg.
-        m_wheel_rear: unsprung mass of each rear wheel (m5, m7), kg.
-        a: CG to front axle, m.
-        b: CG to rear axle, m.
-        track_front: front track width (the paper's l_f), m; the roll lever arm
-            is half of it (PAPER_NOTES erratum 4).
-        track_rear: rear track width (the paper's l_r), m.
-        k_front: front suspension spring stiffness (k4, k6), N/m.
-        k_rear: rear suspension spring stiffness (k5, k7), N/m.
-        k_tyre: tyre vertical stiffness, all four wheels, N/m.
-        c_front: front passive damping (c4, c6), N s/m.
-        c_rear: rear passive damping (c5, c7), N s/m.
-        wheel_radius: *assumption*, visual only, m.
-        wheel_width: *assumption*, visual only, m.
+        m_body: sprung (chassis) mass m1, kg [10, 1e5].
+        i_roll: chassis roll inertia m2 about the forward axis through the CG,
+            kg m^2 [1, 1e6].
+        i_pitch: chassis pitch inertia m3 about the lateral axis through the CG,
+            kg m^2 [1, 1e7].
+        i_yaw: chassis yaw inertia, kg m^2 [1, 1e7]. *Assumption*: the paper
+            gives none; yaw is never excited (``docs/paper.md``, erratum 5).
+        m_wheel_front: unsprung mass of each front wheel (m4, m6), kg [1, 5000].
+        m_wheel_rear: unsprung mass of each rear wheel (m5, m7), kg [1, 5000].
+        a: CG to front axle, m [0.05, 20].
+        b: CG to rear axle, m [0.05, 20].
+        track_front: front track width (the paper's l_f), m [0.3, 4]; the roll
+            lever arm is half of it (``docs/paper.md``, erratum 4).
+        track_rear: rear track width (the paper's l_r), m [0.3, 4].
+        k_front: front suspension spring stiffness (k4, k6), N/m [100, 1e7].
+        k_rear: rear suspension spring stiffness (k5, k7), N/m [100, 1e7].
+        k_tyre: tyre vertical stiffness, all four wheels, N/m [1e3, 1e8].
+        c_front: front passive damping (c4, c6), N s/m [0, 1e6].
+        c_rear: rear passive damping (c5, c7), N s/m [0, 1e6].
+        wheel_radius: *assumption*, visual only, m [0.05, 2].
+        wheel_width: *assumption*, visual only, m [0.02, 2].
         ride_height: *assumption*: CG height above the road at static
-            equilibrium, m. Geometry only; the dynamics do not depend on it.
-        body_length: *assumption*, visual only, m.
-        body_width: *assumption*, visual only, m.
-        body_height: *assumption*, visual only, m.
-        gravity: gravitational acceleration, m/s^2.
+            equilibrium, m [0.05, 5]. Geometry only; the dynamics do not depend on it.
+        body_length: *assumption*, visual only, m [0.5, 40].
+        body_width: *assumption*, visual only, m [0.3, 5].
+        body_height: *assumption*, visual only, m [0.1, 6].
+        gravity: gravitational acceleration, m/s^2 [1, 30].
     """
 
-    m_body: float = 876.0
-    i_roll: float = 438.0
-    i_pitch: float = 2337.0
-    i_yaw: float = 2500.0
-    m_wheel_front: float = 153.0
-    m_wheel_rear: float = 85.0
-    a: float = 0.945
-    b: float = 1.718
-    track_front: float = 1.512
-    track_rear: float = 1.47
-    k_front: float = 12480.0
-    k_rear: float = 15730.0
-    k_tyre: float = 240_000.0
-    c_front: float = 348.0
-    c_rear: float = 782.0
-    wheel_radius: float = 0.30
-    wheel_width: float = 0.20
-    ride_height: float = 0.55
-    body_length: float = 4.2
-    body_width: float = 1.70
-    body_height: float = 0.55
-    gravity: float = 9.81
+    schema_name: ClassVar[str] = "vehicle"
 
-    def __post_init__(self) -> None:
-        check_numbers(
-            self, what="vehicle parameter", positive=_POSITIVE, non_negative=_NON_NEGATIVE
-        )
+    m_body: float = number(876.0, unit="kg", ge=10.0, le=1e5)
+    i_roll: float = number(438.0, unit="kg m^2", ge=1.0, le=1e6)
+    i_pitch: float = number(2337.0, unit="kg m^2", ge=1.0, le=1e7)
+    i_yaw: float = number(2500.0, unit="kg m^2", ge=1.0, le=1e7)
+    m_wheel_front: float = number(153.0, unit="kg", ge=1.0, le=5000.0)
+    m_wheel_rear: float = number(85.0, unit="kg", ge=1.0, le=5000.0)
+    a: float = number(0.945, unit="m", ge=0.05, le=20.0)
+    b: float = number(1.718, unit="m", ge=0.05, le=20.0)
+    track_front: float = number(1.512, unit="m", ge=0.3, le=4.0)
+    track_rear: float = number(1.47, unit="m", ge=0.3, le=4.0)
+    k_front: float = number(12480.0, unit="N/m", ge=100.0, le=1e7)
+    k_rear: float = number(15730.0, unit="N/m", ge=100.0, le=1e7)
+    k_tyre: float = number(240_000.0, unit="N/m", ge=1e3, le=1e8)
+    c_front: float = number(348.0, unit="N s/m", ge=0.0, le=1e6)
+    c_rear: float = number(782.0, unit="N s/m", ge=0.0, le=1e6)
+    wheel_radius: float = number(0.30, unit="m", ge=0.05, le=2.0)
+    wheel_width: float = number(0.20, unit="m", ge=0.02, le=2.0)
+    ride_height: float = number(0.55, unit="m", ge=0.05, le=5.0)
+    body_length: float = number(4.2, unit="m", ge=0.5, le=40.0)
+    body_width: float = number(1.70, unit="m", ge=0.3, le=5.0)
+    body_height: float = number(0.55, unit="m", ge=0.1, le=6.0)
+    gravity: float = number(9.81, unit="m/s^2", ge=1.0, le=30.0)
 
     @classmethod
     def paper(cls) -> VehicleParams:
@@ -148,56 +126,69 @@ class VehicleParams:
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         """Names of every parameter, in declaration order."""
-        return tuple(f.name for f in dataclasses.fields(cls))
+        return tuple(cls.model_fields)
+
+    @classmethod
+    def ranges(cls) -> dict[str, str]:
+        """Each parameter's accepted range with its unit, e.g. ``"[10, 1e+05] kg"``."""
+        return field_ranges(cls)
 
     def replace(self, **overrides: float) -> VehicleParams:
         """Return a copy with ``overrides`` applied (validated like a fresh one).
 
         Raises:
-            ValueError: an unknown parameter name, or an invalid value.
+            UserError: an unknown parameter name, or an invalid value.
         """
         return self.from_mapping(overrides, base=self)
 
     @classmethod
     def from_mapping(
-        cls, overrides: Mapping[str, Any], *, base: VehicleParams | None = None
+        cls,
+        overrides: Mapping[str, Any],
+        *,
+        base: VehicleParams | None = None,
+        source: str = "vehicle",
     ) -> VehicleParams:
         """Parameters from ``base`` (default: the paper's) with ``overrides``.
 
+        Args:
+            overrides: parameter name -> value.
+            base: the parameters overridden (default the paper's).
+            source: how a message names the input (``"vehicle file 'car.toml'"``).
+
         Raises:
-            ValueError: an unknown key (named in the message), or an invalid value.
+            UserError: an unknown key or an invalid value, one line naming it.
         """
-        known = set(cls.field_names())
-        for key in overrides:
-            if key not in known:
-                raise ValueError(
-                    f"unknown vehicle parameter {key!r} (known: {', '.join(sorted(known))})"
-                )
-        values = {} if base is None else dataclasses.asdict(base)
-        values.update(overrides)
-        for key, value in overrides.items():
-            if isinstance(value, int) and not isinstance(value, bool):
-                values[key] = float(value)
-        return cls(**values)
+        values = {} if base is None else base.model_dump()
+        return validate(cls, {**values, **overrides}, source=source)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> VehicleParams:
         """Load a vehicle from a TOML file of parameter overrides.
 
-        The file holds any subset of the fields, at top level or under a
+        The file holds any subset of the fields, at top level or under one
         ``[vehicle]`` table; missing fields keep the paper's values.
 
         Raises:
-            ValueError: missing or unreadable file, invalid TOML, an unknown
-                key, or an invalid value; the message names the file.
+            UserError: missing or unreadable file, invalid TOML, an unknown
+                key or table, or an invalid value; the message names the file.
         """
+        source = f"vehicle file {str(path)!r}"
         data = read_toml(path, kind="vehicle")
-        if set(data) == {"vehicle"} and isinstance(data["vehicle"], dict):
+        if isinstance(data.get("vehicle"), dict):
+            for key, value in data.items():
+                if key != "vehicle":
+                    what = (
+                        f"[{key}]: unknown table"
+                        if isinstance(value, dict)
+                        else (f"{key}: unknown key")
+                    )
+                    raise UserError(
+                        f"{source}: {what} (a vehicle file holds parameters at top level "
+                        "or under one [vehicle] table)"
+                    )
             data = data["vehicle"]
-        try:
-            return cls.from_mapping(data)
-        except ValueError as exc:
-            raise ValueError(f"vehicle file {str(path)!r}: {exc}") from None
+        return cls.from_mapping(data, source=source)
 
     # Per-corner views, corner order FL, RL, FR, RR (models.conventions).
 
@@ -252,5 +243,5 @@ class VehicleParams:
             speed: forward speed, m/s (> 0).
         """
         if not speed > 0.0:
-            raise ValueError(f"speed must be positive, got {speed}")
+            raise UserError(f"speed must be positive, got {speed}")
         return self.wheelbase / speed

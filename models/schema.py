@@ -9,24 +9,101 @@ path and the problem (:func:`validate`).
 
 from __future__ import annotations
 
+import contextvars
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
+import annotated_types
 import pydantic
 
 from models.errors import UserError
 
 S = TypeVar("S", bound=pydantic.BaseModel)
 
+# True while a schema validates: a nested schema's __init__ then leaves its
+# errors to the outer one, which knows the whole key path.
+_VALIDATING: contextvars.ContextVar[bool] = contextvars.ContextVar("_VALIDATING", default=False)
+
 
 class Schema(pydantic.BaseModel):
-    """Frozen, strict about unknown keys, finite numbers only."""
+    """Frozen, strict about unknown keys, finite numbers only.
+
+    Constructing one directly (``VehicleParams(m_body=-1.0)``) fails with the
+    same one-line :class:`UserError` as a file would, naming the schema by
+    :attr:`schema_name`; nested inside another schema, its errors carry the
+    outer key path instead.
+    """
 
     model_config = pydantic.ConfigDict(
         extra="forbid", frozen=True, allow_inf_nan=False, validate_default=True
     )
+    schema_name: ClassVar[str] = ""
+    """How a message names this schema (``"vehicle"``); default the class name."""
+
+    def __init__(self, /, **data: Any) -> None:
+        token = _VALIDATING.set(True) if not _VALIDATING.get() else None
+        try:
+            super().__init__(**data)
+        except pydantic.ValidationError as exc:
+            if token is None:  # nested: the outer schema reports it with the full key path
+                raise
+            raise UserError(one_line(exc, source=self.schema_name or type(self).__name__)) from None
+        finally:
+            if token is not None:
+                _VALIDATING.reset(token)
+
+
+def number(
+    default: float,
+    *,
+    unit: str,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+) -> Any:
+    """A finite number field with a physical range: one line per field.
+
+    Integers are accepted (as floats); booleans and strings are refused
+    (``c_sky = "big"`` is a wrong type, never parsed).
+
+    Args:
+        default: the default value.
+        unit: SI unit, shown by :func:`field_ranges` (``"kg"``, ``"N/m"``, ``"-"``).
+        ge, gt, le, lt: the bounds (inclusive ``ge``/``le``, exclusive ``gt``/``lt``).
+    """
+    return pydantic.Field(
+        default, strict=True, ge=ge, gt=gt, le=le, lt=lt, json_schema_extra={"unit": unit}
+    )
+
+
+def field_ranges(model: type[pydantic.BaseModel]) -> dict[str, str]:
+    """Each numeric field's documented range, e.g. ``{"m_body": "[10, 1e+05] kg"}``.
+
+    Read from the fields' constraints, so the documentation cannot drift
+    from the validation.
+    """
+    out: dict[str, str] = {}
+    for name, info in model.model_fields.items():
+        low, high, lo_open, hi_open = "-inf", "inf", True, True
+        for c in info.metadata:
+            if isinstance(c, annotated_types.Ge):
+                low, lo_open = f"{c.ge:g}", False
+            elif isinstance(c, annotated_types.Gt):
+                low, lo_open = f"{c.gt:g}", True
+            elif isinstance(c, annotated_types.Le):
+                high, hi_open = f"{c.le:g}", False
+            elif isinstance(c, annotated_types.Lt):
+                high, hi_open = f"{c.lt:g}", True
+        extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
+        if "unit" not in extra:
+            continue
+        out[name] = (
+            f"{'(' if lo_open else '['}{low}, {high}{')' if hi_open else ']'} {extra['unit']}"
+        )
+    return out
 
 
 def key_path(loc: tuple[int | str, ...]) -> str:
@@ -39,12 +116,13 @@ def key_path(loc: tuple[int | str, ...]) -> str:
     return f"[{'.'.join(parts[:-1])}] {parts[-1]}"
 
 
-def one_line(exc: pydantic.ValidationError, *, source: str) -> str:
+def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, ...] = ()) -> str:
     """The first error of a pydantic ``ValidationError`` as one line.
 
     Args:
         exc: the validation error.
         source: what was validated, e.g. ``"scenario file 'x.toml'"``.
+        prefix: key path of the validated table inside the file (``("controller",)``).
 
     Returns:
         ``"{source}: {key path}: {problem}, got {value}"``; the count of
@@ -52,23 +130,33 @@ def one_line(exc: pydantic.ValidationError, *, source: str) -> str:
     """
     errors = exc.errors(include_url=False)
     first = errors[0]
-    where = key_path(tuple(first["loc"]))
+    loc = (*prefix, *first["loc"])
+    where = key_path(loc)
     kind = first["type"]
     msg = str(first["msg"])
-    if kind == "extra_forbidden":
+    if kind == "extra_forbidden" and isinstance(first.get("input"), Mapping):
+        parts = [str(p) for p in loc]
+        where, problem = f"[{'.'.join(parts)}]", "unknown table"
+    elif kind == "extra_forbidden":
         problem = "unknown key"
     elif kind == "missing":
         problem = "missing (required)"
     else:
         problem = msg[0].lower() + msg[1:] if msg else kind
         problem = problem.removeprefix("value error, ")
-        if "input" in first and kind not in ("union_tag_invalid",):
+        if (
+            "input" in first
+            and kind not in ("union_tag_invalid",)
+            and not isinstance(first["input"], Mapping)
+        ):
             problem += f", got {first['input']!r}"
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
     return f"{source}: {where}: {problem}{more}"
 
 
-def validate(model: type[S], data: Mapping[str, Any], *, source: str) -> S:
+def validate(
+    model: type[S], data: Mapping[str, Any], *, source: str, prefix: tuple[str, ...] = ()
+) -> S:
     """Validate ``data`` into ``model``; a failure is one :class:`UserError` line.
 
     Args:
@@ -76,14 +164,21 @@ def validate(model: type[S], data: Mapping[str, Any], *, source: str) -> S:
         data: the mapping (from TOML or Python keyword arguments).
         source: what it is, for the message (``"scenario file 'x.toml'"``,
             ``"scenario"``).
+        prefix: key path of ``data`` inside the file, for the message.
 
     Raises:
         UserError: the first problem, with its key path.
     """
+    if not isinstance(data, Mapping):
+        where = f"[{'.'.join(prefix)}]" if prefix else "(top level)"
+        raise UserError(f"{source}: {where}: must be a table, got {data!r}")
+    token = _VALIDATING.set(True)
     try:
         return model.model_validate(dict(data))
     except pydantic.ValidationError as exc:
-        raise UserError(one_line(exc, source=source)) from None
+        raise UserError(one_line(exc, source=source, prefix=prefix)) from None
+    finally:
+        _VALIDATING.reset(token)
 
 
 def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
@@ -107,3 +202,16 @@ def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
         raise UserError(f"{kind} file {str(path)!r} cannot be read: {exc.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise UserError(f"{kind} file {str(path)!r} is not valid TOML: {exc}") from None
+
+
+def validate_with(adapter: pydantic.TypeAdapter[Any], data: Any) -> Any:
+    """``adapter.validate_python(data)`` with nested schemas reporting to it.
+
+    Raises:
+        pydantic.ValidationError: for the caller to turn into one line.
+    """
+    token = _VALIDATING.set(True)
+    try:
+        return adapter.validate_python(data)
+    finally:
+        _VALIDATING.reset(token)

@@ -209,7 +209,7 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
                 progress.advance(f"ISO C seed {seed}: {key}")
     iso0 = _iso_scenario(iso_seeds[0], duration).replace(controller="skyhook", damper="mr")
     for label, changes in MR_ABLATION.items():
-        device = MRDamper(dataclasses.replace(MRDamperParams(), **changes))
+        device = MRDamper(MRDamperParams(**changes))
         traj = simulate(iso0, damper=MRDamperMode(device))
         study.mr_ablation[label] = trajectory_metrics(traj, settle=iso0.settle)
         progress.advance(f"MR ablation: {label}")

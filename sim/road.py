@@ -10,12 +10,15 @@ times, shape (N, 4), corner order FL RL FR RR.
 from __future__ import annotations
 
 import dataclasses
-from typing import Protocol
+from typing import Annotated, Any, Literal, Protocol
 
 import numpy as np
+import pydantic
 
 from models.conventions import IS_FRONT, IS_LEFT
+from models.errors import UserError
 from models.params import VehicleParams
+from models.schema import Schema, number
 
 ISO8608_CLASSES: dict[str, float] = {
     "A": 16e-6,
@@ -54,6 +57,125 @@ def _per_wheel_times(t: np.ndarray, delays: np.ndarray) -> np.ndarray:
     return np.atleast_1d(np.asarray(t, dtype=float))[:, None] - delays[None, :]
 
 
+class SineRoadSpec(Schema):
+    """A scenario's ``[road] type = "sine"``: the paper's road (:class:`SineRoad`)."""
+
+    schema_name = "road"
+    type: Literal["sine"] = "sine"
+    amplitude: float = number(0.02, unit="m", ge=0.0)
+    omega: float = number(13.0, unit="rad/s", gt=0.0)
+    speed: float = number(20.0, unit="m/s", gt=0.0)
+    antisymmetric: bool = pydantic.Field(False, strict=True)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params`` (``duration`` unused: the sine never ends)."""
+        return SineRoad(params, self.amplitude, self.omega, self.speed, self.antisymmetric)
+
+
+class BumpRoadSpec(Schema):
+    """``[road] type = "bump"``: one cosine bump (:class:`BumpRoad`)."""
+
+    schema_name = "road"
+    type: Literal["bump"] = "bump"
+    height: float = number(0.05, unit="m", gt=0.0)
+    length: float = number(0.5, unit="m", gt=0.0)
+    speed: float = number(10.0, unit="m/s", gt=0.0)
+    start: float = number(0.5, unit="s", ge=0.0)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params``."""
+        return BumpRoad(params, self.height, self.length, self.speed, self.start)
+
+
+class PotholeRoadSpec(Schema):
+    """``[road] type = "pothole"``: a bump of height ``-depth``."""
+
+    schema_name = "road"
+    type: Literal["pothole"] = "pothole"
+    depth: float = number(0.05, unit="m", gt=0.0)
+    length: float = number(0.5, unit="m", gt=0.0)
+    speed: float = number(10.0, unit="m/s", gt=0.0)
+    start: float = number(0.5, unit="s", ge=0.0)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params``."""
+        return BumpRoad(params, -self.depth, self.length, self.speed, self.start)
+
+
+def _class_name(value: Any) -> Any:
+    if isinstance(value, str) and value not in ISO8608_CLASSES:
+        raise ValueError(f"must be one of {', '.join(ISO8608_CLASSES)}")
+    return value
+
+
+class ISO8608RoadSpec(Schema):
+    """``[road] type = "iso8608"``: a random road of an ISO 8608 class (:func:`iso8608_road`)."""
+
+    schema_name = "road"
+    type: Literal["iso8608"] = "iso8608"
+    road_class: Annotated[
+        str, pydantic.Field(strict=True), pydantic.AfterValidator(_class_name)
+    ] = "C"
+    speed: float = number(20.0, unit="m/s", gt=0.0)
+    seed: int = pydantic.Field(0, strict=True, ge=0)
+    correlation: float = number(0.0, unit="-", ge=0.0, le=1.0)
+    dx: float = number(0.05, unit="m", gt=0.0, lt=0.5 / ISO8608_BAND[1])
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """A profile long enough for ``duration`` at the spec's speed."""
+        return iso8608_road(
+            params, self.road_class, speed=self.speed, duration=duration, seed=self.seed,
+            dx=self.dx, correlation=self.correlation,
+        )  # fmt: skip
+
+
+RoadSpec = Annotated[
+    SineRoadSpec | BumpRoadSpec | PotholeRoadSpec | ISO8608RoadSpec,
+    pydantic.Field(discriminator="type"),
+]
+"""A scenario's ``[road]`` table: a union tagged by ``type``."""
+ROAD_TYPES: tuple[str, ...] = ("sine", "bump", "pothole", "iso8608")
+
+_ROAD_ADAPTER = pydantic.TypeAdapter(RoadSpec)
+
+
+def road_spec(
+    data: Any, *, source: str
+) -> SineRoadSpec | BumpRoadSpec | PotholeRoadSpec | ISO8608RoadSpec:
+    """Validate a ``[road]`` table (``type`` defaults to ``"sine"``) into its spec.
+
+    Raises:
+        UserError: one line naming ``source``, the key and the problem.
+    """
+    from models.schema import one_line, validate_with
+
+    if isinstance(data, Schema):
+        return data
+    if not isinstance(data, dict) and not hasattr(data, "keys"):
+        raise UserError(f"{source}: [road]: must be a table, got {data!r}")
+    data = dict(data)
+    data.setdefault("type", "sine")
+    if data["type"] not in ROAD_TYPES:
+        raise UserError(
+            f"{source}: [road] type: must be one of {', '.join(ROAD_TYPES)}, got {data['type']!r}"
+        )
+    try:
+        return validate_with(_ROAD_ADAPTER, data)
+    except pydantic.ValidationError as exc:
+        line = one_line(exc, source=source, prefix=("road",))
+        # the tag is part of pydantic's path ("[road.sine] amplitude"): drop it
+        raise UserError(
+            line.replace(f"[road.{data['type']}] ", "[road] ").replace(
+                f"[road.{data['type']}.", "[road."
+            )
+        ) from None
+
+
+def _default(spec: type[Schema], name: str) -> Any:
+    """A road field's default, read from its spec: defaults are written once."""
+    return spec.model_fields[name].default
+
+
 @dataclasses.dataclass(frozen=True)
 class SineRoad:
     """The paper's road: ``q_front(t) = A sin(w t)`` from t = 0, rear delayed.
@@ -70,10 +192,10 @@ class SineRoad:
     """
 
     params: VehicleParams
-    amplitude: float = 0.02
-    omega: float = 13.0
-    speed: float = 20.0
-    antisymmetric: bool = False
+    amplitude: float = _default(SineRoadSpec, "amplitude")
+    omega: float = _default(SineRoadSpec, "omega")
+    speed: float = _default(SineRoadSpec, "speed")
+    antisymmetric: bool = _default(SineRoadSpec, "antisymmetric")
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights (N, 4), m; zero before the profile reaches a wheel."""
@@ -100,10 +222,10 @@ class BumpRoad:
     """
 
     params: VehicleParams
-    height: float = 0.05
-    length: float = 0.5
-    speed: float = 10.0
-    start: float = 0.5
+    height: float = _default(BumpRoadSpec, "height")
+    length: float = _default(BumpRoadSpec, "length")
+    speed: float = _default(BumpRoadSpec, "speed")
+    start: float = _default(BumpRoadSpec, "start")
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights (N, 4), m."""
@@ -217,8 +339,8 @@ def iso8608_road(
     speed: float,
     duration: float,
     seed: int,
-    dx: float = 0.05,
-    correlation: float = 0.0,
+    dx: float = _default(ISO8608RoadSpec, "dx"),
+    correlation: float = _default(ISO8608RoadSpec, "correlation"),
 ) -> ProfileRoad:
     """A random ISO 8608 road long enough for ``duration`` at ``speed``.
 

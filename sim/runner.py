@@ -138,7 +138,7 @@ class Trajectory:
     def save(self, path: str | Path) -> Path:
         """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
         arrays = {name: getattr(self, name) for name in _ARRAYS}
-        arrays["params_json"] = np.array(json.dumps(dataclasses.asdict(self.params)))
+        arrays["params_json"] = np.array(json.dumps(self.params.model_dump()))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 

@@ -3,8 +3,9 @@
 A scenario names a vehicle (overrides of the paper's), a road, a controller,
 a damper mode, an engine, the duration, timestep, control rate and the
 settling time before metrics start. Every key is checked before anything
-runs: an unknown key, a wrong type or an out-of-range value is a
-``ValueError`` naming the key.
+runs, through one pydantic schema (:class:`ScenarioFile`): an unknown key, a
+wrong type or an out-of-range value is a one-line
+:class:`~models.errors.UserError` naming the file and the key.
 
 Example (``scenarios/paper.toml``)::
 
@@ -22,146 +23,91 @@ Example (``scenarios/paper.toml``)::
     amplitude = 0.02
     omega = 13.0
     speed = 20.0
+
+The damper may also be a table that sets the MR device (mode ``mr`` only)::
+
+    [damper]
+    mode = "mr"
+    [damper.device]
+    tau = 0.0  # any field of models.mr_damper.MRDamperParams
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, Literal
 
-from controllers.registry import CONTROLLER_NAMES, make_controller
-from models.damper import DAMPER_MODES, make_damper
+import pydantic
+
+from controllers.registry import CONTROLLER_NAMES, check_options, make_controller
+from models.damper import DamperSpec
+from models.errors import UserError
+from models.mr_damper import MRDamperParams
 from models.params import VehicleParams
-from models.schema import read_toml
-from sim.road import ISO8608_BAND, ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
+from models.schema import Schema, number, read_toml, validate
+from sim.road import Road, RoadSpec, SineRoadSpec, road_spec
 
 ENGINES = ("mujoco", "linear")
 
-# Road parameters per type: name -> (default, check) where check(value) says what is wrong.
-_NUMBER = (int, float)
+
+class ScenarioFile(Schema):
+    """The schema of a scenario file (and of :class:`Scenario`'s fields): defaults live here.
+
+    ``controller`` (a name, or a table with ``name`` and the controller's
+    options) is read apart, because its options' schema depends on the name.
+    """
+
+    schema_name: ClassVar[str] = "scenario"
+    name: str = pydantic.Field("scenario", strict=True)
+    engine: Literal["mujoco", "linear"] = "mujoco"
+    duration: float = number(10.0, unit="s", gt=0.0)
+    timestep: float = number(0.001, unit="s", gt=0.0)
+    control_rate: float = number(1000.0, unit="Hz", gt=0.0)
+    settle: float = number(2.0, unit="s", ge=0.0)
+    damper: DamperSpec = DamperSpec()
+    road: RoadSpec = SineRoadSpec()
+    vehicle: VehicleParams = VehicleParams()
 
 
-def _positive(v: float) -> str:
-    return "" if v > 0 else "must be positive"
+def _default(name: str) -> Any:
+    return ScenarioFile.model_fields[name].default
 
 
-def _non_negative(v: float) -> str:
-    return "" if v >= 0 else "must not be negative"
-
-
-def _unit_interval(v: float) -> str:
-    return "" if 0 <= v <= 1 else "must be between 0 and 1"
-
-
-def _any(_: object) -> str:
-    return ""
-
-
-def _road_spacing(v: float) -> str:
-    top = ISO8608_BAND[1]
-    if 0 < v < 0.5 / top:
-        return ""
-    return f"must be below {0.5 / top:.3f} m (the ISO 8608 band reaches {top} cycles/m)"
-
-
-def _road_class(v: str) -> str:
-    return "" if v in ISO8608_CLASSES else f"must be one of {', '.join(ISO8608_CLASSES)}"
-
-
-_ROAD_SCHEMA: dict[str, dict[str, tuple[Any, type | tuple[type, ...], Any]]] = {
-    "sine": {
-        "amplitude": (0.02, _NUMBER, _non_negative),
-        "omega": (13.0, _NUMBER, _positive),
-        "speed": (20.0, _NUMBER, _positive),
-        "antisymmetric": (False, bool, _any),
-    },
-    "bump": {
-        "height": (0.05, _NUMBER, _positive),
-        "length": (0.5, _NUMBER, _positive),
-        "speed": (10.0, _NUMBER, _positive),
-        "start": (0.5, _NUMBER, _non_negative),
-    },
-    "pothole": {
-        "depth": (0.05, _NUMBER, _positive),
-        "length": (0.5, _NUMBER, _positive),
-        "speed": (10.0, _NUMBER, _positive),
-        "start": (0.5, _NUMBER, _non_negative),
-    },
-    "iso8608": {
-        "road_class": ("C", str, _road_class),
-        "speed": (20.0, _NUMBER, _positive),
-        "seed": (0, int, _non_negative),
-        "correlation": (0.0, _NUMBER, _unit_interval),
-        "dx": (0.05, _NUMBER, _road_spacing),
-    },
-}
-
-_TOP_SCHEMA: dict[str, tuple[Any, type | tuple[type, ...], Any]] = {
-    "name": ("scenario", str, _any),
-    "engine": ("mujoco", str, lambda v: "" if v in ENGINES else f"must be one of {ENGINES}"),
-    "duration": (10.0, _NUMBER, _positive),
-    "timestep": (0.001, _NUMBER, _positive),
-    "control_rate": (1000.0, _NUMBER, _positive),
-    "settle": (2.0, _NUMBER, _non_negative),
-    "damper": (
-        "ideal",
-        str,
-        lambda v: "" if v in DAMPER_MODES else f"must be one of {', '.join(DAMPER_MODES)}",
-    ),
-}
-
-
-def _check(section: str, key: str, value: Any, kind: Any, check: Any) -> Any:
-    where = f"{section}{key}" if not section else f"[{section}] {key}"
-    if kind is bool:
-        ok = isinstance(value, bool)
-    elif kind is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif kind == _NUMBER:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if ok and not math.isfinite(value):
-            raise ValueError(f"{where} must be finite, got {value}")
-    else:
-        ok = isinstance(value, kind)
-    if not ok:
-        expected = {bool: "true or false", int: "an integer", str: "a string"}.get(kind, "a number")
-        raise ValueError(f"{where} must be {expected}, got {value!r}")
-    problem = check(value)
-    if problem:
-        raise ValueError(f"{where} {problem}, got {value!r}")
-    return float(value) if kind == _NUMBER else value
-
-
-def _unknown(section: str, keys: Any, known: Any) -> None:
-    for key in keys:
-        if key not in known:
-            where = "scenario" if not section else f"[{section}]"
-            raise ValueError(f"unknown key {key!r} in {where} (known: {', '.join(sorted(known))})")
-
-
-def _road_schema(road: Mapping[str, Any]) -> dict[str, Any]:
-    """The parameter schema of a road table's type; refuses a bad type or an unknown key."""
-    road_type = road.get("type")
-    if not isinstance(road_type, str) or road_type not in _ROAD_SCHEMA:
-        raise ValueError(f"[road] type must be one of {', '.join(_ROAD_SCHEMA)}, got {road_type!r}")
-    _unknown("road", road, {"type", *_ROAD_SCHEMA[road_type]})
-    return _ROAD_SCHEMA[road_type]
+def _controller(value: Any, *, source: str) -> tuple[str, dict[str, Any]]:
+    """``controller = "name"`` or ``[controller] name = ...`` -> (name, options)."""
+    options: dict[str, Any] = {}
+    if isinstance(value, Mapping):
+        options = dict(value)
+        value = options.pop("name", None)
+        if value is None:
+            raise UserError(f"{source}: [controller] name: missing (required)")
+    if not isinstance(value, str) or value not in CONTROLLER_NAMES:
+        raise UserError(
+            f"{source}: controller: must be one of {', '.join(CONTROLLER_NAMES)}, got {value!r}"
+        )
+    return value, options
 
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
     """A validated scenario (see the module docstring for the file format).
 
+    Constructed in Python or from a file, every field goes through
+    :class:`ScenarioFile`, so a partial road gets its type's defaults
+    (``Scenario(road={"type": "iso8608", "road_class": "C"})``).
+
     Attributes:
         name: label used in outputs.
         vehicle: the vehicle.
-        road: road type and its parameters, e.g. ``{"type": "sine", "amplitude": 0.02, ...}``.
+        road: road type and its parameters with every default filled in,
+            e.g. ``{"type": "sine", "amplitude": 0.02, ...}`` (read-only use).
         controller: controller name.
-        controller_options: keyword options of the controller.
+        controller_options: keyword options of the controller (validated by
+            its ``Options`` schema).
         damper: damper mode (``ideal``, ``clipped``, ``mr``).
+        damper_device: the MR device's parameters in mode ``mr`` (None: defaults).
         engine: ``mujoco`` or ``linear``.
         duration: s.
         timestep: s.
@@ -169,163 +115,148 @@ class Scenario:
         settle: metrics ignore ``t < settle``, s.
     """
 
-    name: str = "scenario"
+    name: str = _default("name")
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.paper)
     road: Mapping[str, Any] = dataclasses.field(default_factory=lambda: {"type": "sine"})
     controller: str = "passive"
     controller_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    damper: str = "ideal"
-    engine: str = "mujoco"
-    duration: float = 10.0
-    timestep: float = 0.001
-    control_rate: float = 1000.0
-    settle: float = 2.0
+    damper: str = _default("damper").mode
+    damper_device: MRDamperParams | None = None
+    engine: str = _default("engine")
+    duration: float = _default("duration")
+    timestep: float = _default("timestep")
+    control_rate: float = _default("control_rate")
+    settle: float = _default("settle")
 
     @classmethod
-    def from_mapping(cls, data: Mapping[str, Any]) -> Scenario:
+    def from_mapping(cls, data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
         """Validate a parsed scenario.
 
+        Args:
+            data: the parsed file.
+            source: how messages name it (``"scenario file 'x.toml'"``).
+
         Raises:
-            ValueError: naming the offending key.
+            UserError: one line naming the source, the key and the problem.
         """
-        known = {*_TOP_SCHEMA, "controller", "road", "vehicle"}
-        _unknown("", data, known)
-        values: dict[str, Any] = {}
-        for key, (default, kind, check) in _TOP_SCHEMA.items():
-            values[key] = _check("", key, data[key], kind, check) if key in data else default
-
-        controller = data.get("controller", "passive")
-        options: dict[str, Any] = {}
-        if isinstance(controller, Mapping):
-            options = dict(controller)
-            controller = options.pop("name", None)
-            if controller is None:
-                raise ValueError("[controller] needs a 'name'")
-        if not isinstance(controller, str) or controller not in CONTROLLER_NAMES:
-            raise ValueError(
-                f"controller must be one of {', '.join(CONTROLLER_NAMES)}, got {controller!r}"
-            )
-
-        road = data.get("road", {"type": "sine"})
-        if not isinstance(road, Mapping):
-            raise ValueError(f"[road] must be a table, got {road!r}")
-        road_type = road.get("type", "sine")
-        schema = _road_schema({**road, "type": road_type})
-        road_values: dict[str, Any] = {"type": road_type}
-        for key, (default, kind, check) in schema.items():
-            road_values[key] = (
-                _check("road", key, road[key], kind, check) if key in road else default
-            )
-
-        vehicle = data.get("vehicle", {})
-        if not isinstance(vehicle, Mapping):
-            raise ValueError(f"[vehicle] must be a table, got {vehicle!r}")
+        data = dict(data)
+        controller, options = _controller(data.pop("controller", "passive"), source=source)
+        if "road" in data:  # its own messages: "[road] key", not pydantic's "[road.sine] key"
+            data["road"] = road_spec(data["road"], source=source)
+        spec = validate(ScenarioFile, data, source=source)
+        check_options(controller, options, source=source)
         try:
-            params = VehicleParams.from_mapping(vehicle)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"[vehicle] {exc}") from None
-
-        scenario = cls(
-            vehicle=params,
-            road=road_values,
-            controller=controller,
-            controller_options=options,
-            **values,
-        )
-        return scenario
+            return cls(
+                name=spec.name,
+                vehicle=spec.vehicle,
+                road=spec.road.model_dump(),
+                controller=controller,
+                controller_options=options,
+                damper=spec.damper.mode,
+                damper_device=spec.damper.device,
+                engine=spec.engine,
+                duration=spec.duration,
+                timestep=spec.timestep,
+                control_rate=spec.control_rate,
+                settle=spec.settle,
+            )
+        except UserError as exc:
+            raise UserError(f"{source}: {exc}") from None
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
         """Read and validate a scenario file.
 
         Raises:
-            ValueError: missing file, bad TOML, or a bad key (the file is named).
+            UserError: missing file, bad TOML, or a bad key (the file is named).
         """
         data = read_toml(path, kind="scenario")
-        try:
-            return cls.from_mapping(data)
-        except ValueError as exc:
-            raise ValueError(f"scenario file {str(path)!r}: {exc}") from None
+        return cls.from_mapping(data, source=f"scenario file {str(path)!r}")
 
     def __post_init__(self) -> None:
         self.validate()
+
+    def _fields(self) -> ScenarioFile:
+        """This scenario's fields through the file schema (the road's defaults filled in)."""
+        damper: dict[str, Any] = {"mode": self.damper}
+        if self.damper_device is not None:
+            damper["device"] = self.damper_device
+        values = {
+            "name": self.name,
+            "engine": self.engine,
+            "duration": self.duration,
+            "timestep": self.timestep,
+            "control_rate": self.control_rate,
+            "settle": self.settle,
+            "damper": damper,
+            "road": road_spec(self.road, source="scenario"),
+            "vehicle": self.vehicle,
+        }
+        if not isinstance(self.vehicle, VehicleParams):
+            raise UserError(f"scenario: vehicle must be a VehicleParams, got {self.vehicle!r}")
+        return validate(ScenarioFile, values, source="scenario")
 
     def validate(self) -> None:
         """Every field, then the cross-field checks (timestep against the wheel hop,
         control rate, settle window); runs on construction and on :meth:`replace`.
 
         Raises:
-            ValueError: naming the key.
+            UserError: naming the key.
         """
         from sim.metrics import MIN_SAMPLE_RATE
         from sim.runner import check_timestep, control_steps, step_count
 
-        for key, (_, kind, check) in _TOP_SCHEMA.items():
-            _check("", key, getattr(self, key), kind, check)
-        if self.controller not in CONTROLLER_NAMES:
-            raise ValueError(
-                f"controller must be one of {', '.join(CONTROLLER_NAMES)}, got {self.controller!r}"
-            )
-        for key, (_, kind, check) in _road_schema(self.road).items():
-            if key in self.road:
-                _check("road", key, self.road[key], kind, check)
+        spec = self._fields()
+        for key in ("duration", "timestep", "control_rate", "settle"):
+            object.__setattr__(self, key, getattr(spec, key))
+        object.__setattr__(self, "road", spec.road.model_dump())
+        controller, _ = _controller(self.controller, source="scenario")
+        check_options(controller, self.controller_options, source="scenario")
 
         check_timestep(self.vehicle, self.timestep)
         step_count(self.duration, self.timestep)
         if self.timestep > 1.0 / MIN_SAMPLE_RATE:
-            raise ValueError(
+            raise UserError(
                 f"timestep {self.timestep:g} s is too coarse for the ISO 2631 comfort "
                 f"weighting: use at most {1 / MIN_SAMPLE_RATE:g} s"
             )
         try:
             control_steps(self.timestep, 1.0 / self.control_rate)
         except ValueError:
-            raise ValueError(
+            raise UserError(
                 f"control_rate {self.control_rate:g} Hz must divide the physics rate "
                 f"{1 / self.timestep:g} Hz"
             ) from None
         if self.control_rate * self.duration < 1.0:
-            raise ValueError(
+            raise UserError(
                 f"control_rate {self.control_rate:g} Hz calls the controller less than once "
                 f"in {self.duration:g} s"
             )
         if self.settle >= self.duration:
-            raise ValueError(
+            raise UserError(
                 f"settle ({self.settle:g} s) must be shorter than duration ({self.duration:g} s)"
             )
-        self.make_controller()  # unknown controller options fail here, before any run
 
     def make_road(self) -> Road:
         """The road object for this scenario."""
-        r = dict(self.road)
-        kind = r.pop("type")
-        p = self.vehicle
-        if kind == "sine":
-            return SineRoad(p, **r)
-        if kind == "bump":
-            return BumpRoad(p, **r)
-        if kind == "pothole":
-            return BumpRoad(p, height=-r.pop("depth"), **r)
-        return iso8608_road(
-            p,
-            r["road_class"],
-            speed=r["speed"],
-            duration=self.duration,
-            seed=r["seed"],
-            dx=r["dx"],
-            correlation=r["correlation"],
-        )
+        return self.road_spec.build(self.vehicle, duration=self.duration)
+
+    @property
+    def road_spec(self) -> RoadSpec:
+        """The road as its typed spec (``.speed``, ``.type``, ...)."""
+        return road_spec(self.road, source="scenario")
+
+    def make_damper(self):
+        """A fresh damper for this scenario's mode (and MR device)."""
+        return DamperSpec(mode=self.damper, device=self.damper_device).build()
 
     def make_controller(self):
         """A fresh controller for this scenario.
 
         Raises:
-            ValueError: an option the controller does not take.
+            UserError: an option the controller does not take.
         """
-        try:
-            return make_controller(self.controller, self.vehicle, **self.controller_options)
-        except (TypeError, AttributeError) as exc:  # an option of the wrong kind
-            raise ValueError(f"[controller] {self.controller}: bad options: {exc}") from None
+        return make_controller(self.controller, self.vehicle, **self.controller_options)
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with ``changes``, validated again (on construction)."""
@@ -333,8 +264,11 @@ class Scenario:
 
     def describe(self) -> dict[str, Any]:
         """JSON-ready summary (vehicle overrides only where they differ from the paper)."""
-        paper = dataclasses.asdict(VehicleParams.paper())
-        mine = dataclasses.asdict(self.vehicle)
+        paper = VehicleParams.paper().model_dump()
+        mine = self.vehicle.model_dump()
+        device = (
+            {} if self.damper_device is None else {"damper_device": self.damper_device.model_dump()}
+        )
         return {
             "name": self.name,
             "engine": self.engine,
@@ -347,7 +281,7 @@ class Scenario:
             "control_rate": self.control_rate,
             "settle": self.settle,
             "vehicle_overrides": {k: v for k, v in mine.items() if paper[k] != v},
-        }
+        } | device
 
 
 def make_plant(scenario: Scenario, engine: str | None = None):
@@ -361,7 +295,7 @@ def make_plant(scenario: Scenario, engine: str | None = None):
         from sim.linear_engine import LinearCar
 
         return LinearCar(scenario.vehicle, timestep=scenario.timestep)
-    raise ValueError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
+    raise UserError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
 
 
 def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, damper=None):
@@ -379,7 +313,7 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
         A :class:`sim.runner.Trajectory`.
 
     Raises:
-        ValueError: a bad engine name.
+        UserError: a bad engine name.
         SimulationDiverged: the run blew up.
     """
     from sim.runner import run
@@ -395,7 +329,7 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
     return run(
         plant,
         scenario.make_controller() if controller is None else controller,
-        make_damper(scenario.damper) if damper is None else damper,
+        scenario.make_damper() if damper is None else damper,
         scenario.make_road(),
         duration=scenario.duration,
         control_period=1.0 / scenario.control_rate,

@@ -21,6 +21,7 @@ from controllers import CONTROLLER_NAMES, make_controller
 from controllers.add import SHADDController, add_force, sh_add_force
 from controllers.base import Controller, Observation
 from controllers.lqr import LQRController, LQRWeights, design_lqr
+from controllers.registry import ignores_damper
 from controllers.skyhook import (
     GroundhookController,
     SkyhookController,
@@ -90,12 +91,17 @@ def test_every_controller_implements_the_protocol(name: str) -> None:
     np.testing.assert_array_equal(ctl.command(obs), u)  # pure: same observation, same force
 
 
+def test_ignores_damper_is_a_class_attribute() -> None:
+    """Issue 10: "ignores the damper axis" is defined once, on the controller class."""
+    assert [n for n in CONTROLLER_NAMES if ignores_damper(n)] == ["passive", "lqr"]
+
+
 def test_registry_errors_name_the_problem() -> None:
     with pytest.raises(ValueError, match=r"unknown controller 'sky'.*passive, fuzzy"):
         make_controller("sky", PARAMS)
-    with pytest.raises(ValueError, match="controller 'skyhook': bad options"):
+    with pytest.raises(ValueError, match=r"\[controller\] c_skyy: unknown key"):
         make_controller("skyhook", PARAMS, c_skyy=1.0)
-    with pytest.raises(ValueError, match="unknown variant"):
+    with pytest.raises(ValueError, match=r"\[controller\] variant: input should be 'continuous'"):
         make_controller("skyhook", PARAMS, variant="fast")
 
 

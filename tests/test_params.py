@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from models.conventions import CORNERS
+from models.errors import UserError
 from models.params import VehicleParams
 
 
@@ -34,17 +35,56 @@ def test_corner_views_follow_corner_order(params: VehicleParams) -> None:
 @pytest.mark.parametrize(
     ("field", "value", "fragment"),
     [
-        ("m_body", -876.0, "must be positive"),
-        ("m_wheel_rear", 0.0, "must be positive"),
-        ("i_pitch", math.nan, "must be finite"),
-        ("k_tyre", math.inf, "must be finite"),
-        ("c_front", -1.0, "must not be negative"),
-        ("a", "far", "must be a number"),
+        ("m_body", -876.0, "greater than or equal to 10"),
+        ("m_wheel_rear", 0.0, "greater than or equal to 1"),
+        ("i_pitch", math.nan, "finite number"),
+        ("k_tyre", math.inf, "finite number"),
+        ("c_front", -1.0, "greater than or equal to 0"),
+        ("a", "far", "valid number"),
+        ("a", True, "valid number"),
     ],
 )
 def test_invalid_values_name_the_field(field: str, value: object, fragment: str) -> None:
-    with pytest.raises(ValueError, match=rf"'{field}'.*{fragment}"):
+    with pytest.raises(UserError, match=rf"^vehicle: {field}: .*{fragment}"):
         VehicleParams(**{field: value})
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("m_body", 1e308),
+        ("m_body", 1e-300),
+        ("k_tyre", 1e300),
+        ("m_wheel_front", 1e-9),
+        ("gravity", 1e12),
+    ],
+)
+def test_absurd_finite_values_are_refused_in_one_line(tmp_path, field: str, value: float) -> None:
+    """Issue 9 item 2: finite but absurd values were accepted (or a ZeroDivisionError)."""
+    path = tmp_path / "car.toml"
+    path.write_text(f"{field} = {value!r}\n")
+    with pytest.raises(UserError) as info:
+        VehicleParams.from_toml(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"vehicle file {str(path)!r}: {field}: input should be")
+    with pytest.raises(UserError, match=rf"^vehicle: {field}: "):
+        VehicleParams.paper().replace(**{field: value})
+
+
+def test_every_field_has_a_documented_range() -> None:
+    """Each field's range is declared, lies around the paper's value, and is in the docstring."""
+    ranges = VehicleParams.ranges()
+    assert set(ranges) == set(VehicleParams.field_names())
+    doc = " ".join((VehicleParams.__doc__ or "").split())
+    for name in VehicleParams.field_names():
+        assert f"{name}:" in doc, name
+    # The ranges reach from a small car to a loaded truck (a 40 t sprung mass,
+    # a 1e6 N/m truck tyre, 1500 kg axles per side) without accepting nonsense.
+    truck = VehicleParams(m_body=40_000.0, k_tyre=1e6, m_wheel_front=1500.0, k_front=1e6)
+    assert truck.m_body == 40_000.0
+    small = VehicleParams(m_body=300.0, m_wheel_front=8.0, m_wheel_rear=8.0, k_tyre=1e5)
+    assert small.m_wheel_front == 8.0
 
 
 def test_zero_damping_is_allowed() -> None:
@@ -63,10 +103,10 @@ def test_toml_subset_overrides_the_paper(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("text", "fragment"),
     [
-        ("mass = 3\n", "unknown vehicle parameter 'mass'"),
-        ("m_body = -3\n", "'m_body' must be positive"),
+        ("mass = 3\n", "mass: unknown key"),
+        ("m_body = -3\n", "m_body: input should be greater than or equal to 10"),
         ("m_body = [\n", "not valid TOML"),
-        ("m_body = true\n", "'m_body' must be a number"),
+        ("m_body = true\n", "m_body: input should be a valid number"),
     ],
 )
 def test_bad_toml_is_refused_with_the_file_named(tmp_path, text: str, fragment: str) -> None:
@@ -82,6 +122,20 @@ def test_missing_file_is_named(tmp_path) -> None:
         VehicleParams.from_toml(tmp_path / "absent.toml")
 
 
+def test_stray_table_in_a_vehicle_file_is_named(tmp_path) -> None:
+    """Issue 9 item 12: a stray [other] table said "unknown vehicle parameter 'vehicle'"."""
+    path = tmp_path / "car.toml"
+    path.write_text("[vehicle]\nm_body = 900.0\n\n[other]\nx = 1\n")
+    with pytest.raises(UserError) as info:
+        VehicleParams.from_toml(path)
+    message = str(info.value)
+    assert message.startswith(f"vehicle file {str(path)!r}: [other]: unknown table")
+    assert "'vehicle'" not in message
+    (tmp_path / "flat.toml").write_text("m_body = 900.0\n[other]\nx = 1\n")
+    with pytest.raises(UserError, match=r"flat.toml': \[other\]: unknown table"):
+        VehicleParams.from_toml(tmp_path / "flat.toml")
+
+
 def test_frozen(params: VehicleParams) -> None:
-    with pytest.raises(AttributeError):
+    with pytest.raises((AttributeError, ValueError)):
         params.m_body = 1.0  # type: ignore[misc]

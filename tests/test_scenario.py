@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from models.errors import UserError
 from sim.scenario import Scenario, simulate
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
@@ -24,31 +25,43 @@ def test_shipped_scenarios_are_valid(path: Path) -> None:
 @pytest.mark.parametrize(
     ("data", "fragment"),
     [
-        ({"durration": 5.0}, "unknown key 'durration' in scenario"),
-        ({"duration": "long"}, "duration must be a number, got 'long'"),
-        ({"duration": -1.0}, "duration must be positive"),
+        ({"durration": 5.0}, "durration: unknown key"),
+        ({"duration": "long"}, "duration: input should be a valid number, got 'long'"),
+        ({"duration": -1.0}, "duration: input should be greater than 0"),
         ({"timestep": 0.02}, "too coarse for the rear wheel tramp mode"),
-        ({"engine": "simulink"}, "engine must be one of"),
-        ({"damper": "magic"}, "damper must be one of ideal, clipped, mr"),
-        ({"controller": "pid"}, "controller must be one of"),
-        ({"controller": {"name": "skyhook", "c_skyy": 1.0}}, "bad options ['c_skyy']"),
-        ({"road": {"type": "sine", "amplitud": 0.02}}, "unknown key 'amplitud' in [road]"),
-        ({"road": {"type": "iso8608", "road_class": "Q"}}, "[road] road_class must be one of"),
-        ({"road": {"type": "iso8608", "seed": 1.5}}, "[road] seed must be an integer"),
+        ({"engine": "simulink"}, "engine: input should be 'mujoco' or 'linear'"),
+        ({"damper": "magic"}, "[damper] mode: input should be 'ideal', 'clipped' or 'mr'"),
+        ({"controller": "pid"}, "controller: must be one of passive"),
+        ({"controller": {"name": "skyhook", "c_skyy": 1.0}}, "[controller] c_skyy: unknown key"),
+        ({"road": {"type": "sine", "amplitud": 0.02}}, "[road] amplitud: unknown key"),
+        (
+            {"road": {"type": "iso8608", "road_class": "Q"}},
+            "[road] road_class: must be one of A, B",
+        ),
+        (
+            {"road": {"type": "iso8608", "seed": 1.5}},
+            "[road] seed: input should be a valid integer",
+        ),
         (
             {"road": {"type": "sine", "antisymmetric": 1}},
-            "[road] antisymmetric must be true or false",
+            "[road] antisymmetric: input should be a valid boolean",
         ),
-        ({"road": {"type": "teleport"}}, "[road] type must be one of"),
-        ({"vehicle": {"m_body": -3.0}}, "[vehicle] vehicle parameter 'm_body' must be positive"),
-        ({"vehicle": {"mass": 3.0}}, "[vehicle] unknown vehicle parameter 'mass'"),
+        ({"road": {"type": "teleport"}}, "[road] type: must be one of sine"),
+        (
+            {"vehicle": {"m_body": -3.0}},
+            "[vehicle] m_body: input should be greater than or equal to 10",
+        ),
+        ({"vehicle": {"mass": 3.0}}, "[vehicle] mass: unknown key"),
         ({"control_rate": 300.0}, "control_rate 300 Hz must divide the physics rate"),
         ({"settle": 20.0}, "settle (20 s) must be shorter than duration"),
-        ({"duration": float("nan")}, "duration must be finite"),
-        ({"road": {"type": ["sine"]}}, "[road] type must be one of"),
-        ({"controller": {"name": "lqr", "weights": 1.0}}, "[controller] lqr: bad options"),
+        ({"duration": float("nan")}, "duration: input should be a finite number"),
+        ({"road": {"type": ["sine"]}}, "[road] type: must be one of sine"),
+        (
+            {"controller": {"name": "lqr", "weights": 1.0}},
+            "[controller] weights: input should be a valid dictionary",
+        ),
         ({"timestep": 0.004, "control_rate": 250.0}, "too coarse for the ISO 2631"),
-        ({"road": {"type": "iso8608", "dx": 0.2}}, "[road] dx must be below 0.177 m"),
+        ({"road": {"type": "iso8608", "dx": 0.2}}, "[road] dx: input should be less than 0.176"),
         ({"control_rate": 0.05}, "calls the controller less than once"),
     ],
 )
@@ -90,10 +103,10 @@ def test_simulate_command_writes_trajectory_metrics_and_plot(tmp_path: Path) -> 
 @pytest.mark.parametrize(
     ("text", "fragment"),
     [
-        ("durration = 1.0\n", "unknown key 'durration'"),
-        ("duration = 'x'\n", "duration must be a number"),
+        ("durration = 1.0\n", "durration: unknown key"),
+        ("duration = 'x'\n", "duration: input should be a valid number"),
         ("timestep = 0.05\n", "too coarse"),
-        ("[road]\ntype = 'sine'\nomega = -1.0\n", "[road] omega must be positive"),
+        ("[road]\ntype = 'sine'\nomega = -1.0\n", "[road] omega: input should be greater than 0"),
         ("duration = [\n", "not valid TOML"),
     ],
 )
@@ -139,3 +152,61 @@ def test_diverging_run_exits_1_with_one_line(tmp_path: Path) -> None:
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "diverged at t =" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_python_constructor_fills_the_road_defaults() -> None:
+    """Issue 10: a partial road in Python gets the same defaults as a file (it raised KeyError)."""
+    from sim.road import ISO8608RoadSpec
+
+    scenario = Scenario(road={"type": "iso8608", "road_class": "C"}, duration=0.5, settle=0.1)
+    assert dict(scenario.road) == ISO8608RoadSpec(road_class="C").model_dump()
+    assert (
+        scenario.road
+        == Scenario.from_mapping(
+            {"road": {"type": "iso8608", "road_class": "C"}, "duration": 0.5, "settle": 0.1}
+        ).road
+    )
+    traj = simulate(scenario.replace(engine="linear"))
+    assert traj.t.size == 500
+    with pytest.raises(UserError, match=r"^scenario: \[road\] speed: input should be greater"):
+        Scenario(road={"type": "sine", "speed": -1.0})
+
+
+def test_scenario_messages_are_one_line_with_file_and_key(tmp_path: Path) -> None:
+    """Issue 9 item 12: c_sky = "big" named no key; every problem names file and key path."""
+    path = tmp_path / "s.toml"
+    cases = {
+        '[controller]\nname = "skyhook"\nc_sky = "big"\n': "[controller] c_sky: must be a number",
+        '[controller]\nname = "hybrid"\nalpha = 2.0\n': "[controller] alpha: input should be less",
+        '[controller]\nname = "lqr"\n[controller.weights]\nacc_ref = -1.0\n': (
+            "[controller.weights] acc_ref: input should be greater than 0"
+        ),
+        '[damper]\nmode = "mr"\n[damper.device]\ntau = -1.0\n': "[damper.device] tau: input",
+        '[damper]\nmode = "ideal"\n[damper.device]\ntau = 0.0\n': "needs mode 'mr'",
+        "[vehicle]\nm_body = 1e308\n": "[vehicle] m_body: input should be less than or equal",
+        "[road]\ntype = 'bump'\ndepth = 0.1\n": "[road] depth: unknown key",
+        "[other]\nx = 1\n": "[other]: unknown table",
+    }
+    for text, fragment in cases.items():
+        path.write_text(text)
+        with pytest.raises(UserError) as info:
+            Scenario.from_toml(path)
+        message = str(info.value)
+        assert message.startswith(f"scenario file {str(path)!r}: "), message
+        assert fragment in message and "\n" not in message, message
+
+
+def test_damper_table_sets_the_mr_device(tmp_path: Path) -> None:
+    """Issue 10: [damper] mode = "mr" with [damper.device]; damper = "mr" stays valid."""
+    from models.mr_damper import MRDamperParams
+
+    path = tmp_path / "s.toml"
+    path.write_text('[damper]\nmode = "mr"\n[damper.device]\ntau = 0.0\ni_max = 1.5\n')
+    scenario = Scenario.from_toml(path)
+    assert scenario.damper == "mr"
+    assert scenario.damper_device == MRDamperParams(tau=0.0, i_max=1.5)
+    assert scenario.make_damper().device.params.i_max == 1.5
+    assert scenario.describe()["damper_device"]["tau"] == 0.0
+    plain = Scenario.from_mapping({"damper": "mr"})
+    assert plain.damper_device is None and plain.make_damper().device.params == MRDamperParams()
+    assert "damper_device" not in plain.describe()
