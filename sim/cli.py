@@ -1,10 +1,11 @@
 """The ``suspension`` command line.
 
-Every user error (bad file, unknown key, invalid value) becomes one line on
-stderr naming the problem and exit status 2; a failure while running (a
-diverging simulation, a missing render driver) exits 1; ``reproduce`` exits 3
-when everything but the video was written; Ctrl-C exits 130. No traceback
-reaches the user.
+Every user error (:class:`models.errors.UserError`: bad file, unknown key,
+invalid value) becomes one line on stderr naming the problem and exit status
+2; a failure while running (a diverging simulation, a missing render driver)
+exits 1 with one line; ``reproduce`` exits 3 when everything but the video was
+written; Ctrl-C exits 130. Any other exception is a bug: its traceback is
+printed and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.runner import SimulationDiverged
@@ -262,7 +264,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulationDiverged as exc:
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    except (ValueError, OSError) as exc:
+    except UserError as exc:  # bad input: one line, exit 2
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

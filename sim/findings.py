@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers.base import Controller, Observation
 from controllers.fuzzy import FuzzyController, MamdaniFIS
-from controllers.registry import CONTROLLER_NAMES
+from controllers.registry import CONTROLLER_NAMES, ignores_damper
 from models.conventions import CORNERS
 from models.damper import MRDamperMode
 from models.linear import FullCarLinear, modes_from_state_matrix, state_matrix
@@ -30,11 +30,12 @@ from models.params import VehicleParams
 from sim.metrics import improvement, rms, trajectory_metrics
 from sim.outputs import write_text
 from sim.progress import Progress
-from sim.reproduce import VARIANTS, paper_scenario
+from sim.reproduce import paper_scenario
 from sim.scenario import Scenario, simulate
+from sim.variants import VARIANTS
 
-# Controllers that are an ideal actuator by design: no damper axis.
-IDEAL_ONLY = ("passive", "lqr")
+# Controllers that are an ideal actuator by design (no damper axis): the classes say so.
+IDEAL_ONLY = tuple(name for name in CONTROLLER_NAMES if ignores_damper(name))
 
 
 class SignFlipped:
@@ -171,7 +172,7 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
     study.vehicle = base.vehicle
     study.paper_scenario = base.describe()
     study.iso_scenario = _iso_scenario(iso_seeds[0], duration).describe()
-    for name, (controller, damper) in VARIANTS.items():
+    for name, (controller, damper, *_) in VARIANTS.items():
         traj = simulate(base.replace(controller=controller, damper=damper))
         study.paper[name] = trajectory_metrics(traj, settle=base.settle)
         progress.advance(f"paper road: {name}")
@@ -194,7 +195,7 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
         name="bump", duration=8.0, settle=0.0,
         road={"type": "bump", "height": 0.05, "length": 0.5, "speed": 10.0, "start": 0.5},
     )  # fmt: skip
-    for name, (controller, damper) in VARIANTS.items():
+    for name, (controller, damper, *_) in VARIANTS.items():
         traj = simulate(bump.replace(controller=controller, damper=damper))
         study.bump[name] = _tail_behaviour(traj, after=3.0)
         progress.advance(f"bump: {name}")

@@ -15,6 +15,7 @@ from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
+from sim.road import RoadSamples
 
 
 def discretise(
@@ -98,25 +99,23 @@ class LinearCar:
         self._s = out[:14]
         self._acc = out[14:]
 
-    def begin_record(self, n: int) -> None:
-        """Allocate a record of ``n`` steps, starting from the state now."""
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now, over ``road``
+        (this plant reads its step ends)."""
+        self._road_ends = road.ends
         self._rec_s = np.empty((n + 1, 14))
         self._rec_acc = np.empty((n, 7))
         self._rec_s[0] = self._s
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None:
-        """Step ``k`` of a recorded run: force held, road linear from ``start`` to ``end``.
+    def advance(self, k: int, force: np.ndarray) -> None:
+        """Step ``k`` of a recorded run: force held, road linear between the step's ends.
 
         Args:
             k: step index (``begin_record`` allocated room for it).
             force: damper forces, (4,), N.
-            start, mid, end: road heights at the step's start, middle, end, (4,), m;
-                ``mid`` is unused (the first-order hold is exact for it).
         """
         self._force = force
-        self._road, self._road_next = start, end
+        self._road, self._road_next = self._road_ends[k], self._road_ends[k + 1]
         self.step()
         self._rec_s[k + 1] = self._s
         self._rec_acc[k] = self._acc

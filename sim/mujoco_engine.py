@@ -22,6 +22,7 @@ from models.linear import (
 )
 from models.mjcf import NAMES, build_mjcf
 from models.params import VehicleParams
+from sim.road import RoadSamples
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
 _DOF_Z, _DOF_RX, _DOF_RY = 2, 3, 4
@@ -32,7 +33,19 @@ def _quiet_warning(message: str) -> None:
     as one line; the default handler would also print them to stderr."""
 
 
-mujoco.set_mju_user_warning(_quiet_warning)
+_WARNING_HOOK_SET = False
+
+
+def quiet_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings to :func:`_quiet_warning` (process-wide; set once).
+
+    Called when a plant is built, not on import: importing this module changes
+    no global state.
+    """
+    global _WARNING_HOOK_SET
+    if not _WARNING_HOOK_SET:
+        mujoco.set_mju_user_warning(_quiet_warning)
+        _WARNING_HOOK_SET = True
 
 
 def _as_slice(indices: np.ndarray) -> slice:
@@ -66,6 +79,7 @@ class MujocoCar:
         preload: bool = True,
         integrator: str = "RK4",
     ) -> None:
+        quiet_mujoco_warnings()
         self.params = params
         self.model = mujoco.MjModel.from_xml_string(
             build_mjcf(params, timestep=timestep, preload=preload, integrator=integrator)
@@ -135,29 +149,29 @@ class MujocoCar:
         """Advance one timestep, unrecorded (the runner uses :meth:`advance`)."""
         mujoco.mj_step(self.model, self.data)
 
-    def begin_record(self, n: int) -> None:
-        """Allocate a record of ``n`` steps, starting from the state now."""
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now, over ``road``
+        (this plant reads its midpoints)."""
+        self._road_mid = road.mid
         m = self.model
         self._rec_qpos = np.empty((n + 1, m.nq))
         self._rec_qvel = np.empty((n + 1, m.nv))
         self._rec_qacc = np.empty((n, m.nv))
         self._rec_qpos[0], self._rec_qvel[0] = self._qpos, self._qvel
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None:
+    def advance(self, k: int, force: np.ndarray) -> None:
         """Step ``k`` of a recorded run: apply ``force``, drive the road, step, record.
 
         A mocap road is constant over a step, so it is held at its midpoint
-        value ``mid`` (the midpoint rule, second order in the timestep; the
-        start value would lag half a step: 8 % NRMSE on tyre deflection at
-        1 ms instead of 1e-4). ``start`` and ``end`` are unused here.
+        value (``begin_record``'s ``road.mid[k]``: the midpoint rule, second
+        order in the timestep; the start value would lag half a step: 8 % NRMSE
+        on tyre deflection at 1 ms instead of 1e-4).
 
         Args:
             k: step index (``begin_record`` allocated room for it).
             force: damper forces held over the step, (4,), N.
-            start, mid, end: road heights at the step's start, middle, end, (4,), m.
         """
+        mid = self._road_mid[k]
         self._ctrl[self._actuator_slice] = force
         self._mocap_z[self._road_slice] = mid if self._flat_base else mid + self._road_base
         mujoco.mj_step(self.model, self.data)

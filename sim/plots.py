@@ -1,31 +1,30 @@
-"""Figures: the paper's Figures 6-8 and a per-run overview. Functions of trajectories."""
+"""Figures: the paper's Figures 6-8 and a per-run overview. Functions of trajectories.
+
+Figures are :class:`matplotlib.figure.Figure` objects, never pyplot's: importing
+this module changes no global state (no backend switch), so a notebook's
+inline plots keep working.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
 
 from models.conventions import CORNERS, Corner
 from sim.outputs import save_figure
 from sim.runner import Trajectory
+from sim.variants import VARIANTS
 
 CORNER_NAMES = {"FL": "front left", "RL": "rear left", "FR": "front right", "RR": "rear right"}
 
-# Curve style per variant; the paper's curve 1 is passive and curve 2 fuzzy.
-STYLE = {
-    "passive": {"color": "#1f77b4", "lw": 1.4, "label": "1: passive"},
-    "fuzzy_ideal": {"color": "#d62728", "lw": 1.4, "label": "2: fuzzy (ideal force, as the paper)"},
-    "fuzzy_mr": {"color": "#2ca02c", "lw": 1.2, "ls": "--", "label": "fuzzy through the MR damper"},
-}
-
 
 def _style(name: str) -> dict:
-    return STYLE.get(name, {"lw": 1.0, "label": name})
+    variant = VARIANTS.get(name)
+    if variant is None:
+        return {"lw": 1.0, "label": name}
+    return {**variant.style, "label": variant.label}
 
 
 def _corner_figure(
@@ -36,8 +35,9 @@ def _corner_figure(
     ylabel: str,
     title: str,
     scale: float,
-) -> plt.Figure:
-    fig, axes = plt.subplots(len(corners), 1, figsize=(9, 2.8 * len(corners)), sharex=True)
+) -> Figure:
+    fig = Figure(figsize=(9, 2.8 * len(corners)))
+    axes = fig.subplots(len(corners), 1, sharex=True, squeeze=False)[:, 0]
     for ax, corner in zip(axes, corners, strict=True):
         i = Corner[corner]
         for name, traj in runs.items():
@@ -70,14 +70,13 @@ def paper_figures(
         title="Fig. 6 suspension deflection", scale=1e3,
     )  # fmt: skip
     paths.append(save_figure(fig, out / "fig6_suspension_deflection.png", dpi=120))
-    plt.close(fig)
     fig = _corner_figure(
         runs, "tyre_defl", corners, ylabel="tyre deflection [mm]",
         title="Fig. 7 tyre deflection", scale=1e3,
     )  # fmt: skip
     paths.append(save_figure(fig, out / "fig7_tyre_deflection.png", dpi=120))
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(9, 3.4))
+    fig = Figure(figsize=(9, 3.4))
+    ax = fig.subplots()
     for name, traj in runs.items():
         ax.plot(traj.t, traj.body_acc, **_style(name))
     ax.set_xlabel("time [s]")
@@ -87,13 +86,13 @@ def paper_figures(
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     paths.append(save_figure(fig, out / "fig8_body_acceleration.png", dpi=120))
-    plt.close(fig)
     return paths
 
 
 def overview_figure(traj: Trajectory, path: str | Path) -> Path:
     """One run at a glance: body acceleration, extensions, tyre deflections, forces."""
-    fig, axes = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    fig = Figure(figsize=(9, 10))
+    axes = fig.subplots(4, 1, sharex=True)
     axes[0].plot(traj.t, traj.body_acc, lw=1.0)
     axes[0].set_ylabel("body acc. [m/s²]")
     for i, corner in enumerate(CORNERS):
@@ -115,5 +114,4 @@ def overview_figure(traj: Trajectory, path: str | Path) -> Path:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     path = save_figure(fig, path, dpi=110)
-    plt.close(fig)
     return path

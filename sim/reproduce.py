@@ -1,6 +1,6 @@
 """``suspension reproduce``: the paper's experiment end to end.
 
-Runs the paper's road (PAPER_NOTES item 6) in MuJoCo for the passive car, the
+Runs the paper's road (``docs/paper.md``, item 6) in MuJoCo for the passive car, the
 fuzzy controller as an ideal force (the paper's idealisation) and the same
 controller through the MR damper; runs each again on the linear model as a
 cross-check; writes Figures 6-8, ``metrics.json`` and ``metrics.md``.
@@ -19,13 +19,7 @@ from sim.outputs import write_json, write_text
 from sim.progress import Progress
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
-
-VARIANTS: dict[str, tuple[str, str]] = {
-    "passive": ("passive", "ideal"),
-    "fuzzy_ideal": ("fuzzy", "ideal"),
-    "fuzzy_mr": ("fuzzy", "mr"),
-}
-"""Variant name -> (controller, damper mode)."""
+from sim.variants import VARIANTS, Variant
 
 CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
 """Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
@@ -59,7 +53,7 @@ def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
 
 def run_variants(
     base: Scenario,
-    variants: Mapping[str, tuple[str, str]] = VARIANTS,
+    variants: Mapping[str, Variant] = VARIANTS,
     *,
     progress: Progress | None = None,
 ) -> tuple[dict[str, Trajectory], dict[str, Trajectory]]:
@@ -69,8 +63,8 @@ def run_variants(
         ``(mujoco_runs, linear_runs)`` keyed by variant name.
     """
     mujoco_runs, linear_runs = {}, {}
-    for name, (controller, damper) in variants.items():
-        scenario = base.replace(name=name, controller=controller, damper=damper)
+    for name, variant in variants.items():
+        scenario = base.replace(name=name, controller=variant.controller, damper=variant.damper)
         for engine, store in (("mujoco", mujoco_runs), ("linear", linear_runs)):
             store[name] = simulate(scenario, engine=engine)
             if progress is not None:
@@ -134,7 +128,7 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
         for corner in CORNERS:
             cells = [f"{scale * doc['variants'][n][key][corner]:.4g}" for n in names]
             lines.append(f"| {label} {corner} | " + " | ".join(cells) + " |")
-    lines += ["", "## Improvement over passive [%]", ""]
+    lines += ["", "## Change from passive", ""]
     others = [n for n in names if n != "passive"]
     lines += ["| metric | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
     imp = doc["improvement_vs_passive"]
@@ -158,7 +152,9 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
 
 
 def _pct(value: float | None) -> str:
-    return "n/a" if value is None else f"{value:+.1f}"
+    if value is None:
+        return "n/a"
+    return "same" if value == 0.0 else f"{abs(value):.1f} % {'lower' if value > 0 else 'higher'}"
 
 
 def reproduce(
@@ -198,6 +194,14 @@ def reproduce(
     return doc, mujoco_runs
 
 
+def vs_passive(improvement_pct: float) -> str:
+    """An improvement over passive (positive = lower) as ``"72.5 % lower than passive"``."""
+    if improvement_pct == 0.0:
+        return "same as passive"
+    word = "lower" if improvement_pct > 0 else "higher"
+    return f"{abs(improvement_pct):.1f} % {word} than passive"
+
+
 def summary(doc: Mapping[str, Any]) -> str:
     """A few lines for the terminal: comfort and cross-check of each variant."""
     lines = []
@@ -205,7 +209,7 @@ def summary(doc: Mapping[str, Any]) -> str:
         worst = max(doc["crosscheck"][name].values())
         ok = "ok" if worst <= doc["crosscheck_floor"][name] else "ABOVE FLOOR"
         imp = doc["improvement_vs_passive"].get(name, {}).get("body_acc_rms")
-        gain = "" if imp is None else f" ({imp:+.1f} % vs passive)"
+        gain = "" if imp is None else f" ({vs_passive(imp)})"
         lines.append(
             f"{name:<12} body acc RMS {m['body_acc_rms']:.3f} m/s²{gain}, "
             f"Wk {m['body_acc_wk_rms']:.3f} m/s² ({m['comfort']}); "

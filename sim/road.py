@@ -367,3 +367,35 @@ def iso8608_road(
     # Fade in over the first 5 m so the car starts on level ground at rest.
     ramp = np.clip(np.arange(left.size) * dx / 5.0, 0.0, 1.0)
     return ProfileRoad(params, left * ramp, right * ramp, dx, speed)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RoadSamples:
+    """A road sampled once for a run of ``n`` steps of ``dt``: what the plants read.
+
+    Attributes:
+        ends: heights at the step boundaries ``k dt``, shape (n + 1, 4), m
+            (the linear plant integrates a road linear between them).
+        mid: heights at the step midpoints ``(k + 1/2) dt``, shape (n, 4), m
+            (the MuJoCo plant holds the road at them over a step).
+    """
+
+    ends: np.ndarray
+    mid: np.ndarray
+
+    @classmethod
+    def of(cls, road: Road, times: np.ndarray) -> RoadSamples:
+        """Sample ``road`` at ``times`` (shape (n + 1,), uniform) and at the midpoints.
+
+        Raises:
+            UserError: a height that is NaN or infinite (the time is named).
+        """
+        dt = float(times[1] - times[0])
+        ends = road.heights(times)
+        mid = road.heights(times[:-1] + dt / 2)
+        for heights in (ends, mid):
+            bad = ~np.isfinite(heights).all(axis=1)
+            if bad.any():
+                t_bad = times[int(np.argmax(bad))]
+                raise UserError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+        return cls(ends, mid)

@@ -3,9 +3,11 @@
 The loop holds the controller's command for a control period (zero-order
 hold at the control rate), passes it through the damper model every physics
 step, and advances the plant. It records; it does not print, plot or render.
-Each step the plant gets the road at the step's start, midpoint and end: the
-MuJoCo plant holds the road over a step, so it takes the midpoint (second
-order); the linear plant integrates a road linear over the step exactly.
+The road is sampled once (:class:`sim.road.RoadSamples`: the step ends and
+midpoints) and handed to the plant before the loop: the MuJoCo plant holds
+the road over a step, so it reads the midpoint (second order); the linear
+plant integrates a road linear over the step exactly from the ends. Each step
+the plant gets only the step index and the force.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from threadpoolctl import threadpool_limits
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
+from sim.road import RoadSamples
 
 MAX_STEPS = 10_000_000
 """Most steps one run may take (the record holds ~600 bytes a step: 6 GB)."""
@@ -55,13 +59,13 @@ class Plant(Protocol):
 
     def reset(self) -> None: ...
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None: ...
+    def advance(self, k: int, force: np.ndarray) -> None:
+        """Step ``k``: ``force`` (4,), N held over the step; the road from ``begin_record``."""
 
     def observe(self, t: float, road: np.ndarray) -> Observation: ...
 
-    def begin_record(self, n: int) -> None: ...
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps over the sampled road (each plant reads its part)."""
 
     def recorded(self) -> dict[str, np.ndarray]: ...
 
@@ -147,7 +151,7 @@ class Trajectory:
         """Read a trajectory written by :meth:`save`.
 
         Raises:
-            ValueError: the file is missing or is not a saved trajectory.
+            UserError: the file is missing or is not a saved trajectory.
         """
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -155,9 +159,9 @@ class Trajectory:
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
         except FileNotFoundError:
-            raise ValueError(f"trajectory file {str(path)!r} not found") from None
+            raise UserError(f"trajectory file {str(path)!r} not found") from None
         except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
+            raise UserError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
         return cls(**arrays, params=params, meta=meta)
 
 
@@ -165,15 +169,15 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
     """Refuse a timestep too coarse for the fastest mode (the wheel hop).
 
     Raises:
-        ValueError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
+        UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
             the fastest mode, or a non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
-        raise ValueError(f"timestep must be a positive number of seconds, got {timestep}")
+        raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
     fastest = max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
     limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
     if timestep > limit * (1 + 1e-9):
-        raise ValueError(
+        raise UserError(
             f"timestep {timestep:g} s is too coarse for the {fastest.label} mode at "
             f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
             f"({STEPS_PER_PERIOD} steps per period)"
@@ -184,13 +188,13 @@ def step_count(duration: float, timestep: float) -> int:
     """Physics steps in ``duration``.
 
     Raises:
-        ValueError: fewer than two steps, or more than :data:`MAX_STEPS`.
+        UserError: fewer than two steps, or more than :data:`MAX_STEPS`.
     """
     n = round(duration / timestep)
     if n < 2:
-        raise ValueError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
+        raise UserError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
     if n > MAX_STEPS:
-        raise ValueError(
+        raise UserError(
             f"duration {duration:g} s would take {n:,} steps of {timestep:g} s; the limit is "
             f"{MAX_STEPS:,} (split the run, or use a coarser timestep)"
         )
@@ -201,11 +205,11 @@ def control_steps(timestep: float, control_period: float) -> int:
     """Physics steps per control period.
 
     Raises:
-        ValueError: the period is not a whole multiple of the timestep (to 1e-9).
+        UserError: the period is not a whole multiple of the timestep (to 1e-9).
     """
     every = round(control_period / timestep)
     if every < 1 or abs(every * timestep - control_period) > 1e-9 * control_period:
-        raise ValueError(
+        raise UserError(
             f"control period {control_period:g} s must be a multiple of the timestep {timestep:g} s"
         )
     return every
@@ -265,27 +269,22 @@ def run(
         The :class:`Trajectory`, ``round(duration / timestep)`` samples.
 
     Raises:
-        ValueError: a bad duration, timestep or control period.
+        UserError: a bad duration, timestep or control period.
         SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
     """
     params = plant.params
     dt = plant.timestep
     check_timestep(params, dt)
     if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+        raise UserError(f"duration must be a positive number of seconds, got {duration}")
     n = step_count(duration, dt)
     every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
-    damper_mode = str(meta.get("damper", ""))
+    damper_mode = str(getattr(damper, "mode", ""))
 
     times = np.arange(n + 1) * dt
-    q = road.heights(times)
-    q_mid = road.heights(times[:-1] + dt / 2)
-    for heights in (q, q_mid):
-        bad = ~np.isfinite(heights).all(axis=1)
-        if bad.any():
-            t_bad = times[int(np.argmax(bad))]
-            raise ValueError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+    samples = RoadSamples.of(road, times)
+    q = samples.ends
 
     # Python lists of per-step arrays: appending is cheaper than a row copy.
     cmd_log: list[np.ndarray] = []
@@ -295,7 +294,7 @@ def run(
     plant.reset()
     controller.reset()
     damper.reset()
-    plant.begin_record(n)
+    plant.begin_record(n, samples)
     # The step loop's matrix products are tiny: BLAS threads only spin against
     # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
     with threadpool_limits(limits=1, user_api="blas"):
@@ -313,7 +312,7 @@ def run(
                         raise SimulationDiverged(problem) from None
                     raise
             force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force, q[k], q_mid[k], q[k + 1])
+            plant.advance(k, force)
             cmd_log.append(u_cmd)
             force_log.append(force)
             current_log.append(current)
