@@ -134,7 +134,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     metrics = trajectory_metrics(traj, settle=scenario.settle)
     out = Path(args.out)
     traj.save(out / "trajectory.npz")
-    write_json(out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics})
+    write_json(
+        out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
+    )
     overview_figure(traj, out / "overview.png")
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "

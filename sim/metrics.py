@@ -5,8 +5,10 @@ All functions are pure: a trajectory (or arrays) in, numbers out.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from dataclasses import field
 from typing import Any
 
 import numpy as np
@@ -14,6 +16,7 @@ import scipy.signal
 
 from models.conventions import CORNERS, Coord
 from models.damper import delivered_power
+from models.errors import UserError
 from models.linear import FullCarLinear
 
 # ISO 2631-1:1997, Table 3: frequency weighting Wk (vertical, seated), the
@@ -130,7 +133,101 @@ def _per_corner(values: np.ndarray) -> dict[str, float]:
     return {c: float(v) for c, v in zip(CORNERS, values, strict=True)}
 
 
-def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
+def _about(label: str, unit: str, *, baseline: bool = True) -> dict[str, Any]:
+    """A metric's description: its table label, SI unit, and whether passive is its baseline."""
+    return {"label": label, "unit": unit, "baseline": baseline}
+
+
+CornerValues = Mapping[str, float]
+"""A per-corner metric: corner name (FL RL FR RR) -> value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrajectoryMetrics(Mapping[str, Any]):
+    """Every metric of one run: the names are the field names, defined here once.
+
+    A read-only mapping too (``m["body_acc_rms"]``, ``m["susp_defl_rms"]["FL"]``),
+    so JSON documents and tables read it like the dictionary it replaces.
+    Adding a metric is a field here (with its label and unit) and its value in
+    :func:`trajectory_metrics`; a scalar field is one column, a per-corner
+    one (:data:`CornerValues`) four.
+
+    Attributes:
+        body_acc_rms: body (CG) vertical acceleration RMS, m/s^2.
+        body_acc_wk_rms: its ISO 2631-1 Wk-weighted RMS, m/s^2.
+        body_acc_vdv: Wk-weighted vibration dose value, m/s^1.75.
+        comfort: ISO 2631-1 Annex C reaction to ``body_acc_wk_rms``.
+        body_acc_peak: largest absolute body acceleration, m/s^2.
+        pitch_acc_rms: pitch acceleration RMS, rad/s^2.
+        roll_acc_rms: roll acceleration RMS, rad/s^2.
+        susp_defl_rms: suspension extension RMS per corner, m.
+        susp_travel_peak: largest absolute extension per corner, m.
+        tyre_defl_rms: tyre deflection RMS per corner, m.
+        tyre_load_rms: dynamic tyre load RMS per corner, N.
+        tyre_load_rel_rms: dynamic over static tyre load, RMS per corner, -.
+        force_rms: controllable force RMS per corner, N.
+        damper_power_mean: mean power the damper delivers per corner, W
+            (negative = dissipated).
+    """
+
+    body_acc_rms: float = field(metadata=_about("body acc. RMS", "m/s²"))
+    body_acc_wk_rms: float = field(metadata=_about("body acc. Wk RMS", "m/s²"))
+    body_acc_vdv: float = field(metadata=_about("VDV", "m/s^1.75"))
+    comfort: str = field(metadata=_about("ISO 2631 comfort", ""))
+    body_acc_peak: float = field(metadata=_about("body acc. peak", "m/s²"))
+    pitch_acc_rms: float = field(metadata=_about("pitch acc. RMS", "rad/s²"))
+    roll_acc_rms: float = field(metadata=_about("roll acc. RMS", "rad/s²"))
+    susp_defl_rms: CornerValues = field(metadata=_about("suspension deflection RMS", "m"))
+    susp_travel_peak: CornerValues = field(metadata=_about("suspension travel peak", "m"))
+    tyre_defl_rms: CornerValues = field(metadata=_about("tyre deflection RMS", "m"))
+    tyre_load_rms: CornerValues = field(metadata=_about("dynamic tyre load RMS", "N"))
+    tyre_load_rel_rms: CornerValues = field(metadata=_about("relative dynamic tyre load RMS", "-"))
+    force_rms: CornerValues = field(metadata=_about("controllable force RMS", "N", baseline=False))
+    damper_power_mean: CornerValues = field(
+        metadata=_about("mean damper power", "W", baseline=False)
+    )
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """Every metric name, in table order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def info(cls, name: str) -> Mapping[str, Any]:
+        """``{"label", "unit", "baseline"}`` of one metric.
+
+        Raises:
+            KeyError: an unknown metric name.
+        """
+        return cls.__dataclass_fields__[name].metadata
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self.__dataclass_fields__:
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+    def __len__(self) -> int:
+        return len(self.__dataclass_fields__)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready nested form (per-corner metrics as ``{corner: value}``)."""
+        return {k: dict(v) if isinstance(v, Mapping) else v for k, v in self.items()}
+
+    def flat(self) -> dict[str, Any]:
+        """One table row: a per-corner metric becomes ``<name>_<corner>`` columns, corner order."""
+        row: dict[str, Any] = {}
+        for key, value in self.items():
+            if isinstance(value, Mapping):
+                row.update({f"{key}_{corner}": value[corner] for corner in CORNERS})
+            else:
+                row[key] = value
+        return row
+
+
+def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> TrajectoryMetrics:
     """Every metric of one run, over ``t >= settle``.
 
     Args:
@@ -139,44 +236,39 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
             whole record so that its own transient is gone by then.
 
     Returns:
-        A JSON-ready mapping: ``body_acc_rms``, ``body_acc_wk_rms``,
-        ``body_acc_vdv``, ``comfort``, ``body_acc_peak``, ``pitch_acc_rms``,
-        ``roll_acc_rms``, and per corner ``susp_defl_rms``, ``susp_travel_peak``,
-        ``tyre_defl_rms``, ``tyre_load_rms`` (dynamic, N), ``tyre_load_rel_rms``
-        (dynamic over static), ``force_rms``, ``damper_power_mean`` (W,
-        negative = dissipated).
+        The :class:`TrajectoryMetrics` (names, units and meanings there).
 
     Raises:
-        ValueError: the window is empty.
+        UserError: the window is empty.
     """
     t = traj.t
     window = t >= settle - 1e-12
     if window.sum() < 2:
-        raise ValueError(f"metric window t >= {settle} s holds no samples (run ends at {t[-1]})")
+        raise UserError(f"metric window t >= {settle} s holds no samples (run ends at {t[-1]})")
     fs = traj.sample_rate
     heave_acc = traj.body_acc
     weighted = iso2631_wk(heave_acc, fs)[window]
     static_tyre = FullCarLinear(traj.params).static_loads()[1]
     dyn_load = traj.params.k_tyre * traj.tyre_defl[window]
     wk_rms = float(rms(weighted))
-    return {
-        "body_acc_rms": float(rms(heave_acc[window])),
-        "body_acc_wk_rms": wk_rms,
-        "body_acc_vdv": vdv(weighted, fs),
-        "comfort": comfort_band(wk_rms),
-        "body_acc_peak": float(np.abs(heave_acc[window]).max()),
-        "pitch_acc_rms": float(rms(traj.xddot[window, Coord.PITCH])),
-        "roll_acc_rms": float(rms(traj.xddot[window, Coord.ROLL])),
-        "susp_defl_rms": _per_corner(rms(traj.ext[window])),
-        "susp_travel_peak": _per_corner(np.abs(traj.ext[window]).max(axis=0)),
-        "tyre_defl_rms": _per_corner(rms(traj.tyre_defl[window])),
-        "tyre_load_rms": _per_corner(rms(dyn_load)),
-        "tyre_load_rel_rms": _per_corner(rms(dyn_load) / static_tyre),
-        "force_rms": _per_corner(rms(traj.force[window])),
-        "damper_power_mean": _per_corner(
+    return TrajectoryMetrics(
+        body_acc_rms=float(rms(heave_acc[window])),
+        body_acc_wk_rms=wk_rms,
+        body_acc_vdv=vdv(weighted, fs),
+        comfort=comfort_band(wk_rms),
+        body_acc_peak=float(np.abs(heave_acc[window]).max()),
+        pitch_acc_rms=float(rms(traj.xddot[window, Coord.PITCH])),
+        roll_acc_rms=float(rms(traj.xddot[window, Coord.ROLL])),
+        susp_defl_rms=_per_corner(rms(traj.ext[window])),
+        susp_travel_peak=_per_corner(np.abs(traj.ext[window]).max(axis=0)),
+        tyre_defl_rms=_per_corner(rms(traj.tyre_defl[window])),
+        tyre_load_rms=_per_corner(rms(dyn_load)),
+        tyre_load_rel_rms=_per_corner(rms(dyn_load) / static_tyre),
+        force_rms=_per_corner(rms(traj.force[window])),
+        damper_power_mean=_per_corner(
             np.mean(delivered_power(traj.force[window], traj.ext_rate[window]), axis=0)
         ),
-    }
+    )
 
 
 def improvement(metrics: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, Any]:
@@ -193,7 +285,9 @@ def improvement(metrics: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict
     out: dict[str, Any] = {}
     for key, value in metrics.items():
         base = baseline.get(key)
-        if key in ("damper_power_mean", "force_rms"):
+        if key in TrajectoryMetrics.__dataclass_fields__ and not TrajectoryMetrics.info(key).get(
+            "baseline", True
+        ):
             continue  # the passive car has no controllable force: no baseline
         if isinstance(value, Mapping):
             out[key] = improvement(value, base)

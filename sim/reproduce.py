@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from models.conventions import CORNERS
-from sim.metrics import crosscheck, improvement, trajectory_metrics
+from sim.metrics import TrajectoryMetrics, crosscheck, improvement, trajectory_metrics
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
 from sim.runner import Trajectory
@@ -24,19 +24,21 @@ from sim.variants import VARIANTS, Variant
 CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
 """Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
 
-TABLE_METRICS = (
-    ("body_acc_rms", "body acc. RMS [m/s²]", 1.0),
-    ("body_acc_wk_rms", "body acc. Wk RMS [m/s²]", 1.0),
-    ("body_acc_vdv", "VDV [m/s^1.75]", 1.0),
-    ("pitch_acc_rms", "pitch acc. RMS [rad/s²]", 1.0),
-    ("roll_acc_rms", "roll acc. RMS [rad/s²]", 1.0),
+
+def _column(name: str) -> tuple[str, str, float]:
+    """``(metric name, table label with unit, display scale)``; lengths shown in mm."""
+    info = TrajectoryMetrics.info(name)
+    unit, scale = ("mm", 1e3) if info["unit"] == "m" else (info["unit"], 1.0)
+    return name, f"{info['label']} [{unit}]", scale
+
+
+TABLE_METRICS = tuple(
+    _column(n)
+    for n in ("body_acc_rms", "body_acc_wk_rms", "body_acc_vdv", "pitch_acc_rms", "roll_acc_rms")
 )
-CORNER_METRICS = (
-    ("susp_defl_rms", "suspension deflection RMS [mm]", 1e3),
-    ("susp_travel_peak", "suspension travel peak [mm]", 1e3),
-    ("tyre_defl_rms", "tyre deflection RMS [mm]", 1e3),
-    ("tyre_load_rms", "dynamic tyre load RMS [N]", 1.0),
-    ("force_rms", "controllable force RMS [N]", 1.0),
+CORNER_METRICS = tuple(
+    _column(n)
+    for n in ("susp_defl_rms", "susp_travel_peak", "tyre_defl_rms", "tyre_load_rms", "force_rms")
 )
 
 
@@ -87,7 +89,9 @@ def collect_metrics(
         signal -> NRMSE of MuJoCo against the linear model over the whole
         run), ``crosscheck_floor`` and ``improvement_vs_passive``.
     """
-    variants = {name: trajectory_metrics(t, settle=settle) for name, t in mujoco_runs.items()}
+    variants = {
+        name: trajectory_metrics(t, settle=settle).as_dict() for name, t in mujoco_runs.items()
+    }
     checks = {
         name: crosscheck(mujoco_runs[name], linear_runs[name], settle=0.0) for name in mujoco_runs
     }
@@ -135,7 +139,7 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
     for key, label, _ in TABLE_METRICS:
         lines.append(f"| {label} | " + " | ".join(_pct(imp[n].get(key)) for n in others) + " |")
     for key, label, _ in CORNER_METRICS:
-        if key == "force_rms":
+        if not TrajectoryMetrics.info(key)["baseline"]:
             continue
         for corner in CORNERS:
             cells = [_pct(imp[n][key][corner]) for n in others]

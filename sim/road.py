@@ -42,7 +42,11 @@ ISO8608_BAND = (0.011, 2.83)
 
 
 class Road(Protocol):
-    """Anything that gives road heights under the four wheels."""
+    """Anything that gives road heights under the four wheels.
+
+    The project's roads also carry ``speed`` (m/s), the forward speed the
+    trajectory records for rendering; a road without it renders refused.
+    """
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights at times ``t`` (N,), s -> shape (N, 4), m, corner order."""

@@ -105,6 +105,8 @@ class Trajectory:
         current: MR coil currents, shape (N, 4), A (NaN outside ``mr`` mode).
         params: the vehicle.
         meta: engine, controller, damper mode, timestep, control period, road.
+        road_speed: the forward speed over the road, m/s (None for a road
+            that has none); the renderer reads it, never ``meta``.
     """
 
     t: np.ndarray
@@ -119,6 +121,7 @@ class Trajectory:
     current: np.ndarray
     params: VehicleParams
     meta: dict[str, Any]
+    road_speed: float | None = None
 
     def __post_init__(self) -> None:
         for name in _ARRAYS:
@@ -144,6 +147,7 @@ class Trajectory:
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         arrays["params_json"] = np.array(json.dumps(self.params.model_dump()))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
+        arrays["road_speed"] = np.array(np.nan if self.road_speed is None else self.road_speed)
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 
     @classmethod
@@ -158,11 +162,22 @@ class Trajectory:
                 arrays = {name: data[name] for name in _ARRAYS}
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
+                speed = float(data["road_speed"]) if "road_speed" in data else _meta_speed(meta)
         except FileNotFoundError:
             raise UserError(f"trajectory file {str(path)!r} not found") from None
         except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise UserError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
-        return cls(**arrays, params=params, meta=meta)
+        return cls(
+            **arrays, params=params, meta=meta, road_speed=None if math.isnan(speed) else speed
+        )
+
+
+def _meta_speed(meta: Any) -> float:
+    """The road speed of a file written before ``road_speed`` was stored (NaN if none)."""
+    road = meta.get("road") if isinstance(meta, dict) else None
+    speed = road.get("speed") if isinstance(road, dict) else None
+    ok = isinstance(speed, (int, float)) and not isinstance(speed, bool) and speed > 0
+    return float(speed) if ok else math.nan
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
@@ -361,4 +376,5 @@ def run(
         current=currents,
         params=params,
         meta=meta,
+        road_speed=getattr(road, "speed", None),
     )

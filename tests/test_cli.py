@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 
@@ -47,10 +48,27 @@ def test_modes_table_and_vehicle_override(tmp_path) -> None:
     [
         (None, "not found"),
         ("m_body = [", "not valid TOML"),
-        ("wheelbase = 3.0", "unknown vehicle parameter 'wheelbase'"),
-        ("m_body = -876.0", "'m_body' must be positive"),
+        ("wheelbase = 3.0", "wheelbase: unknown key"),
+        ("m_body = -876.0", "m_body: input should be greater than or equal to 10"),
+        ("m_body = 1e308", "m_body: input should be less than or equal to 100000"),
+        ("m_body = 1e-300", "m_body: input should be greater than or equal to 10"),
+        ("k_tyre = 1e300", "k_tyre: input should be less than or equal to"),
+        ("m_wheel_front = 1e-9", "m_wheel_front: input should be greater than or equal to 1"),
+        ("gravity = 1e12", "gravity: input should be less than or equal to 30"),
+        ("[vehicle]\nm_body = 900.0\n[other]\nx = 1", "[other]: unknown table"),
     ],
-    ids=["missing", "bad_toml", "unknown_key", "negative_mass"],
+    ids=[
+        "missing",
+        "bad_toml",
+        "unknown_key",
+        "negative_mass",
+        "huge_mass",
+        "tiny_mass",
+        "stiff_tyre",
+        "feather_wheel",
+        "gravity",
+        "stray_table",
+    ],
 )
 def test_bad_vehicle_file_gives_one_line_and_exit_2(tmp_path, content, fragment) -> None:
     path = tmp_path / "vehicle.toml"
@@ -62,3 +80,21 @@ def test_bad_vehicle_file_gives_one_line_and_exit_2(tmp_path, content, fragment)
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert fragment in lines[0] and "Traceback" not in result.stderr
+
+
+def test_a_bug_is_a_traceback_not_a_usage_error(monkeypatch) -> None:
+    """Issue 10: only a UserError is exit 2; any other ValueError is a bug and propagates."""
+    from sim import cli
+
+    def broken(args):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(cli, "_cmd_modes", broken)
+    with pytest.raises(ValueError, match="an internal bug"):
+        cli.main(["modes"])
+
+    def refused(args):
+        raise UserError("vehicle file 'x.toml': m_body: bad")
+
+    monkeypatch.setattr(cli, "_cmd_modes", refused)
+    assert cli.main(["modes"]) == 2

@@ -27,17 +27,19 @@ from typing import Any
 
 import numpy as np
 
+from models.errors import UserError
 from models.params import VehicleParams
 from sim.outputs import FILE_MODE
 from sim.progress import Progress
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
-from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times, vehicle_speed
+from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times
 from sim.runner import Trajectory
+from sim.variants import VARIANTS
 
 VIDEO_NAME = "passive_vs_fuzzy.mp4"
 """File name of the comparison video ``suspension reproduce`` writes."""
-VARIANT_LABELS = {"passive": "passive", "fuzzy_ideal": "fuzzy (ideal)", "fuzzy_mr": "fuzzy (MR)"}
+VARIANT_LABELS = {name: v.short_label for name, v in VARIANTS.items()}
 """Panel label of each variant of :mod:`sim.reproduce`, in panel order."""
 _SEPARATOR = 2  # pixels between panels
 _MIN_PANEL = (96, 64)  # smallest panel, (width, height) pixels
@@ -170,6 +172,16 @@ def check_video_path(path: str | Path) -> Path:
     return path
 
 
+def _road_speed(traj: Trajectory) -> float:
+    """The recorded forward speed, m/s; a run without one is refused, never guessed."""
+    if traj.road_speed is None:
+        raise UserError(
+            "this trajectory records no road speed (a custom road without 'speed'): "
+            "cannot place the car along the road"
+        )
+    return traj.road_speed
+
+
 def run_label(traj: Trajectory) -> str:
     """A panel label from a trajectory's ``meta``: ``passive``, ``fuzzy (MR)``, ..."""
     controller = str(traj.meta.get("controller", "run"))
@@ -256,7 +268,7 @@ class _Panels:
                     traj.road,
                     times,
                     params=traj.params,
-                    speed=vehicle_speed(traj.meta),
+                    speed=_road_speed(traj),
                     exaggerate=exaggerate,
                 )
                 self._jobs.append((scene, self._renderers[traj.params], scene.new_data(), poses))
