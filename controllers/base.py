@@ -12,7 +12,7 @@ from typing import Annotated, Any, ClassVar, NamedTuple, Protocol, runtime_check
 import numpy as np
 import pydantic
 
-from models.conventions import N_CORNERS
+from models.conventions import N_COORDS, N_CORNERS
 from models.schema import Schema
 
 
@@ -72,6 +72,54 @@ class Observation(NamedTuple):
     x: np.ndarray
     xdot: np.ndarray
     road: np.ndarray
+
+
+OBSERVATION_SIZES: dict[str, int] = {
+    "ext": N_CORNERS,
+    "ext_rate": N_CORNERS,
+    "body_vel": N_CORNERS,
+    "wheel_vel": N_CORNERS,
+    "body_acc": N_CORNERS,
+    "x": N_COORDS,
+    "xdot": N_COORDS,
+}
+"""Length of each array field of :class:`Observation`, in packing order."""
+
+
+def _layout(sizes: dict[str, int]) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+OBSERVATION_LAYOUT: dict[str, slice] = _layout(OBSERVATION_SIZES)
+"""Where each array field of :class:`Observation` lies in a packed vector (34 values):
+a plant that computes all of them in one product slices them out by name."""
+OBSERVATION_PACKED_SIZE = sum(OBSERVATION_SIZES.values())
+
+
+def observation_from_packed(t: float, packed: np.ndarray, road: np.ndarray) -> Observation:
+    """An :class:`Observation` from a packed vector laid out as :data:`OBSERVATION_LAYOUT`.
+
+    Args:
+        t: time, s.
+        packed: shape (34,), the fields in :data:`OBSERVATION_SIZES` order.
+        road: road heights under the wheels, shape (4,), m.
+    """
+    lay = OBSERVATION_LAYOUT
+    return Observation(
+        t=t,
+        ext=packed[lay["ext"]],
+        ext_rate=packed[lay["ext_rate"]],
+        body_vel=packed[lay["body_vel"]],
+        wheel_vel=packed[lay["wheel_vel"]],
+        body_acc=packed[lay["body_acc"]],
+        x=packed[lay["x"]],
+        xdot=packed[lay["xdot"]],
+        road=road,
+    )
 
 
 @runtime_checkable

@@ -122,6 +122,20 @@ def augmented_model(
     return a_aug, b_aug, g_aug
 
 
+COST_ROWS: dict[str, slice] = {
+    "acc": slice(0, N_CORNERS),
+    "travel": slice(N_CORNERS, 2 * N_CORNERS),
+    "tyre": slice(2 * N_CORNERS, 3 * N_CORNERS),
+}
+"""Rows of the cost signals ``z``: body-corner accelerations, extensions, tyre deflections."""
+AUG_STATE: dict[str, slice] = {
+    "x": slice(0, N_COORDS),
+    "xdot": slice(N_COORDS, 2 * N_COORDS),
+    "road": slice(2 * N_COORDS, 2 * N_COORDS + N_CORNERS),
+}
+"""Blocks of the augmented state ``s = [X; X'; Q]`` (shape (18,))."""
+
+
 def cost_outputs(model: FullCarLinear) -> tuple[np.ndarray, np.ndarray]:
     """Cost signals ``z = Cz s + Dz u``: body-corner accelerations, extensions, tyre deflections.
 
@@ -132,14 +146,16 @@ def cost_outputs(model: FullCarLinear) -> tuple[np.ndarray, np.ndarray]:
     n = N_COORDS
     tb = body_corner_matrix(model.params)
     acc_rows = np.hstack((a[n:, :], bq[n:, :]))  # X'' from [X; X'; Q]
+    acc, travel, tyre = (COST_ROWS[k] for k in ("acc", "travel", "tyre"))
+    positions, road = AUG_STATE["x"], AUG_STATE["road"]
     cz = np.zeros((3 * N_CORNERS, 2 * n + N_CORNERS))
-    cz[:4] = tb @ acc_rows
-    cz[4:8, :n] = model.T
+    cz[acc] = tb @ acc_rows
+    cz[travel, positions] = model.T
     wheel_cols = np.arange(n)[WHEEL_COORDS]
-    cz[8:12, wheel_cols] = -np.eye(N_CORNERS)
-    cz[8:12, 2 * n :] = np.eye(N_CORNERS)
+    cz[tyre, wheel_cols] = -np.eye(N_CORNERS)
+    cz[tyre, road] = np.eye(N_CORNERS)
     dz = np.zeros((3 * N_CORNERS, N_CORNERS))
-    dz[:4] = tb @ bu[n:, :]
+    dz[acc] = tb @ bu[n:, :]
     return cz, dz
 
 
@@ -193,9 +209,9 @@ class LQRController:
     def __init__(self, params: VehicleParams, *, weights: LQRWeights | None = None) -> None:
         self.design = design_lqr(FullCarLinear(params), weights)
         k = self.design.gain
-        self._kx = k[:, :N_COORDS].copy()
-        self._kv = k[:, N_COORDS : 2 * N_COORDS].copy()
-        self._kq = k[:, 2 * N_COORDS :].copy()
+        self._kx = k[:, AUG_STATE["x"]].copy()
+        self._kv = k[:, AUG_STATE["xdot"]].copy()
+        self._kq = k[:, AUG_STATE["road"]].copy()
 
     def reset(self) -> None:
         """No internal state."""

@@ -65,3 +65,21 @@ WHEEL_COORDS = slice(3, 7)
 
 IS_FRONT: tuple[bool, ...] = (True, False, True, False)
 IS_LEFT: tuple[bool, ...] = (True, True, False, False)
+
+
+class FreeQpos(IntEnum):
+    """Offset of each part of a MuJoCo free joint's ``qpos`` (position, then quaternion w x y z)."""
+
+    X = 0
+    Y = 1
+    Z = 2
+    QW = 3
+    QX = 4
+    QY = 5
+    QZ = 6
+
+
+STATE_POSITIONS = slice(0, N_COORDS)
+"""Slice of a first-order state ``s = [X; X']`` (shape ``(14,)``) holding ``X``."""
+STATE_RATES = slice(N_COORDS, 2 * N_COORDS)
+"""Slice of ``s = [X; X']`` holding ``X'``."""

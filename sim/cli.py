@@ -156,7 +156,12 @@ def _cmd_results(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from sim.sweep import SweepInterrupted, load_sweep, run_sweep
 
-    sweep = load_sweep(args.sweep)  # every case is validated before any runs
+    try:
+        sweep = load_sweep(args.sweep)  # every case is validated before any runs
+    except UserError:
+        raise
+    except ValueError as exc:  # bridge until the sweep package raises UserError (issue 10)
+        raise UserError(str(exc)) from None
     try:
         report = run_sweep(
             sweep,

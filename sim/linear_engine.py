@@ -12,7 +12,7 @@ import numpy as np
 import scipy.linalg
 
 from controllers.base import Observation
-from models.conventions import WHEEL_COORDS
+from models.conventions import N_COORDS, STATE_POSITIONS, STATE_RATES, WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
 from sim.road import RoadSamples
@@ -60,12 +60,12 @@ class LinearCar:
         gu = g0[:, :4]  # the force is held: only G0 applies to it
         gq0, gq1 = g0[:, 4:], g1[:, 4:]
         advance = np.hstack((phi, gu, gq0 - gq1, gq1))  # (14, 26): s_k+1 from [s; U; Q; Q+]
-        rates_now = np.zeros((7, advance.shape[1]))
-        rates_now[:, 7:14] = np.eye(7)
+        rates_now = np.zeros((N_COORDS, advance.shape[1]))
+        rates_now[:, STATE_RATES] = np.eye(N_COORDS)
         # The step-average acceleration (X'_k+1 - X'_k) / dt: what MuJoCo's RK4
         # leaves in qacc, so both plants record the same quantity (centred at
         # t_k + dt / 2), exact for this discretisation.
-        self._step_map = np.vstack((advance, (advance[7:] - rates_now) / self._dt))
+        self._step_map = np.vstack((advance, (advance[STATE_RATES] - rates_now) / self._dt))
         self._tb = body_corner_matrix(params)
         self.reset()
 
@@ -122,7 +122,7 @@ class LinearCar:
 
     def recorded(self) -> dict[str, np.ndarray]:
         """The record: ``x``, ``xdot``, ``xddot`` (n, 7), ``ext``, ``ext_rate`` (n, 4)."""
-        x, xdot = self._rec_s[:-1, :7], self._rec_s[:-1, 7:]
+        x, xdot = self._rec_s[:-1, STATE_POSITIONS], self._rec_s[:-1, STATE_RATES]
         t = self.linear.T
         return {
             "x": x,
@@ -138,11 +138,11 @@ class LinearCar:
 
     def coords(self) -> np.ndarray:
         """X now, shape (7,)."""
-        return self._s[:7].copy()
+        return self._s[STATE_POSITIONS].copy()
 
     def coord_rates(self) -> np.ndarray:
         """X' now, shape (7,)."""
-        return self._s[7:].copy()
+        return self._s[STATE_RATES].copy()
 
     def coord_accels(self) -> np.ndarray:
         """X'' averaged over the last step, shape (7,)."""
@@ -150,11 +150,11 @@ class LinearCar:
 
     def extension(self) -> np.ndarray:
         """``T X``, shape (4,), m."""
-        return self.linear.T @ self._s[:7]
+        return self.linear.T @ self._s[STATE_POSITIONS]
 
     def extension_rate(self) -> np.ndarray:
         """``T X'``, shape (4,), m/s."""
-        return self.linear.T @ self._s[7:]
+        return self.linear.T @ self._s[STATE_RATES]
 
     def observe(self, t: float, road: np.ndarray) -> Observation:
         """What a controller sees now, as :meth:`MujocoCar.observe`.
@@ -163,7 +163,7 @@ class LinearCar:
             t: time, s.
             road: road heights under the wheels, (4,), m.
         """
-        x, xdot = self._s[:7].copy(), self._s[7:].copy()
+        x, xdot = self._s[STATE_POSITIONS].copy(), self._s[STATE_RATES].copy()
         tb = self._tb
         return Observation(
             t=t,

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Observation
-from models.conventions import WHEEL_COORDS
+from controllers.base import Observation, observation_from_packed
+from models.conventions import WHEEL_COORDS, Coord, FreeQpos
 from models.linear import (
     FullCarLinear,
     Mode,
@@ -214,14 +214,14 @@ class MujocoCar:
         """
         q = np.asarray(qpos)
         f = self._free_qpos
-        w, x, y, z = (q[..., f + i] for i in range(3, 7))
+        w, x, y, z = (q[..., f + i] for i in (FreeQpos.QW, FreeQpos.QX, FreeQpos.QY, FreeQpos.QZ))
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
         r22 = 1.0 - 2.0 * (x * x + y * y)
         out = np.empty((*q.shape[:-1], 7))
-        out[..., 0] = q[..., f + 2] - self.params.ride_height
-        out[..., 1] = np.arctan2(r21, r22)
-        out[..., 2] = -np.arcsin(np.clip(r20, -1.0, 1.0))
+        out[..., Coord.HEAVE] = q[..., f + FreeQpos.Z] - self.params.ride_height
+        out[..., Coord.ROLL] = np.arctan2(r21, r22)
+        out[..., Coord.PITCH] = -np.arcsin(np.clip(r20, -1.0, 1.0))
         out[..., WHEEL_COORDS] = q[..., self.wheel_qpos]
         return out
 
@@ -236,10 +236,14 @@ class MujocoCar:
         """
         q = np.asarray(qpos)
         f = self._free_qpos
-        w, x, y, z = (q[..., f + i, None] for i in range(3, 7))
+        w, x, y, z = (
+            q[..., f + i, None] for i in (FreeQpos.QW, FreeQpos.QX, FreeQpos.QY, FreeQpos.QZ)
+        )
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
-        z_corner = q[..., f + 2, None] + r20 * self.params.corner_x + r21 * self.params.corner_y
+        z_corner = (
+            q[..., f + FreeQpos.Z, None] + r20 * self.params.corner_x + r21 * self.params.corner_y
+        )
         return z_corner - self.params.ride_height - q[..., self.wheel_qpos]
 
     def coords(self) -> np.ndarray:
@@ -269,17 +273,7 @@ class MujocoCar:
         buf[nq : nq + nv] = self._qvel
         buf[nq + nv : -1] = self._qacc
         a = self._obs_map.dot(buf)  # .dot: half the call overhead of @ on this size
-        return Observation(
-            t=t,
-            ext=a[0:4],
-            ext_rate=a[4:8],
-            body_vel=a[8:12],
-            wheel_vel=a[12:16],
-            body_acc=a[16:20],
-            x=a[20:27],
-            xdot=a[27:34],
-            road=road,
-        )
+        return observation_from_packed(t, a, road)
 
     def _build_observe_map(self) -> None:
         """The matrix behind :meth:`observe`: rows ext, ext rate, body-corner velocity,
@@ -289,9 +283,9 @@ class MujocoCar:
         f = self._free_qpos
         one = nq + 2 * nv  # the constant-1 column
         x_map = np.zeros((7, nq + 2 * nv + 1))
-        x_map[0, f + 2], x_map[0, one] = 1.0, -p.ride_height
-        x_map[1, f + 4] = 2.0  # roll ~ 2 q_x
-        x_map[2, f + 5] = 2.0  # pitch ~ 2 q_y
+        x_map[Coord.HEAVE, f + FreeQpos.Z], x_map[Coord.HEAVE, one] = 1.0, -p.ride_height
+        x_map[Coord.ROLL, f + FreeQpos.QX] = 2.0  # roll ~ 2 q_x
+        x_map[Coord.PITCH, f + FreeQpos.QY] = 2.0  # pitch ~ 2 q_y
         x_map[3:, self.wheel_qpos] = np.eye(4)
         rate_map = np.zeros_like(x_map)  # X' from qvel
         rate_map[:, nq + self.coord_dofs] = np.eye(7)

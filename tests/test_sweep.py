@@ -134,7 +134,10 @@ def test_case_ids_are_stable_and_depend_on_every_input() -> None:
         (_grid(controller=["fuzzy"], damper=["magic"], road_class=["B"]), "unknown 'magic'"),
         (_grid(controller=["fuzzy"], road_class=["Z"]), "[grid] road_class: unknown 'Z'"),
         (_grid(controller=["fuzzy"]), "[grid] needs a road_class list"),
-        (_grid(controller=["fuzzy"], road_class=["B"], speed=[-5.0]), "speed must be positive"),
+        (
+            _grid(controller=["fuzzy"], road_class=["B"], speed=[-5.0]),
+            "[road] speed: input should be greater than 0",
+        ),
         (_grid(controller=["fuzzy"], road_class=["B"], seed=[0, 0]), "repeats case"),
         (
             {**_grid(controller=["fuzzy"], road_class=["B"]), "vehicle": {"mass": 1.0}},
@@ -146,9 +149,12 @@ def test_case_ids_are_stable_and_depend_on_every_input() -> None:
         ),
         (
             {"sweep": {"duration": 1.0, "settle": 2.0}, "grid": {"controller": ["passive"]}},
-            "[sweep] settle (2 s) must be shorter than duration",
+            "settle (2 s) must be shorter than duration",
         ),
-        ({"sweep": {"correlation": 2.0}, "grid": {}}, "[sweep] correlation must be between 0"),
+        (
+            {"sweep": {"correlation": 2.0}, "grid": {}},
+            "[road] correlation: input should be less than or equal to 1",
+        ),
     ],
 )
 def test_bad_sweep_is_refused_with_a_message_naming_the_problem(data, message) -> None:
