@@ -1,6 +1,6 @@
 """The paper's fuzzy controller (section 3, Table 1, eq. 3).
 
-See docs: paper errata (``docs/paper.md``) and ``docs/controllers.md``.
+See ``docs/paper.md`` (the errata) and ``docs/controllers.md``.
 
 Three layers, slowest and most obvious first:
 

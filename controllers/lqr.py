@@ -1,6 +1,6 @@
 """Ideal active LQR on the linear full car: the upper bound for any damper.
 
-Designed on :class:`models.linear.FullCarLinear` (see docs: paper errata for
+Designed on :class:`models.linear.FullCarLinear` (see ``docs/paper.md`` for
 its matrices). The road heights under the four wheels are appended to the
 state as a slow first-order process ``Q' = -eps Q + w`` (``w`` white noise):
 ``eps > 0`` keeps the augmented pair stabilisable (the road is uncontrollable

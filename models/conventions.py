@@ -1,6 +1,6 @@
 """Coordinate order, corner order and sign conventions, defined once.
 
-See docs: paper errata (``docs/paper.md``). Every module imports these names;
+See ``docs/paper.md`` (the errata). Every module imports these names;
 none re-types an index.
 
 Generalised coordinates ``X`` (shape ``(7,)``), in this order everywhere:

@@ -1,6 +1,6 @@
 """The analytic 7-DOF linear model ``M X'' + C X' + K X = B U + Kt Q``.
 
-See docs: paper errata. The matrices follow ``PAPER_NOTES``: with ``T`` the
+See ``docs/paper.md`` (the errata). The matrices follow it: with ``T`` the
 4x7 map from coordinates to suspension extensions (row i ``[1, y_i, p_i, -e_i]``),
 ``K = T' diag(k_s) T + diag(0, 0, 0, k_t I4)``, ``C = T' diag(c_s) T``,
 ``B = T'`` and ``Kt = [0; k_t I4]``. Coordinates are deviations from static

@@ -2,7 +2,7 @@
 
 A road is a profile per track (left, right) along the distance travelled;
 at forward speed ``v`` the front wheels cross a point at time ``s / v`` and
-the rear wheels ``(a + b) / v`` later (see docs: paper errata, item 6). Every
+the rear wheels ``(a + b) / v`` later (``docs/paper.md``, erratum 6). Every
 road answers :meth:`Road.heights`: road heights under the wheels at given
 times, shape (N, 4), corner order FL RL FR RR.
 """
