@@ -29,6 +29,7 @@ from typing import ClassVar
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from models.errors import UserError
 from models.schema import Schema, number
 
 
@@ -88,9 +89,9 @@ class MRDamperParams(Schema):
             ValueError: ``margin`` below 1.5, or a non-positive demand.
         """
         if not max_demand > 0.0:
-            raise ValueError(f"max_demand must be positive, got {max_demand}")
+            raise UserError(f"max_demand must be positive, got {max_demand}")
         if margin < 1.5:
-            raise ValueError(f"margin must be at least 1.5, got {margin}")
+            raise UserError(f"margin must be at least 1.5, got {margin}")
         base = cls(**overrides)
         fy_per_amp = (margin * max_demand - base.fy_off) / base.i_max
         return cls(**{**base.model_dump(), "fy_per_amp": fy_per_amp})

@@ -282,7 +282,7 @@ def iso8608_psd(n: np.ndarray, road_class: str) -> np.ndarray:
     try:
         level = ISO8608_CLASSES[road_class]
     except KeyError:
-        raise ValueError(
+        raise UserError(
             f"unknown ISO 8608 road class {road_class!r} (known: {', '.join(ISO8608_CLASSES)})"
         ) from None
     return level * (np.asarray(n, dtype=float) / ISO8608_N0) ** (-ISO8608_WAVINESS)
@@ -318,9 +318,9 @@ def iso8608_profile(
             spacing whose Nyquist frequency is inside the band.
     """
     if not (length > 0 and dx > 0):
-        raise ValueError(f"road length and dx must be positive, got {length} and {dx}")
+        raise UserError(f"road length and dx must be positive, got {length} and {dx}")
     if 0.5 / dx <= band[1]:
-        raise ValueError(
+        raise UserError(
             f"road spacing dx = {dx} m is too coarse for the band up to {band[1]} cycles/m: "
             f"use dx < {0.5 / band[1]:.4f} m"
         )
@@ -362,7 +362,7 @@ def iso8608_road(
         ValueError: a correlation outside [0, 1], or as :func:`iso8608_profile`.
     """
     if not 0.0 <= correlation <= 1.0:
-        raise ValueError(f"road correlation must be in [0, 1], got {correlation}")
+        raise UserError(f"road correlation must be in [0, 1], got {correlation}")
     rng = np.random.default_rng(seed)
     length = speed * duration + params.wheelbase + 10.0
     left = iso8608_profile(road_class, length, dx, rng)

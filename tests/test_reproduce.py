@@ -71,3 +71,33 @@ def test_the_papers_trends(reproduced) -> None:
             assert v[name]["susp_defl_rms"][corner] < v["passive"]["susp_defl_rms"][corner]
     assert v["passive"]["force_rms"]["FL"] == 0.0
     assert v["passive"]["roll_acc_rms"] < 1e-9  # left = right: no roll
+
+
+# The reproduce metrics of main just before issue 10's restructuring (10 s, the paper's
+# road, MuJoCo). Issue 10 requires them unchanged to 1e-9: the restructuring moved
+# code, not arithmetic (measured: bit-identical on the development machine). 1e-9
+# relative leaves room for a different CPU's last-bit rounding over 10,000 steps only.
+PINNED = {
+    "passive": (1.3616801924707986, 0.7382183445685928, 0.0006562060538746954),
+    "fuzzy_ideal": (0.3738044821857515, 0.21151593119984397, 0.0021307831736494176),
+    "fuzzy_mr": (1.1848500985931842, 0.6542702972577182, 0.002665797738443798),
+}
+
+
+def test_metrics_equal_those_before_the_restructuring(reproduced) -> None:
+    _, doc = reproduced
+    for name, (acc, wk, tyre_fl) in PINNED.items():
+        m = doc["variants"][name]
+        got = (m["body_acc_rms"], m["body_acc_wk_rms"], m["tyre_defl_rms"]["FL"])
+        assert got == pytest.approx((acc, wk, tyre_fl), rel=1e-9, abs=0.0), name
+
+
+def test_summary_says_lower_or_higher(reproduced) -> None:
+    """Issue 10: a 72.5 % reduction printed as "+72.5 % vs passive" now reads "lower"."""
+    from sim.reproduce import summary, vs_passive
+
+    _, doc = reproduced
+    lines = summary(doc).splitlines()
+    assert "72.5 % lower than passive" in lines[1] and "+" not in lines[1].split("(")[1]
+    assert vs_passive(-3.04) == "3.0 % higher than passive"
+    assert vs_passive(0.0) == "same as passive"
