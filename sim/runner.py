@@ -258,6 +258,81 @@ def _divergence(
     return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
 
 
+def _step_loop(
+    plant: Plant,
+    controller: Controller,
+    damper: Damper,
+    q: np.ndarray,
+    times: np.ndarray,
+    *,
+    every: int,
+    damper_mode: str,
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
+    """The closed loop over ``n = len(times) - 1`` steps; the only loop that moves time.
+
+    Args:
+        plant: reset, with its record begun.
+        controller: reset.
+        damper: reset.
+        q: road heights at the step boundaries, shape (n + 1, 4), m.
+        times: step boundaries, shape (n + 1,), s.
+        every: physics steps per control period.
+        damper_mode: for the divergence message.
+
+    Returns:
+        Per step: the commanded force, the delivered force (4,), N, and the
+        coil current (4,), A, or None.
+
+    Raises:
+        SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
+    """
+    n = len(times) - 1
+    dt = plant.timestep
+    # Python lists of per-step arrays: appending is cheaper than a row copy.
+    cmd_log: list[np.ndarray] = []
+    force_log: list[np.ndarray] = []
+    current_log: list[np.ndarray | None] = []
+
+    # The step loop's matrix products are tiny: BLAS threads only spin against
+    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
+    with threadpool_limits(limits=1, user_api="blas"):
+        u_cmd = np.zeros(4)
+        t_list = times.tolist()
+        for k in range(n):
+            obs = plant.observe(t_list[k], q[k])
+            if k % every == 0:
+                try:
+                    u_cmd = controller.command(obs)
+                except ValueError:  # a controller refusing NaN input: the run diverged
+                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
+                                          u_cmd, damper_mode)  # fmt: skip
+                    if problem:
+                        raise SimulationDiverged(problem) from None
+                    raise
+            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
+            plant.advance(k, force)
+            cmd_log.append(u_cmd)
+            force_log.append(force)
+            current_log.append(current)
+            # Cheap test first (NaN fails every comparison); the full diagnosis
+            # only when it trips.
+            if k % _CHECK_EVERY == 0 and not (
+                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
+                and np.abs(obs.x).max() < RUNAWAY_ANGLE
+                and np.abs(force).max() < math.inf
+                and not plant.diverged()
+            ):
+                problem = _divergence(
+                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
+                ) or (
+                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
+                    "likely cause: timestep too coarse or forces too large"
+                )
+                raise SimulationDiverged(problem)
+
+    return cmd_log, force_log, current_log
+
+
 def run(
     plant: Plant,
     controller: Controller,
@@ -301,51 +376,13 @@ def run(
     samples = RoadSamples.of(road, times)
     q = samples.ends
 
-    # Python lists of per-step arrays: appending is cheaper than a row copy.
-    cmd_log: list[np.ndarray] = []
-    force_log: list[np.ndarray] = []
-    current_log: list[np.ndarray | None] = []
-
     plant.reset()
     controller.reset()
     damper.reset()
     plant.begin_record(n, samples)
-    # The step loop's matrix products are tiny: BLAS threads only spin against
-    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
-    with threadpool_limits(limits=1, user_api="blas"):
-        u_cmd = np.zeros(4)
-        t_list = times.tolist()
-        for k in range(n):
-            obs = plant.observe(t_list[k], q[k])
-            if k % every == 0:
-                try:
-                    u_cmd = controller.command(obs)
-                except ValueError:  # a controller refusing NaN input: the run diverged
-                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
-                                          u_cmd, damper_mode)  # fmt: skip
-                    if problem:
-                        raise SimulationDiverged(problem) from None
-                    raise
-            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force)
-            cmd_log.append(u_cmd)
-            force_log.append(force)
-            current_log.append(current)
-            # Cheap test first (NaN fails every comparison); the full diagnosis
-            # only when it trips.
-            if k % _CHECK_EVERY == 0 and not (
-                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-                and np.abs(obs.x).max() < RUNAWAY_ANGLE
-                and np.abs(force).max() < math.inf
-                and not plant.diverged()
-            ):
-                problem = _divergence(
-                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
-                ) or (
-                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
-                    "likely cause: timestep too coarse or forces too large"
-                )
-                raise SimulationDiverged(problem)
+    cmd_log, force_log, current_log = _step_loop(
+        plant, controller, damper, q, times, every=every, damper_mode=damper_mode
+    )
 
     rec = plant.recorded()
     forces = np.array(force_log)
