@@ -265,7 +265,7 @@ def test_lqr_and_fuzzy_lower_body_acceleration_on_the_linear_model() -> None:
     # 10 s at 1 kHz on the analytic model (ZOH-exact), ideal force source.
     # Measured heave-acceleration RMS ratios to passive: LQR 0.48 on a random
     # road; the fuzzy controller 0.27 on the paper's 13 rad/s sine (the
-    # paper's claim, under PAPER_NOTES' sign convention). Asserted at 0.6 and
+    # paper's claim, under docs/paper.md's sign convention). Asserted at 0.6 and
     # 0.4: deterministic runs, margin for platform rounding, while a weaker
     # design or a wrong sign fails.
     dt, n = 1e-3, 10_000

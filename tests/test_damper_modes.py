@@ -120,7 +120,7 @@ def test_semi_active_modes_never_deliver_power_in_a_long_run(mode: str) -> None:
 
 def test_ideal_mode_does_deliver_power_under_the_fuzzy_controller() -> None:
     # The counterpart: as a force source the same controller feeds energy in
-    # (PAPER_NOTES: the table acts like negative damping near the origin).
+    # (docs/paper.md: the table acts like negative damping near the origin).
     result = long_run("ideal")
     assert np.mean(result.force * result.ext_rate > 0.0) > 0.3
 

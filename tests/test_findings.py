@@ -14,7 +14,7 @@ from sim.scenario import simulate
 
 
 def test_rule_surface_slopes_upward_at_the_origin() -> None:
-    """PAPER_NOTES: under the adopted convention the table is negative stiffness and damping."""
+    """docs/paper.md: under the adopted convention the table is negative stiffness and damping."""
     s_e, s_ec = origin_slopes()
     assert s_e > 0 and s_ec > 0
 
@@ -44,7 +44,7 @@ def test_sign_flip_negates_the_force() -> None:
 
 @pytest.mark.parametrize("damper", ["ideal", "mr"])
 def test_only_the_adopted_convention_lowers_body_acceleration(damper: str) -> None:
-    """PAPER_NOTES: test both readings on the paper's road; keep the one that improves."""
+    """docs/paper.md: test both readings on the paper's road; keep the one that improves."""
     base = paper_scenario()
     passive = trajectory_metrics(simulate(base), settle=base.settle)["body_acc_rms"]
     scenario = base.replace(controller="fuzzy", damper=damper)

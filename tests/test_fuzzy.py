@@ -187,7 +187,7 @@ def test_saturates_beyond_the_domain(E: float, EC: float, sign: float) -> None:
 
 
 def test_surface_slopes_upward_near_origin() -> None:
-    # PAPER_NOTES: under the adopted sign convention the table behaves like
+    # docs/paper.md: under the adopted sign convention the table behaves like
     # negative stiffness and negative damping near the origin.
     assert fis().evaluate(0.1, 0.0) > 0.0
     assert fis().evaluate(0.0, 0.1) > 0.0

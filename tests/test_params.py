@@ -26,7 +26,7 @@ def test_corner_views_follow_corner_order(params: VehicleParams) -> None:
     np.testing.assert_array_equal(params.wheel_mass, [153, 85, 153, 85])
     np.testing.assert_array_equal(params.k_susp, [12480, 15730, 12480, 15730])
     np.testing.assert_array_equal(params.c_susp, [348, 782, 348, 782])
-    # Half tracks, left positive; pitch arms front -a, rear +b (PAPER_NOTES).
+    # Half tracks, left positive; pitch arms front -a, rear +b (docs/paper.md).
     np.testing.assert_allclose(params.corner_y, [0.756, 0.735, -0.756, -0.735])
     np.testing.assert_allclose(params.corner_p, [-0.945, 1.718, -0.945, 1.718])
     assert math.isclose(params.rear_delay(20.0), 2.663 / 20.0)

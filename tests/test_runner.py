@@ -182,7 +182,7 @@ def test_observation_fast_path_equals_the_accessors(params) -> None:
 def test_dissipative_modes_never_deliver_power() -> None:
     """Clipped and MR dampers on a random road under the fuzzy controller: u d' <= 0 always.
 
-    The fuzzy rule table asks for active power much of the time (PAPER_NOTES),
+    The fuzzy rule table asks for active power much of the time (docs/paper.md),
     so this is a real test of the damper modes inside the runner.
     """
     for damper in ("clipped", "mr"):
