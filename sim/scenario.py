@@ -50,6 +50,8 @@ from models.schema import Schema, number, read_toml, validate
 from sim.road import Road, RoadSpec, SineRoadSpec, road_spec
 
 ENGINES = ("mujoco", "linear")
+DEFAULT_CONTROLLER = "passive"
+"""The controller of a scenario that names none (files and Python alike)."""
 
 
 class ScenarioFile(Schema):
@@ -118,7 +120,7 @@ class Scenario:
     name: str = _default("name")
     vehicle: VehicleParams = dataclasses.field(default_factory=VehicleParams.paper)
     road: Mapping[str, Any] = dataclasses.field(default_factory=lambda: {"type": "sine"})
-    controller: str = "passive"
+    controller: str = DEFAULT_CONTROLLER
     controller_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     damper: str = _default("damper").mode
     damper_device: MRDamperParams | None = None
@@ -140,7 +142,7 @@ class Scenario:
             UserError: one line naming the source, the key and the problem.
         """
         data = dict(data)
-        controller, options = _controller(data.pop("controller", "passive"), source=source)
+        controller, options = _controller(data.pop("controller", DEFAULT_CONTROLLER), source=source)
         if "road" in data:  # its own messages: "[road] key", not pydantic's "[road.sine] key"
             data["road"] = road_spec(data["road"], source=source)
         spec = validate(ScenarioFile, data, source=source)
