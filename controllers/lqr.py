@@ -1,6 +1,6 @@
 """Ideal active LQR on the linear full car: the upper bound for any damper.
 
-Designed on :class:`models.linear.FullCarLinear` (see docs: paper errata for
+Designed on :class:`models.linear.FullCarLinear` (see ``docs/paper.md`` for
 its matrices). The road heights under the four wheels are appended to the
 state as a slow first-order process ``Q' = -eps Q + w`` (``w`` white noise):
 ``eps > 0`` keeps the augmented pair stabilisable (the road is uncontrollable
@@ -23,6 +23,7 @@ or ``mr`` damper modes it becomes a clipped-optimal semi-active law.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -30,12 +31,12 @@ import scipy.linalg
 from controllers.base import Observation
 from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS
 from models.linear import FullCarLinear, body_corner_matrix
-from models.params import VehicleParams, check_numbers
+from models.params import VehicleParams
+from models.schema import Schema, number
 
 
-@dataclasses.dataclass(frozen=True)
-class LQRWeights:
-    """Acceptable magnitudes of each cost signal (Bryson's rule).
+class LQRWeights(Schema):
+    """Acceptable magnitudes of each cost signal (Bryson's rule); each positive.
 
     Attributes:
         acc_ref: body-corner acceleration, m/s^2.
@@ -46,14 +47,19 @@ class LQRWeights:
             (1 rad/s: a road whose spectrum flattens below about 0.16 Hz).
     """
 
-    acc_ref: float = 1.0
-    travel_ref: float = 0.05
-    tyre_ref: float = 0.01
-    force_ref: float = 2000.0
-    road_pole: float = 1.0
+    schema_name: ClassVar[str] = "LQR weights"
+    acc_ref: float = number(1.0, unit="m/s^2", gt=0.0)
+    travel_ref: float = number(0.05, unit="m", gt=0.0)
+    tyre_ref: float = number(0.01, unit="m", gt=0.0)
+    force_ref: float = number(2000.0, unit="N", gt=0.0)
+    road_pole: float = number(1.0, unit="rad/s", gt=0.0)
 
-    def __post_init__(self) -> None:
-        check_numbers(self, what="LQR weight", positive=[f.name for f in dataclasses.fields(self)])
+
+class LQROptions(Schema):
+    """``[controller] name = "lqr"`` options: a ``[controller.weights]`` table."""
+
+    schema_name: ClassVar[str] = "lqr options"
+    weights: LQRWeights | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +122,20 @@ def augmented_model(
     return a_aug, b_aug, g_aug
 
 
+COST_ROWS: dict[str, slice] = {
+    "acc": slice(0, N_CORNERS),
+    "travel": slice(N_CORNERS, 2 * N_CORNERS),
+    "tyre": slice(2 * N_CORNERS, 3 * N_CORNERS),
+}
+"""Rows of the cost signals ``z``: body-corner accelerations, extensions, tyre deflections."""
+AUG_STATE: dict[str, slice] = {
+    "x": slice(0, N_COORDS),
+    "xdot": slice(N_COORDS, 2 * N_COORDS),
+    "road": slice(2 * N_COORDS, 2 * N_COORDS + N_CORNERS),
+}
+"""Blocks of the augmented state ``s = [X; X'; Q]`` (shape (18,))."""
+
+
 def cost_outputs(model: FullCarLinear) -> tuple[np.ndarray, np.ndarray]:
     """Cost signals ``z = Cz s + Dz u``: body-corner accelerations, extensions, tyre deflections.
 
@@ -126,14 +146,16 @@ def cost_outputs(model: FullCarLinear) -> tuple[np.ndarray, np.ndarray]:
     n = N_COORDS
     tb = body_corner_matrix(model.params)
     acc_rows = np.hstack((a[n:, :], bq[n:, :]))  # X'' from [X; X'; Q]
+    acc, travel, tyre = (COST_ROWS[k] for k in ("acc", "travel", "tyre"))
+    positions, road = AUG_STATE["x"], AUG_STATE["road"]
     cz = np.zeros((3 * N_CORNERS, 2 * n + N_CORNERS))
-    cz[:4] = tb @ acc_rows
-    cz[4:8, :n] = model.T
+    cz[acc] = tb @ acc_rows
+    cz[travel, positions] = model.T
     wheel_cols = np.arange(n)[WHEEL_COORDS]
-    cz[8:12, wheel_cols] = -np.eye(N_CORNERS)
-    cz[8:12, 2 * n :] = np.eye(N_CORNERS)
+    cz[tyre, wheel_cols] = -np.eye(N_CORNERS)
+    cz[tyre, road] = np.eye(N_CORNERS)
     dz = np.zeros((3 * N_CORNERS, N_CORNERS))
-    dz[:4] = tb @ bu[n:, :]
+    dz[acc] = tb @ bu[n:, :]
     return cz, dz
 
 
@@ -181,13 +203,15 @@ class LQRController:
     """
 
     name = "lqr"
+    ignores_damper: ClassVar[bool] = True
+    Options: ClassVar[type[Schema]] = LQROptions
 
     def __init__(self, params: VehicleParams, *, weights: LQRWeights | None = None) -> None:
         self.design = design_lqr(FullCarLinear(params), weights)
         k = self.design.gain
-        self._kx = k[:, :N_COORDS].copy()
-        self._kv = k[:, N_COORDS : 2 * N_COORDS].copy()
-        self._kq = k[:, 2 * N_COORDS :].copy()
+        self._kx = k[:, AUG_STATE["x"]].copy()
+        self._kv = k[:, AUG_STATE["xdot"]].copy()
+        self._kq = k[:, AUG_STATE["road"]].copy()
 
     def reset(self) -> None:
         """No internal state."""

@@ -1,10 +1,11 @@
 """The ``suspension`` command line.
 
-Every user error (bad file, unknown key, invalid value) becomes one line on
-stderr naming the problem and exit status 2; a failure while running (a
-diverging simulation, a missing render driver) exits 1; ``reproduce`` exits 3
-when everything but the video was written; Ctrl-C exits 130. No traceback
-reaches the user.
+Every user error (:class:`models.errors.UserError`: bad file, unknown key,
+invalid value) becomes one line on stderr naming the problem and exit status
+2; a failure while running (a diverging simulation, a missing render driver)
+exits 1 with one line; ``reproduce`` exits 3 when everything but the video was
+written; Ctrl-C exits 130. Any other exception is a bug: its traceback is
+printed and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.runner import SimulationDiverged
@@ -158,7 +160,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     metrics = trajectory_metrics(traj, settle=scenario.settle)
     out = Path(args.out)
     traj.save(out / "trajectory.npz")
-    write_json(out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics})
+    write_json(
+        out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
+    )
     overview_figure(traj, out / "overview.png")
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
@@ -178,7 +182,12 @@ def _cmd_results(args: argparse.Namespace) -> int:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from sim.sweep import SweepInterrupted, load_sweep, run_sweep
 
-    sweep = load_sweep(args.sweep)  # every case is validated before any runs
+    try:
+        sweep = load_sweep(args.sweep)  # every case is validated before any runs
+    except UserError:
+        raise
+    except ValueError as exc:  # bridge until the sweep package raises UserError (issue 10)
+        raise UserError(str(exc)) from None
     try:
         report = run_sweep(
             sweep,
@@ -304,7 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulationDiverged as exc:
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    except (ValueError, OSError) as exc:
+    except UserError as exc:  # bad input: one line, exit 2
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Observation
-from models.conventions import WHEEL_COORDS
+from controllers.base import Observation, observation_from_packed
+from models.conventions import WHEEL_COORDS, Coord, FreeQpos
 from models.linear import (
     FullCarLinear,
     Mode,
@@ -22,6 +22,7 @@ from models.linear import (
 )
 from models.mjcf import NAMES, build_mjcf
 from models.params import VehicleParams
+from sim.road import RoadSamples
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
 _DOF_Z, _DOF_RX, _DOF_RY = 2, 3, 4
@@ -32,7 +33,19 @@ def _quiet_warning(message: str) -> None:
     as one line; the default handler would also print them to stderr."""
 
 
-mujoco.set_mju_user_warning(_quiet_warning)
+_WARNING_HOOK_SET = False
+
+
+def quiet_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings to :func:`_quiet_warning` (process-wide; set once).
+
+    Called when a plant is built, not on import: importing this module changes
+    no global state.
+    """
+    global _WARNING_HOOK_SET
+    if not _WARNING_HOOK_SET:
+        mujoco.set_mju_user_warning(_quiet_warning)
+        _WARNING_HOOK_SET = True
 
 
 def _as_slice(indices: np.ndarray) -> slice:
@@ -66,6 +79,7 @@ class MujocoCar:
         preload: bool = True,
         integrator: str = "RK4",
     ) -> None:
+        quiet_mujoco_warnings()
         self.params = params
         self.model = mujoco.MjModel.from_xml_string(
             build_mjcf(params, timestep=timestep, preload=preload, integrator=integrator)
@@ -135,29 +149,29 @@ class MujocoCar:
         """Advance one timestep, unrecorded (the runner uses :meth:`advance`)."""
         mujoco.mj_step(self.model, self.data)
 
-    def begin_record(self, n: int) -> None:
-        """Allocate a record of ``n`` steps, starting from the state now."""
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now, over ``road``
+        (this plant reads its midpoints)."""
+        self._road_mid = road.mid
         m = self.model
         self._rec_qpos = np.empty((n + 1, m.nq))
         self._rec_qvel = np.empty((n + 1, m.nv))
         self._rec_qacc = np.empty((n, m.nv))
         self._rec_qpos[0], self._rec_qvel[0] = self._qpos, self._qvel
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None:
+    def advance(self, k: int, force: np.ndarray) -> None:
         """Step ``k`` of a recorded run: apply ``force``, drive the road, step, record.
 
         A mocap road is constant over a step, so it is held at its midpoint
-        value ``mid`` (the midpoint rule, second order in the timestep; the
-        start value would lag half a step: 8 % NRMSE on tyre deflection at
-        1 ms instead of 1e-4). ``start`` and ``end`` are unused here.
+        value (``begin_record``'s ``road.mid[k]``: the midpoint rule, second
+        order in the timestep; the start value would lag half a step: 8 % NRMSE
+        on tyre deflection at 1 ms instead of 1e-4).
 
         Args:
             k: step index (``begin_record`` allocated room for it).
             force: damper forces held over the step, (4,), N.
-            start, mid, end: road heights at the step's start, middle, end, (4,), m.
         """
+        mid = self._road_mid[k]
         self._ctrl[self._actuator_slice] = force
         self._mocap_z[self._road_slice] = mid if self._flat_base else mid + self._road_base
         mujoco.mj_step(self.model, self.data)
@@ -200,14 +214,14 @@ class MujocoCar:
         """
         q = np.asarray(qpos)
         f = self._free_qpos
-        w, x, y, z = (q[..., f + i] for i in range(3, 7))
+        w, x, y, z = (q[..., f + i] for i in (FreeQpos.QW, FreeQpos.QX, FreeQpos.QY, FreeQpos.QZ))
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
         r22 = 1.0 - 2.0 * (x * x + y * y)
         out = np.empty((*q.shape[:-1], 7))
-        out[..., 0] = q[..., f + 2] - self.params.ride_height
-        out[..., 1] = np.arctan2(r21, r22)
-        out[..., 2] = -np.arcsin(np.clip(r20, -1.0, 1.0))
+        out[..., Coord.HEAVE] = q[..., f + FreeQpos.Z] - self.params.ride_height
+        out[..., Coord.ROLL] = np.arctan2(r21, r22)
+        out[..., Coord.PITCH] = -np.arcsin(np.clip(r20, -1.0, 1.0))
         out[..., WHEEL_COORDS] = q[..., self.wheel_qpos]
         return out
 
@@ -222,10 +236,14 @@ class MujocoCar:
         """
         q = np.asarray(qpos)
         f = self._free_qpos
-        w, x, y, z = (q[..., f + i, None] for i in range(3, 7))
+        w, x, y, z = (
+            q[..., f + i, None] for i in (FreeQpos.QW, FreeQpos.QX, FreeQpos.QY, FreeQpos.QZ)
+        )
         r20 = 2.0 * (x * z - w * y)
         r21 = 2.0 * (y * z + w * x)
-        z_corner = q[..., f + 2, None] + r20 * self.params.corner_x + r21 * self.params.corner_y
+        z_corner = (
+            q[..., f + FreeQpos.Z, None] + r20 * self.params.corner_x + r21 * self.params.corner_y
+        )
         return z_corner - self.params.ride_height - q[..., self.wheel_qpos]
 
     def coords(self) -> np.ndarray:
@@ -255,17 +273,7 @@ class MujocoCar:
         buf[nq : nq + nv] = self._qvel
         buf[nq + nv : -1] = self._qacc
         a = self._obs_map.dot(buf)  # .dot: half the call overhead of @ on this size
-        return Observation(
-            t=t,
-            ext=a[0:4],
-            ext_rate=a[4:8],
-            body_vel=a[8:12],
-            wheel_vel=a[12:16],
-            body_acc=a[16:20],
-            x=a[20:27],
-            xdot=a[27:34],
-            road=road,
-        )
+        return observation_from_packed(t, a, road)
 
     def _build_observe_map(self) -> None:
         """The matrix behind :meth:`observe`: rows ext, ext rate, body-corner velocity,
@@ -275,9 +283,9 @@ class MujocoCar:
         f = self._free_qpos
         one = nq + 2 * nv  # the constant-1 column
         x_map = np.zeros((7, nq + 2 * nv + 1))
-        x_map[0, f + 2], x_map[0, one] = 1.0, -p.ride_height
-        x_map[1, f + 4] = 2.0  # roll ~ 2 q_x
-        x_map[2, f + 5] = 2.0  # pitch ~ 2 q_y
+        x_map[Coord.HEAVE, f + FreeQpos.Z], x_map[Coord.HEAVE, one] = 1.0, -p.ride_height
+        x_map[Coord.ROLL, f + FreeQpos.QX] = 2.0  # roll ~ 2 q_x
+        x_map[Coord.PITCH, f + FreeQpos.QY] = 2.0  # pitch ~ 2 q_y
         x_map[3:, self.wheel_qpos] = np.eye(4)
         rate_map = np.zeros_like(x_map)  # X' from qvel
         rate_map[:, nq + self.coord_dofs] = np.eye(7)

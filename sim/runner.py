@@ -3,9 +3,11 @@
 The loop holds the controller's command for a control period (zero-order
 hold at the control rate), passes it through the damper model every physics
 step, and advances the plant. It records; it does not print, plot or render.
-Each step the plant gets the road at the step's start, midpoint and end: the
-MuJoCo plant holds the road over a step, so it takes the midpoint (second
-order); the linear plant integrates a road linear over the step exactly.
+The road is sampled once (:class:`sim.road.RoadSamples`: the step ends and
+midpoints) and handed to the plant before the loop: the MuJoCo plant holds
+the road over a step, so it reads the midpoint (second order); the linear
+plant integrates a road linear over the step exactly from the ends. Each step
+the plant gets only the step index and the force.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from threadpoolctl import threadpool_limits
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
+from sim.road import RoadSamples
 
 MAX_STEPS = 10_000_000
 """Most steps one run may take (the record holds ~600 bytes a step: 6 GB)."""
@@ -55,13 +59,13 @@ class Plant(Protocol):
 
     def reset(self) -> None: ...
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None: ...
+    def advance(self, k: int, force: np.ndarray) -> None:
+        """Step ``k``: ``force`` (4,), N held over the step; the road from ``begin_record``."""
 
     def observe(self, t: float, road: np.ndarray) -> Observation: ...
 
-    def begin_record(self, n: int) -> None: ...
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps over the sampled road (each plant reads its part)."""
 
     def recorded(self) -> dict[str, np.ndarray]: ...
 
@@ -101,6 +105,8 @@ class Trajectory:
         current: MR coil currents, shape (N, 4), A (NaN outside ``mr`` mode).
         params: the vehicle.
         meta: engine, controller, damper mode, timestep, control period, road.
+        road_speed: the forward speed over the road, m/s (None for a road
+            that has none); the renderer reads it, never ``meta``.
     """
 
     t: np.ndarray
@@ -115,6 +121,7 @@ class Trajectory:
     current: np.ndarray
     params: VehicleParams
     meta: dict[str, Any]
+    road_speed: float | None = None
 
     def __post_init__(self) -> None:
         for name in _ARRAYS:
@@ -138,8 +145,9 @@ class Trajectory:
     def save(self, path: str | Path) -> Path:
         """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
         arrays = {name: getattr(self, name) for name in _ARRAYS}
-        arrays["params_json"] = np.array(json.dumps(dataclasses.asdict(self.params)))
+        arrays["params_json"] = np.array(json.dumps(self.params.model_dump()))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
+        arrays["road_speed"] = np.array(np.nan if self.road_speed is None else self.road_speed)
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 
     @classmethod
@@ -147,33 +155,44 @@ class Trajectory:
         """Read a trajectory written by :meth:`save`.
 
         Raises:
-            ValueError: the file is missing or is not a saved trajectory.
+            UserError: the file is missing or is not a saved trajectory.
         """
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {name: data[name] for name in _ARRAYS}
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
+                speed = float(data["road_speed"]) if "road_speed" in data else _meta_speed(meta)
         except FileNotFoundError:
-            raise ValueError(f"trajectory file {str(path)!r} not found") from None
+            raise UserError(f"trajectory file {str(path)!r} not found") from None
         except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
-        return cls(**arrays, params=params, meta=meta)
+            raise UserError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
+        return cls(
+            **arrays, params=params, meta=meta, road_speed=None if math.isnan(speed) else speed
+        )
+
+
+def _meta_speed(meta: Any) -> float:
+    """The road speed of a file written before ``road_speed`` was stored (NaN if none)."""
+    road = meta.get("road") if isinstance(meta, dict) else None
+    speed = road.get("speed") if isinstance(road, dict) else None
+    ok = isinstance(speed, (int, float)) and not isinstance(speed, bool) and speed > 0
+    return float(speed) if ok else math.nan
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
     """Refuse a timestep too coarse for the fastest mode (the wheel hop).
 
     Raises:
-        ValueError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
+        UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
             the fastest mode, or a non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
-        raise ValueError(f"timestep must be a positive number of seconds, got {timestep}")
+        raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
     fastest = max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
     limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
     if timestep > limit * (1 + 1e-9):
-        raise ValueError(
+        raise UserError(
             f"timestep {timestep:g} s is too coarse for the {fastest.label} mode at "
             f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
             f"({STEPS_PER_PERIOD} steps per period)"
@@ -184,13 +203,13 @@ def step_count(duration: float, timestep: float) -> int:
     """Physics steps in ``duration``.
 
     Raises:
-        ValueError: fewer than two steps, or more than :data:`MAX_STEPS`.
+        UserError: fewer than two steps, or more than :data:`MAX_STEPS`.
     """
     n = round(duration / timestep)
     if n < 2:
-        raise ValueError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
+        raise UserError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
     if n > MAX_STEPS:
-        raise ValueError(
+        raise UserError(
             f"duration {duration:g} s would take {n:,} steps of {timestep:g} s; the limit is "
             f"{MAX_STEPS:,} (split the run, or use a coarser timestep)"
         )
@@ -201,11 +220,11 @@ def control_steps(timestep: float, control_period: float) -> int:
     """Physics steps per control period.
 
     Raises:
-        ValueError: the period is not a whole multiple of the timestep (to 1e-9).
+        UserError: the period is not a whole multiple of the timestep (to 1e-9).
     """
     every = round(control_period / timestep)
     if every < 1 or abs(every * timestep - control_period) > 1e-9 * control_period:
-        raise ValueError(
+        raise UserError(
             f"control period {control_period:g} s must be a multiple of the timestep {timestep:g} s"
         )
     return every
@@ -239,6 +258,81 @@ def _divergence(
     return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
 
 
+def _step_loop(
+    plant: Plant,
+    controller: Controller,
+    damper: Damper,
+    q: np.ndarray,
+    times: np.ndarray,
+    *,
+    every: int,
+    damper_mode: str,
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
+    """The closed loop over ``n = len(times) - 1`` steps; the only loop that moves time.
+
+    Args:
+        plant: reset, with its record begun.
+        controller: reset.
+        damper: reset.
+        q: road heights at the step boundaries, shape (n + 1, 4), m.
+        times: step boundaries, shape (n + 1,), s.
+        every: physics steps per control period.
+        damper_mode: for the divergence message.
+
+    Returns:
+        Per step: the commanded force, the delivered force (4,), N, and the
+        coil current (4,), A, or None.
+
+    Raises:
+        SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
+    """
+    n = len(times) - 1
+    dt = plant.timestep
+    # Python lists of per-step arrays: appending is cheaper than a row copy.
+    cmd_log: list[np.ndarray] = []
+    force_log: list[np.ndarray] = []
+    current_log: list[np.ndarray | None] = []
+
+    # The step loop's matrix products are tiny: BLAS threads only spin against
+    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
+    with threadpool_limits(limits=1, user_api="blas"):
+        u_cmd = np.zeros(4)
+        t_list = times.tolist()
+        for k in range(n):
+            obs = plant.observe(t_list[k], q[k])
+            if k % every == 0:
+                try:
+                    u_cmd = controller.command(obs)
+                except ValueError:  # a controller refusing NaN input: the run diverged
+                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
+                                          u_cmd, damper_mode)  # fmt: skip
+                    if problem:
+                        raise SimulationDiverged(problem) from None
+                    raise
+            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
+            plant.advance(k, force)
+            cmd_log.append(u_cmd)
+            force_log.append(force)
+            current_log.append(current)
+            # Cheap test first (NaN fails every comparison); the full diagnosis
+            # only when it trips.
+            if k % _CHECK_EVERY == 0 and not (
+                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
+                and np.abs(obs.x).max() < RUNAWAY_ANGLE
+                and np.abs(force).max() < math.inf
+                and not plant.diverged()
+            ):
+                problem = _divergence(
+                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
+                ) or (
+                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
+                    "likely cause: timestep too coarse or forces too large"
+                )
+                raise SimulationDiverged(problem)
+
+    return cmd_log, force_log, current_log
+
+
 def run(
     plant: Plant,
     controller: Controller,
@@ -265,73 +359,30 @@ def run(
         The :class:`Trajectory`, ``round(duration / timestep)`` samples.
 
     Raises:
-        ValueError: a bad duration, timestep or control period.
+        UserError: a bad duration, timestep or control period.
         SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
     """
     params = plant.params
     dt = plant.timestep
     check_timestep(params, dt)
     if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+        raise UserError(f"duration must be a positive number of seconds, got {duration}")
     n = step_count(duration, dt)
     every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
-    damper_mode = str(meta.get("damper", ""))
+    damper_mode = str(getattr(damper, "mode", ""))
 
     times = np.arange(n + 1) * dt
-    q = road.heights(times)
-    q_mid = road.heights(times[:-1] + dt / 2)
-    for heights in (q, q_mid):
-        bad = ~np.isfinite(heights).all(axis=1)
-        if bad.any():
-            t_bad = times[int(np.argmax(bad))]
-            raise ValueError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
-
-    # Python lists of per-step arrays: appending is cheaper than a row copy.
-    cmd_log: list[np.ndarray] = []
-    force_log: list[np.ndarray] = []
-    current_log: list[np.ndarray | None] = []
+    samples = RoadSamples.of(road, times)
+    q = samples.ends
 
     plant.reset()
     controller.reset()
     damper.reset()
-    plant.begin_record(n)
-    # The step loop's matrix products are tiny: BLAS threads only spin against
-    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
-    with threadpool_limits(limits=1, user_api="blas"):
-        u_cmd = np.zeros(4)
-        t_list = times.tolist()
-        for k in range(n):
-            obs = plant.observe(t_list[k], q[k])
-            if k % every == 0:
-                try:
-                    u_cmd = controller.command(obs)
-                except ValueError:  # a controller refusing NaN input: the run diverged
-                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
-                                          u_cmd, damper_mode)  # fmt: skip
-                    if problem:
-                        raise SimulationDiverged(problem) from None
-                    raise
-            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force, q[k], q_mid[k], q[k + 1])
-            cmd_log.append(u_cmd)
-            force_log.append(force)
-            current_log.append(current)
-            # Cheap test first (NaN fails every comparison); the full diagnosis
-            # only when it trips.
-            if k % _CHECK_EVERY == 0 and not (
-                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-                and np.abs(obs.x).max() < RUNAWAY_ANGLE
-                and np.abs(force).max() < math.inf
-                and not plant.diverged()
-            ):
-                problem = _divergence(
-                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
-                ) or (
-                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
-                    "likely cause: timestep too coarse or forces too large"
-                )
-                raise SimulationDiverged(problem)
+    plant.begin_record(n, samples)
+    cmd_log, force_log, current_log = _step_loop(
+        plant, controller, damper, q, times, every=every, damper_mode=damper_mode
+    )
 
     rec = plant.recorded()
     forces = np.array(force_log)
@@ -362,4 +413,5 @@ def run(
         current=currents,
         params=params,
         meta=meta,
+        road_speed=getattr(road, "speed", None),
     )
