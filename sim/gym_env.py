@@ -69,7 +69,7 @@ from models.errors import UserError
 from models.linear import FullCarLinear
 from models.mr_damper import MRDamperParams
 from models.schema import Schema, read_toml, validate
-from sim.road import iso8608_road
+from sim.road import RoadSamples, iso8608_road
 from sim.runner import (
     _CHECK_EVERY,
     RUNAWAY_ANGLE,
@@ -156,11 +156,9 @@ class ObservationLayout:
 # The one place the environments touch the plant: if the Plant protocol or the
 # Trajectory change (H10: advance's signature; H11: tyre and stop forces in the
 # record), only these three functions follow.
-def plant_step(
-    plant: Plant, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-) -> None:
-    """Physics step ``k``: the runner's ``plant.advance`` call."""
-    plant.advance(k, force, start, mid, end)
+def plant_step(plant: Plant, k: int, force: np.ndarray) -> None:
+    """Physics step ``k`` over the road given to ``begin_record``: the runner's ``advance``."""
+    plant.advance(k, force)
 
 
 def plant_observe(plant: Plant, t: float, road: np.ndarray) -> Observation:
@@ -228,10 +226,7 @@ def load_scenario(scenario: str | Path | Scenario | Mapping[str, Any] | None, **
             f"{ENV_ID}: scenario must be a file path, a Scenario or a mapping, got {scenario!r}"
         )
     data.update(options)
-    try:
-        return Scenario.from_mapping(data)
-    except ValueError as exc:
-        raise UserError(f"{source}: {exc}") from None
+    return Scenario.from_mapping(data, source=source)
 
 
 # The two functions that read the scenario's road table (the scenario schema's seam).
@@ -378,7 +373,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             self.plant: Plant = make_plant(s, self.engine)
         except ValueError as exc:
             raise UserError(f"{ENV_ID}: {exc}") from None
-        self.damper: Damper = make_damper(s.damper)
+        self.damper: Damper = s.make_damper()
         self.dt = self.plant.timestep
         self.n_steps = step_count(s.duration, self.dt)
         self.every = control_steps(self.dt, 1.0 / s.control_rate)
@@ -395,13 +390,11 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._done = True
 
     # -- episode ---------------------------------------------------------
-    def _road_heights(self, seed: int | None) -> tuple[np.ndarray, np.ndarray]:
-        road = episode_road(self.scenario, seed)
-        q = road.heights(self.times)
-        q_mid = road.heights(self.times[:-1] + self.dt / 2)
-        if not (np.isfinite(q).all() and np.isfinite(q_mid).all()):
-            raise UserError(f"{ENV_ID}: the road height is not finite (NaN or infinite)")
-        return q, q_mid
+    def _road_heights(self, seed: int | None) -> RoadSamples:
+        try:
+            return RoadSamples.of(episode_road(self.scenario, seed), self.times)
+        except UserError as exc:
+            raise UserError(f"{ENV_ID}: {exc}") from None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -423,16 +416,17 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             raise UserError(f"{ENV_ID}: unknown reset options {sorted(options)} (known: road_seed)")
         info: dict[str, Any] = {"t": 0.0}
         if self._fixed_road is not None:
-            self._q, self._q_mid = self._fixed_road
+            self._road = self._fixed_road
         else:
             if road_seed is None:
                 road_seed = int(self.np_random.integers(0, 2**31 - 1))
-            self._q, self._q_mid = self._road_heights(int(road_seed))
+            self._road = self._road_heights(int(road_seed))
             info["road_seed"] = int(road_seed)
         self.road_seed = road_seed
         self.plant.reset()
         self.damper.reset()
-        self.plant.begin_record(self.n_steps)
+        self._q = self._road.ends
+        self.plant.begin_record(self.n_steps, self._road)
         self._k = 0
         self._cmd_log: list[np.ndarray] = []
         self._force_log: list[np.ndarray] = []
@@ -460,9 +454,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if a.shape != (4,):
             raise ValueError(f"{ENV_ID}: action must have shape (4,), got {a.shape}")
         u_cmd = np.clip(a, -1.0, 1.0) * self.scale
-        plant, damper, dt, q, q_mid, t = (
-            self.plant, self.damper, self.dt, self._q, self._q_mid, self._t_list
-        )  # fmt: skip
+        plant, damper, dt, q, t = self.plant, self.damper, self.dt, self._q, self._t_list
         obs, k = self._obs, self._k
         damper_mode = self.scenario.damper
         cost = np.zeros(3)
@@ -482,7 +474,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                     t[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
                 ) or (f"simulation diverged at t = {t[k]:.3f} s: {plant.diverged()}")
                 break
-            plant_step(plant, k, force, q[k], q_mid[k], q[k + 1])
+            plant_step(plant, k, force)
             self._cmd_log.append(u_cmd)
             self._force_log.append(force)
             self._current_log.append(current)

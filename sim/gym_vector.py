@@ -58,6 +58,7 @@ from sim.gym_env import (
     plant_step,
     reward_config,
 )
+from sim.road import RoadSamples
 from sim.runner import RUNAWAY_ANGLE, RUNAWAY_EXTENSION, control_steps, step_count
 from sim.scenario import Scenario, make_plant
 
@@ -89,7 +90,7 @@ class BatchPlant(Protocol):
 class PlantLoop:
     """N plants of the :class:`sim.runner.Plant` protocol, stepped one after the other.
 
-    Each plant keeps a record of one step (``begin_record(1)``, always step 0):
+    Each plant keeps a record of one step (``begin_record(1, ...)``, always step 0):
     the batch keeps no trajectory.
 
     Args:
@@ -100,20 +101,23 @@ class PlantLoop:
         self.plants = plants
         self.n = len(plants)
         self.timestep = plants[0].timestep
-        for plant in plants:
-            plant.reset()
-            plant.begin_record(1)
+        # Each plant reads a one-step road from these buffers (begin_record keeps
+        # a reference), refilled in place before every step.
+        self._ends = np.zeros((self.n, 2, 4))
+        self._mid = np.zeros((self.n, 1, 4))
+        self.reset(np.ones(self.n, dtype=bool))
         self.layout = ObservationLayout.of(plant_observe(plants[0], 0.0, np.zeros(4)))
         self._obs = np.empty((self.n, self.layout.size))
 
     def reset(self, mask: np.ndarray) -> None:
         for i in np.flatnonzero(mask):
             self.plants[i].reset()
-            self.plants[i].begin_record(1)
+            self.plants[i].begin_record(1, RoadSamples(ends=self._ends[i], mid=self._mid[i]))
 
     def step(self, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray) -> None:
+        self._ends[:, 0], self._ends[:, 1], self._mid[:, 0] = start, end, mid
         for i, plant in enumerate(self.plants):
-            plant_step(plant, 0, force[i], start[i], mid[i], end[i])
+            plant_step(plant, 0, force[i])
 
     def observe(self, t: np.ndarray, road: np.ndarray) -> np.ndarray:
         times = t.tolist()

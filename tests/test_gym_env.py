@@ -187,7 +187,7 @@ def test_policy_takes_any_project_controller():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        ({"dampr": "mr"}, "unknown key 'dampr'"),
+        ({"dampr": "mr"}, "dampr: unknown key"),
         ({"reward": {"comfort": -1.0}}, "reward: comfort"),
         ({"reward": {"smoothness": 1.0}}, "smoothness: unknown key"),
         ({"force_scale": 0.0}, "force_scale must be positive"),
