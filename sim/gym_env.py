@@ -64,7 +64,7 @@ import pydantic
 
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS
-from models.damper import Damper, make_damper
+from models.damper import Damper
 from models.errors import UserError
 from models.linear import FullCarLinear
 from models.mr_damper import MRDamperParams
