@@ -177,6 +177,88 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _user_errors(cmd):
+    """Map :class:`~models.errors.UserError` to one stderr line and exit 2 (main() may too)."""
+    import functools
+
+    from models.errors import UserError
+
+    @functools.wraps(cmd)
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return cmd(args)
+        except UserError as exc:
+            print(f"suspension: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+
+    return wrapped
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from None
+
+
+@_user_errors
+def _cmd_fit_damper(args: argparse.Namespace) -> int:
+    """Fit a device model to rig CSV; write the device file and loop plots."""
+    from sim.fit_damper import fit_damper
+
+    summary = fit_damper(
+        args.data, model=args.model, out=args.out, validate=args.validate, lag=args.lag
+    )
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    line = (
+        f"{summary['model']}: RMS error {summary['fit_rms_n']:.3g} N "
+        f"({100 * summary['fit_rms_rel']:.2f} % of the RMS force) on {summary['samples']} samples"
+    )
+    if summary["validate_rms_rel"] is not None:
+        line += (
+            f"; on {args.validate}: {summary['validate_rms_n']:.3g} N "
+            f"({100 * summary['validate_rms_rel']:.2f} %)"
+        )
+    print(f"{line}; fit {summary['fit_seconds']:.1f} s; wrote {args.out} and "
+          f"{', '.join(summary['plots'])}")  # fmt: skip
+    return 0
+
+
+@_user_errors
+def _cmd_rig(args: argparse.Namespace) -> int:
+    """A synthetic test rig: CSV of sinusoidal tests of a device model."""
+    from models.device import load_device
+    from models.mr_damper import MRDamperParams, SpencerParams
+    from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
+
+    if args.device is not None:
+        device = load_device(args.device)
+        params, input_name = device.params, device.input
+    elif args.model == "bouc-wen":
+        params, input_name = SpencerParams.published(), "voltage"
+    else:
+        params, input_name = MRDamperParams(), "current"
+    records, _ = rig_records(
+        params,
+        frequencies=args.frequencies or DEFAULT_FREQUENCIES,
+        amplitudes=args.amplitudes or DEFAULT_AMPLITUDES,
+        levels=args.levels,
+        cycles=args.cycles,
+        sample_rate=args.rate,
+        noise=args.noise,
+        displacement_noise=args.displacement_noise,
+        seed=args.seed,
+    )
+    write_csv(args.out, records, level_name=input_name, velocity=not args.no_velocity)
+    samples = sum(len(r.t) for r in records)
+    print(f"wrote {args.out}: {len(records)} records, {samples} samples")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``suspension`` and its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -247,6 +329,47 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--league-md", metavar="PATH", help="also write the league table here")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=_cmd_sweep)
+
+    fitd = sub.add_parser(
+        "fit-damper",
+        help="fit the MR damper model to test-rig force data (docs/dampers.md)",
+        description="Least-squares fit of a device model to CSV columns time, displacement, "
+        "force, current or voltage (velocity, record optional). Writes DEVICE.toml and "
+        "<stem>_fit.png (and <stem>_validate.png) beside it. Bad data: one line, exit 2.",
+    )
+    fitd.add_argument("data", metavar="DATA.csv")
+    fitd.add_argument("--model", choices=("algebraic", "bouc-wen"), required=True)
+    fitd.add_argument("--out", required=True, metavar="DEVICE.toml")
+    fitd.add_argument("--validate", metavar="OTHER.csv", help="measure the fit on other data")
+    fitd.add_argument(
+        "--lag",
+        type=float,
+        help="user-set dynamics constant-input data cannot identify: coil lag tau in s "
+        "(algebraic, default 0.015) or voltage filter eta in 1/s (bouc-wen, default 190)",
+    )
+    fitd.add_argument("--json", action="store_true", help="print the errors as one JSON line")
+    fitd.set_defaults(func=_cmd_fit_damper)
+
+    rig = sub.add_parser(
+        "rig", help="synthetic damper test-rig CSV from a device model (for fit-damper)"
+    )
+    rig.add_argument("--model", choices=("algebraic", "bouc-wen"), default="algebraic",
+                     help="the project's device (default algebraic: MRDamperParams(); "
+                     "bouc-wen: Spencer et al.'s published parameters)")  # fmt: skip
+    rig.add_argument("--device", metavar="DEVICE.toml", help="a device file instead of --model")
+    rig.add_argument("--out", required=True, metavar="DATA.csv")
+    rig.add_argument("--frequencies", type=_float_list, metavar="F1,F2", help="Hz (2,3.5,5)")
+    rig.add_argument("--amplitudes", type=_float_list, metavar="A1,A2", help="m (0.005,0.01)")
+    rig.add_argument("--levels", type=_float_list, metavar="L1,L2",
+                     help="currents A (0,0.5,1,1.5,2) or voltages V (0,0.75,1.5,2.25)")  # fmt: skip
+    rig.add_argument("--cycles", type=_positive_float, default=2.0, help="per record (2)")
+    rig.add_argument("--rate", type=_positive_float, default=2000.0, help="samples/s (2000)")
+    rig.add_argument("--noise", type=float, default=0.0,
+                     help="force noise, fraction of each record's RMS force (0)")  # fmt: skip
+    rig.add_argument("--displacement-noise", type=float, default=0.0, help="m (0)")
+    rig.add_argument("--seed", type=int, default=0, help="noise seed (0)")
+    rig.add_argument("--no-velocity", action="store_true", help="leave out the velocity column")
+    rig.set_defaults(func=_cmd_rig)
     return parser
 
 

@@ -1,0 +1,265 @@
+"""Device files: a fitted (or hand-written) MR damper as a TOML file, and loading it.
+
+::
+
+    model = "bouc-wen"  # or "algebraic"
+    input = "voltage"  # or "current": what the level of the fit data was
+
+    [params]  # MRDamperParams fields, or SpencerParams fields + u_max
+    c0a = 2100.0
+    ...
+    eta = 190.0  # user-set (not identifiable from constant-input data)
+    u_max = 2.25  # the input's limit
+
+    [fit]  # metadata written by `suspension fit-damper` (optional)
+    data = "rig.csv"
+    rms_n = 16.4
+    rms_rel = 0.0200
+    ...
+
+Every key goes through one pydantic schema (:mod:`models.schema`): unknown
+keys are refused, numbers must be finite, dampings, stiffnesses and limits
+non-negative or positive. The coil lag (``tau``, algebraic) and the voltage
+filter (``eta``, Bouc-Wen) are parameters of the file that a fit to
+constant-current (constant-voltage) records cannot identify: the fit writes
+the default (15 ms; Spencer et al.'s 190 1/s) or the user's ``--lag``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import pydantic
+
+from models.errors import UserError
+from models.mr_damper import MRDamperParams, SpencerParams
+from models.schema import Schema, read_toml, validate
+
+NonNeg = pydantic.NonNegativeFloat
+Pos = pydantic.PositiveFloat
+
+
+class AlgebraicParamsSchema(Schema):
+    """:class:`~models.mr_damper.MRDamperParams`, every field with its default."""
+
+    c0_off: NonNeg = MRDamperParams.c0_off
+    c0_per_amp: NonNeg = MRDamperParams.c0_per_amp
+    fy_off: NonNeg = MRDamperParams.fy_off
+    fy_per_amp: Pos = MRDamperParams.fy_per_amp
+    v0: Pos = MRDamperParams.v0
+    i_max: Pos = MRDamperParams.i_max
+    tau: NonNeg = MRDamperParams.tau
+
+
+class BoucWenParamsSchema(Schema):
+    """:class:`~models.mr_damper.SpencerParams` (all required) and the input limit ``u_max``."""
+
+    c0a: NonNeg
+    c0b: NonNeg
+    k0: NonNeg
+    c1a: Pos
+    c1b: NonNeg
+    k1: NonNeg
+    x0: float
+    alpha_a: NonNeg
+    alpha_b: NonNeg
+    gamma: NonNeg
+    beta: NonNeg
+    A: Pos
+    n: float = pydantic.Field(ge=1.0)
+    eta: Pos
+    u_max: Pos
+
+
+class FitSchema(Schema):
+    """What ``fit-damper`` records about the fit (RMS errors in N and relative to the RMS force)."""
+
+    data: str
+    rms_n: NonNeg
+    rms_rel: NonNeg
+    samples: int = pydantic.Field(ge=1)
+    records: int = pydantic.Field(ge=1)
+    levels: list[float]
+    seconds: NonNeg
+    validate_data: str | None = None
+    validate_rms_n: NonNeg | None = None
+    validate_rms_rel: NonNeg | None = None
+
+
+class AlgebraicDeviceSchema(Schema):
+    """A device file of the algebraic model."""
+
+    model: Literal["algebraic"]
+    input: Literal["current"] = "current"
+    params: AlgebraicParamsSchema = AlgebraicParamsSchema()
+    fit: FitSchema | None = None
+
+
+class BoucWenDeviceSchema(Schema):
+    """A device file of Spencer's Bouc-Wen model."""
+
+    model: Literal["bouc-wen"]
+    input: Literal["current", "voltage"] = "voltage"
+    params: BoucWenParamsSchema
+    fit: FitSchema | None = None
+
+
+SCHEMAS = {"algebraic": AlgebraicDeviceSchema, "bouc-wen": BoucWenDeviceSchema}
+
+
+@dataclasses.dataclass(frozen=True)
+class Device:
+    """A loaded device.
+
+    Attributes:
+        model: ``"algebraic"`` or ``"bouc-wen"``.
+        input: ``"current"`` (A) or ``"voltage"`` (V).
+        params: :class:`MRDamperParams` or :class:`SpencerParams`.
+        u_max: the input's limit (``i_max`` for the algebraic model), A or V.
+        source: the file it came from (``""`` for a mapping).
+        sha256: the file's SHA-256 (``""`` for a mapping).
+        fit: the file's ``[fit]`` table, or ``None``.
+    """
+
+    model: str
+    input: str
+    params: MRDamperParams | SpencerParams
+    u_max: float
+    source: str = ""
+    sha256: str = ""
+    fit: dict[str, Any] | None = None
+
+    def damper(self):
+        """A fresh ``mr`` damper mode realising forces with this device (:mod:`models.damper`)."""
+        from models.damper import MRDamperMode
+        from models.mr_damper import MRDamper
+
+        if self.model == "algebraic":
+            return MRDamperMode(MRDamper(self.params))
+        from models.bouc_wen_mode import BoucWenDamperMode
+
+        return BoucWenDamperMode(self.params, u_max=self.u_max)
+
+    def describe(self) -> dict[str, Any]:
+        """What a run should record about the device: file, hash, model, parameters, fit errors."""
+        return {
+            "device": self.source,
+            "device_sha256": self.sha256,
+            "device_model": self.model,
+            "device_input": self.input,
+            "device_params": dataclasses.asdict(self.params),
+            "device_u_max": self.u_max,
+            "device_fit_rms_rel": None if self.fit is None else self.fit.get("rms_rel"),
+        }
+
+
+def device_from_mapping(
+    data: Mapping[str, Any], *, source: str = "device", path: str = "", sha256: str = ""
+) -> Device:
+    """Validate a device mapping (from TOML or Python) into a :class:`Device`.
+
+    Raises:
+        UserError: unknown model, unknown key, missing or invalid value (one line).
+    """
+    model = data.get("model")
+    if model not in SCHEMAS:
+        raise UserError(
+            f"{source}: model: must be one of {', '.join(map(repr, SCHEMAS))}, got {model!r}"
+        )
+    doc = validate(SCHEMAS[model], data, source=source)
+    values = doc.params.model_dump()
+    fit = None if doc.fit is None else doc.fit.model_dump()
+    if model == "algebraic":
+        params = MRDamperParams(**values)
+        return Device(model, doc.input, params, params.i_max, path, sha256, fit)
+    u_max = values.pop("u_max")
+    return Device(model, doc.input, SpencerParams(**values), u_max, path, sha256, fit)
+
+
+def load_device(path: str | Path) -> Device:
+    """Load and validate a device file.
+
+    Args:
+        path: the TOML file (as written by ``suspension fit-damper``).
+
+    Returns:
+        The :class:`Device`; ``device.params`` is the :class:`MRDamperParams` or
+        :class:`SpencerParams`, ``device.damper()`` a damper mode for the loop.
+
+    Raises:
+        UserError: a missing or invalid file, unknown keys, bad values (one line).
+    """
+    path = Path(path)
+    data = read_toml(path, kind="device")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return device_from_mapping(
+        data, source=f"device file {str(path)!r}", path=str(path), sha256=digest
+    )
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write a non-finite number {value} to a device file")
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to a device file")
+
+
+def device_toml(
+    params: MRDamperParams | SpencerParams,
+    *,
+    input_name: str,
+    u_max: float | None = None,
+    fit: Mapping[str, Any] | None = None,
+) -> str:
+    """The text of a device file (validated by reading it back through the schema).
+
+    Args:
+        params: the device.
+        input_name: ``"current"`` or ``"voltage"``.
+        u_max: the Bouc-Wen input limit; default the largest fitted level, else
+            Spencer et al.'s 2.25 V.
+        fit: the ``[fit]`` table.
+
+    Returns:
+        TOML text.
+    """
+    import tomllib
+
+    model = "algebraic" if isinstance(params, MRDamperParams) else "bouc-wen"
+    values = dataclasses.asdict(params)
+    if model == "bouc-wen":
+        levels = list((fit or {}).get("levels", []))
+        values["u_max"] = u_max if u_max is not None else (max(levels) if levels else 2.25)
+    lag = "tau" if model == "algebraic" else "eta"
+    lines = [
+        "# MR damper device file (docs/dampers.md).",
+        f'# "{lag}" is user-set: it cannot be identified from constant-{input_name} records.',
+        f"model = {_toml_value(model)}",
+        f"input = {_toml_value(input_name)}",
+        "",
+        "[params]",
+        *(f"{k} = {_toml_value(float(v))}" for k, v in values.items()),
+    ]
+    if fit:
+        lines += ["", "[fit]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in fit.items() if v is not None]
+    text = "\n".join(lines) + "\n"
+    device_from_mapping(tomllib.loads(text), source="device file being written")
+    return text
+
+
+__all__ = ["Device", "device_from_mapping", "device_toml", "load_device"]

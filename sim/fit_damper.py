@@ -1,0 +1,298 @@
+"""``suspension fit-damper``: read test-rig CSV, fit a device model, write DEVICE.toml and plots.
+
+CSV format (header row, comma-separated, SI units, the project's signs)::
+
+    time          s, strictly increasing within a record
+    displacement  m, the extension (positive: the damper longer)
+    force         N, positive when it pushes the ends apart
+    current | voltage   A | V, constant within a record (exactly one of the two)
+    velocity      m/s, optional (else differentiated: models.damper_fit.differentiate)
+    record        optional integer test label (else a new record starts
+                  wherever the level changes by more than 5 % of its largest value)
+
+Everything is checked before anything is written; every problem is one
+:class:`~models.errors.UserError` line naming the file, the column and the row.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.damper_fit import (
+    MODELS,
+    FitResult,
+    Record,
+    check_records,
+    differentiate,
+    fit,
+    predict,
+    rms_error,
+)
+from models.device import device_toml
+from models.errors import UserError
+
+REQUIRED = ("time", "displacement", "force")
+LEVELS = ("current", "voltage")
+OPTIONAL = ("velocity", "record")
+KNOWN = (*REQUIRED, *LEVELS, *OPTIONAL)
+LEVEL_TOLERANCE = 0.05
+"""A record's level may vary by this fraction of the file's largest |level| (sensor noise)."""
+
+
+def read_records(path: str | Path) -> tuple[list[Record], str]:
+    """Records from a rig CSV.
+
+    Args:
+        path: the CSV file.
+
+    Returns:
+        ``(records, level_name)``, ``level_name`` ``"current"`` or ``"voltage"``.
+
+    Raises:
+        UserError: unreadable file; missing, unknown (misspelled) or repeated
+            columns; a value that is not a finite number; time not increasing;
+            a level varying within a record.
+    """
+    path = Path(path)
+    source = f"data file {str(path)!r}"
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise UserError(f"{source} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{source} cannot be read: {exc}") from None
+    rows = [r for r in rows if any(cell.strip() for cell in r)]
+    if not rows:
+        raise UserError(f"{source} is empty (expected a header row: {', '.join(KNOWN)})")
+    header = [h.strip().lower() for h in rows[0]]
+    for name in header:
+        if name not in KNOWN:
+            near = difflib.get_close_matches(name, KNOWN, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise UserError(
+                f"{source}: unknown column {name!r}{hint}; columns are {', '.join(KNOWN)}"
+            )
+    if len(set(header)) != len(header):
+        raise UserError(f"{source}: a column is repeated in the header {header}")
+    for name in REQUIRED:
+        if name not in header:
+            raise UserError(
+                f"{source}: column {name!r} is missing (required: {', '.join(REQUIRED)})"
+            )
+    given = [name for name in LEVELS if name in header]
+    if len(given) != 1:
+        raise UserError(
+            f"{source}: needs exactly one of the columns 'current' (A) or 'voltage' (V), "
+            f"got {given or 'neither'}"
+        )
+    level_name = given[0]
+    data = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise UserError(
+                f"{source}: row {i + 2} has {len(row)} values, the header {len(header)}"
+            )
+        for j, cell in enumerate(row):
+            try:
+                value = float(cell)
+            except ValueError:
+                value = math.nan if not cell.strip() else None
+                if value is None:
+                    raise UserError(
+                        f"{source}: row {i + 2}, column {header[j]!r}: not a number, got {cell!r}"
+                    ) from None
+            if not math.isfinite(value):
+                raise UserError(
+                    f"{source}: row {i + 2}, column {header[j]!r}: not a finite number "
+                    f"(NaN, inf or empty), got {cell.strip()!r}"
+                )
+            data[i, j] = value
+    if len(data) == 0:
+        raise UserError(f"{source}: no data rows")
+    col = {name: data[:, header.index(name)] for name in header}
+    level = col[level_name]
+    if "record" in col:
+        bounds = np.nonzero(np.diff(col["record"]) != 0)[0] + 1
+    else:
+        span = max(float(np.max(np.abs(level))), 1e-12)
+        bounds = np.nonzero(np.abs(np.diff(level)) > LEVEL_TOLERANCE * span)[0] + 1
+    starts = np.concatenate([[0], bounds])
+    ends = np.concatenate([bounds, [len(data)]])
+    span = max(float(np.max(np.abs(level))), 1e-12)
+    records = []
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        t = col["time"][a:b]
+        step = np.diff(t)
+        if np.any(step <= 0.0):
+            k = a + int(np.argmax(step <= 0.0)) + 1
+            raise UserError(
+                f"{source}: row {k + 2}: time is not increasing "
+                f"({col['time'][k - 1]:g} s, then {col['time'][k]:g} s)"
+            )
+        lv = level[a:b]
+        if np.ptp(lv) > LEVEL_TOLERANCE * span:
+            raise UserError(
+                f"{source}: rows {a + 2}-{b + 1}: the {level_name} varies within one record "
+                f"({lv.min():g} to {lv.max():g}); every record must hold one level"
+            )
+        x = col["displacement"][a:b]
+        if "velocity" in col:
+            v = col["velocity"][a:b]
+        elif len(t) >= 3:
+            v = differentiate(t, x)
+        else:
+            raise UserError(
+                f"{source}: rows {a + 2}-{b + 1}: a record of {len(t)} samples; at least 3 are "
+                "needed to differentiate the displacement (or give a 'velocity' column)"
+            )
+        records.append(Record(t=t, x=x, v=v, force=col["force"][a:b], level=float(np.median(lv))))
+    return records, level_name
+
+
+def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -> Path:
+    """Measured against fitted force-velocity and force-displacement loops, one column per level.
+
+    Args:
+        params: the fitted device parameters.
+        records: the records.
+        path: the PNG.
+        title: figure title.
+
+    Returns:
+        The path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.outputs import save_figure
+
+    fitted = predict(params, records)
+    levels = sorted({r.level for r in records})
+    fig, axes = plt.subplots(2, len(levels), figsize=(3.2 * len(levels), 6.0), squeeze=False)
+    for j, level in enumerate(levels):
+        top, bottom = axes[0, j], axes[1, j]
+        for r, f in zip(records, fitted, strict=True):
+            if r.level != level:
+                continue
+            top.plot(r.v, r.force, ".", ms=1.0, color="0.6")
+            top.plot(r.v, f, "-", lw=0.8)
+            bottom.plot(1e3 * r.x, r.force, ".", ms=1.0, color="0.6")
+            bottom.plot(1e3 * r.x, f, "-", lw=0.8)
+        top.set_title(f"level {level:g}")
+        top.set_xlabel("velocity [m/s]")
+        bottom.set_xlabel("displacement [mm]")
+    axes[0, 0].set_ylabel("force [N] (grey: measured, lines: fitted)")
+    axes[1, 0].set_ylabel("force [N]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fit_damper(
+    data: str | Path,
+    *,
+    model: str,
+    out: str | Path,
+    validate: str | Path | None = None,
+    lag: float | None = None,
+) -> dict[str, Any]:
+    """Read, check, fit, write ``out`` and its plots; the errors as a dict.
+
+    Nothing is written until both data files have been read and checked and
+    the fit has run.
+
+    Args:
+        data: the fitting CSV.
+        model: ``"algebraic"`` or ``"bouc-wen"``.
+        out: the device file (``.toml``); plots ``<stem>_fit.png`` and
+            ``<stem>_validate.png`` beside it.
+        validate: another CSV to measure the fitted model on.
+        lag: the user-set dynamics the data cannot identify: the coil lag
+            ``tau`` (s) of the algebraic model, or the Bouc-Wen voltage filter
+            rate ``eta`` (1/s); default 0.015 s / 190 1/s.
+
+    Returns:
+        ``{"model", "fit_rms_n", "fit_rms_rel", "validate_rms_n", "validate_rms_rel",
+        "fit_seconds", "samples", "records", "out", "plots"}`` (validate values
+        ``None`` without ``validate``).
+
+    Raises:
+        UserError: bad data or options (one line).
+    """
+    if model not in MODELS:
+        raise UserError(f"unknown damper model {model!r} (valid: {', '.join(MODELS)})")
+    out = Path(out)
+    if out.suffix != ".toml":
+        raise UserError(f"--out {str(out)!r}: the device file must end in .toml")
+    if out.is_dir():
+        raise UserError(f"--out {str(out)!r} is a directory")
+    if lag is not None and not (
+        math.isfinite(lag) and lag >= 0 and (model == "algebraic" or lag > 0)
+    ):
+        raise UserError(f"--lag must be a finite number (> 0 for bouc-wen), got {lag}")
+    records, level_name = read_records(data)
+    check_records(records, model=model, source=f"data file {str(data)!r}")
+    checked = None
+    if validate is not None:
+        checked, validate_level = read_records(validate)
+        if validate_level != level_name:
+            raise UserError(
+                f"data file {str(validate)!r} gives {validate_level}, the fitting data {level_name}"
+            )
+    options: dict[str, float] = {"source": f"data file {str(data)!r}"}
+    if lag is not None:
+        options["tau" if model == "algebraic" else "eta"] = lag
+    result: FitResult = fit(records, model=model, **options)
+    val = rms_error(predict(result.params, checked), checked) if checked else (None, None)
+    summary = {
+        "model": model,
+        "fit_rms_n": result.rms_n,
+        "fit_rms_rel": result.rms_rel,
+        "validate_rms_n": val[0],
+        "validate_rms_rel": val[1],
+        "fit_seconds": result.seconds,
+        "samples": result.samples,
+        "records": result.records,
+    }
+    fit_info: dict[str, Any] = {
+        "data": str(data),
+        "rms_n": result.rms_n,
+        "rms_rel": result.rms_rel,
+        "samples": result.samples,
+        "records": result.records,
+        "levels": list(result.levels),
+        "seconds": result.seconds,
+    }
+    if checked:
+        fit_info.update(validate_data=str(validate), validate_rms_n=val[0], validate_rms_rel=val[1])
+    from sim.outputs import write_text
+
+    write_text(out, device_toml(result.params, input_name=level_name, fit=fit_info))
+    plots = [
+        loops_figure(result.params, records, out.with_name(f"{out.stem}_fit.png"),
+                     title=f"{model} fit to {Path(data).name}: RMS error "
+                     f"{100 * result.rms_rel:.2f} % of the RMS force"),
+    ]  # fmt: skip
+    if checked:
+        plots.append(
+            loops_figure(result.params, checked, out.with_name(f"{out.stem}_validate.png"),
+                         title=f"{model} fit on {Path(validate).name}: RMS error "
+                         f"{100 * val[1]:.2f} % of the RMS force")
+        )  # fmt: skip
+    summary.update(out=str(out), plots=[str(p) for p in plots])
+    return summary
+
+
+__all__ = ["KNOWN", "fit_damper", "loops_figure", "read_records"]

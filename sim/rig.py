@@ -1,0 +1,143 @@
+"""A synthetic damper test rig: sinusoidal tests of any of the project's device models.
+
+Each record starts at rest at ``x = 0`` and follows
+``x = amplitude sin(2 pi f t)`` for ``cycles`` cycles at one constant level
+(coil current for the algebraic :class:`~models.mr_damper.MRDamper`, voltage
+for Spencer's :class:`~models.mr_damper.SpencerBoucWen`, simulated with its
+stiff LSODA integrator, settled filter). Records follow one another on one
+time axis. Sensor noise: Gaussian, on the force with standard deviation
+``noise`` times the record's RMS force, and optionally on the displacement
+(m); one :class:`numpy.random.Generator` from ``seed``, so a seed gives
+bit-identical data.
+
+Columns written (:func:`write_csv`): ``record, time, displacement, velocity,
+force`` and ``current`` or ``voltage``; the project's signs (``force`` > 0
+pushes the ends apart; ``displacement`` is the extension).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from models.damper_fit import Record
+from models.errors import UserError
+from models.mr_damper import MRDamper, MRDamperParams, SpencerBoucWen, SpencerParams
+
+DEFAULT_LEVELS = {"algebraic": (0.0, 0.5, 1.0, 1.5, 2.0), "bouc-wen": (0.0, 0.75, 1.5, 2.25)}
+"""Currents (A) and Spencer et al.'s voltages (V)."""
+DEFAULT_FREQUENCIES = (2.0, 3.5, 5.0)
+"""Hz; with two cycles the longest record is 1 s (the Bouc-Wen fit's cost grows with it)."""
+DEFAULT_AMPLITUDES = (0.005, 0.01)
+"""m; peak rates 0.06-0.31 m/s."""
+
+
+def rig_records(
+    params: MRDamperParams | SpencerParams,
+    *,
+    frequencies: Sequence[float] = DEFAULT_FREQUENCIES,
+    amplitudes: Sequence[float] = DEFAULT_AMPLITUDES,
+    levels: Sequence[float] | None = None,
+    cycles: float = 2.0,
+    sample_rate: float = 2000.0,
+    noise: float = 0.0,
+    displacement_noise: float = 0.0,
+    seed: int = 0,
+) -> tuple[list[Record], list[np.ndarray]]:
+    """Simulated tests, every level x frequency x amplitude.
+
+    Args:
+        params: the device (:class:`MRDamperParams` or :class:`SpencerParams`).
+        frequencies: Hz.
+        amplitudes: displacement amplitudes, m.
+        levels: currents (A) or voltages (V); default :data:`DEFAULT_LEVELS`.
+        cycles: cycles per record.
+        sample_rate: samples per second, Hz.
+        noise: force noise, as a fraction of each record's RMS force.
+        displacement_noise: displacement noise standard deviation, m.
+        seed: the noise seed.
+
+    Returns:
+        ``(records, clean)``: the measured records (noisy force and
+        displacement, exact velocity) and the noise-free forces, N, per record.
+
+    Raises:
+        UserError: a non-positive frequency, amplitude, rate or cycle count, or
+            negative noise.
+    """
+    bouc_wen = isinstance(params, SpencerParams)
+    model = "bouc-wen" if bouc_wen else "algebraic"
+    levels = DEFAULT_LEVELS[model] if levels is None else tuple(levels)
+    for what, values in (
+        ("frequency", frequencies),
+        ("amplitude", amplitudes),
+        ("sample rate", [sample_rate]),
+        ("cycles", [cycles]),
+    ):
+        if not values or not all(math.isfinite(v) and v > 0 for v in values):
+            raise UserError(f"rig: every {what} must be a positive number, got {list(values)}")
+    if not (noise >= 0 and displacement_noise >= 0) or not levels:
+        raise UserError("rig: noise must be >= 0 and at least one level given")
+    rng = np.random.default_rng(seed)
+    records, clean = [], []
+    t_start = 0.0
+    for level in levels:
+        for freq in frequencies:
+            for amp in amplitudes:
+                w = 2.0 * math.pi * freq
+                n = round(cycles * sample_rate / freq) + 1
+                t = np.arange(n) / sample_rate
+                x, v = amp * np.sin(w * t), amp * w * np.cos(w * t)
+                if bouc_wen:
+                    resp = SpencerBoucWen(params).simulate(
+                        t, lambda s, a=amp, w=w: a * math.sin(w * s),
+                        lambda s, a=amp, w=w: a * w * math.cos(w * s), level,
+                    )  # fmt: skip
+                    force = -resp.force  # Spencer's force resists x'; ours pushes apart
+                else:
+                    force = MRDamper(params).force(np.full(n, level), v)
+                rms = float(np.sqrt(np.mean(force**2)))
+                noisy = force + noise * rms * rng.standard_normal(n)
+                x_meas = x + displacement_noise * rng.standard_normal(n)
+                records.append(Record(t=t + t_start, x=x_meas, v=v, force=noisy, level=level))
+                clean.append(force)
+                t_start += t[-1] + 1.0 / sample_rate
+    return records, clean
+
+
+def write_csv(
+    path: str | Path, records: Sequence[Record], *, level_name: str, velocity: bool = True
+) -> Path:
+    """Write records as the CSV ``suspension fit-damper`` reads.
+
+    Args:
+        path: the file.
+        records: the records.
+        level_name: ``"current"`` or ``"voltage"``.
+        velocity: include the ``velocity`` column.
+
+    Returns:
+        The path.
+    """
+    from sim.outputs import write_text
+
+    names = ["record", "time", "displacement"] + (["velocity"] if velocity else [])
+    names += ["force", level_name]
+    rows = [",".join(names)]
+    for k, r in enumerate(records):
+        cols = [r.t, r.x] + ([r.v] if velocity else []) + [r.force]
+        for vals in zip(*cols, strict=True):
+            rows.append(f"{k}," + ",".join(f"{val:.9g}" for val in vals) + f",{r.level:.9g}")
+    return write_text(path, "\n".join(rows) + "\n")
+
+
+__all__ = [
+    "DEFAULT_AMPLITUDES",
+    "DEFAULT_FREQUENCIES",
+    "DEFAULT_LEVELS",
+    "rig_records",
+    "write_csv",
+]
