@@ -1,0 +1,265 @@
+"""Fitting damper models to rig data (issue 14): the fits, the rig, the CSV, the device file.
+
+Independent checks: forces of a fitted model against the *noise-free* forces
+of the device that made the data, on records not used for fitting; the fit's
+Bouc-Wen integrator against the stiff LSODA integration of
+``SpencerBoucWen.simulate``; the velocity estimate against the exact
+derivative.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from models import damper_fit as df
+from models.device import device_from_mapping, device_toml, load_device
+from models.errors import UserError
+from models.mr_damper import MRDamperParams, SpencerParams
+from sim.cli import main
+from sim.rig import rig_records
+
+NOISE = 0.02  # the issue's 2 % sensor noise (of each record's RMS force)
+# A smaller rig than the default for test speed: the Bouc-Wen fit's cost grows
+# with the longest record (0.67 s here) and the iterations.
+BW_RIG = {"frequencies": (3.0, 5.0), "amplitudes": (0.005, 0.01), "levels": (0.0, 1.0, 2.25)}
+# Validation: other frequencies and amplitudes, levels between the fitted ones.
+BW_VAL = {"frequencies": (4.0,), "amplitudes": (0.0075,), "levels": (0.5, 1.5)}
+
+
+def rel_rms(a: list[np.ndarray], b: list[np.ndarray]) -> float:
+    a, b = np.concatenate(a), np.concatenate(b)
+    return float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2)))
+
+
+@functools.cache
+def bouc_wen_fit() -> tuple[df.FitResult, list[df.Record]]:
+    records, _ = rig_records(SpencerParams.published(), noise=NOISE, seed=1, **BW_RIG)
+    return df.fit_bouc_wen(records), records
+
+
+# --- velocity -------------------------------------------------------------------------------
+
+
+def test_savitzky_golay_velocity_error() -> None:
+    # 5 Hz, 10 mm at 2 kHz: the cubic SG derivative over 10 ms errs by
+    # ~(w T)^4 / 1000 ~ 1e-5 of the peak rate noise-free; with 5 um of
+    # displacement noise it stays below 1 % of the peak rate while a plain
+    # central difference (noise / dt ~ 7 mm/s) is several times worse.
+    w, amp = 2 * math.pi * 5.0, 0.01
+    t = np.arange(2001) / 2000.0
+    x, v = amp * np.sin(w * t), amp * w * np.cos(w * t)
+    peak = amp * w
+    assert np.max(np.abs(df.differentiate(t, x) - v)) < 1e-4 * peak
+    noisy = x + 5e-6 * np.random.default_rng(0).standard_normal(len(t))
+    sg = np.sqrt(np.mean((df.differentiate(t, noisy) - v) ** 2))
+    central = np.sqrt(np.mean((np.gradient(noisy, t) - v) ** 2))
+    assert sg < 0.01 * peak
+    assert central > 3 * sg
+
+
+def test_uneven_sampling_uses_second_order_differences() -> None:
+    # Jittered times: np.gradient's second-order differences, error ~ (w dt)^2 / 6.
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.4e-3, 0.6e-3, 2000))
+    w = 2 * math.pi * 5.0
+    v = df.differentiate(t, 0.01 * np.sin(w * t))
+    assert np.max(np.abs(v - 0.01 * w * np.cos(w * t))) < 1e-3 * 0.01 * w
+
+
+# --- forward models -------------------------------------------------------------------------
+
+
+def test_fit_integrator_against_lsoda() -> None:
+    # The rig simulates with LSODA (rtol 1e-7); the fit's fixed-step
+    # Rosenbrock-Euler, first order, measured 2.1e-3 of the RMS force at
+    # 2e-4 s and 6.4e-4 at 1e-4 s over the default rig; bars 1.5x those.
+    params = SpencerParams.published()
+    records, clean = rig_records(params)
+    err_coarse = rel_rms(df.bouc_wen_record_forces(params, records, h=2e-4), clean)
+    err_fine = rel_rms(df.bouc_wen_record_forces(params, records, h=1e-4), clean)
+    assert err_coarse < 3.2e-3
+    assert err_fine < 1e-3
+    assert err_fine < 0.5 * err_coarse  # first order: halving h halves the error or better
+
+
+def test_batched_parameter_sets_are_independent() -> None:
+    # One call simulates many sets: each column equals that set simulated alone.
+    records, _ = rig_records(SpencerParams.published(), frequencies=(5.0,), amplitudes=(0.01,))
+    grid = df._grid(records, df.BOUC_WEN_STEP)
+    theta = df.spencer_theta(SpencerParams.published())
+    sets = np.vstack([theta, theta * 1.1, theta * 0.9])
+    together = df._bouc_wen_samples(sets, grid, A=301.0, n=2.0)
+    for j in range(3):
+        alone = df._bouc_wen_samples(sets[j : j + 1], grid, A=301.0, n=2.0)[:, 0]
+        np.testing.assert_array_equal(together[:, j], alone)
+
+
+# --- the rig --------------------------------------------------------------------------------
+
+
+def test_rig_is_seeded_and_noise_has_its_size() -> None:
+    a, clean = rig_records(MRDamperParams(), noise=NOISE, seed=3)
+    b, _ = rig_records(MRDamperParams(), noise=NOISE, seed=3)
+    c, _ = rig_records(MRDamperParams(), noise=NOISE, seed=4)
+    np.testing.assert_array_equal(np.concatenate([r.force for r in a]),
+                                  np.concatenate([r.force for r in b]))  # fmt: skip
+    assert not np.array_equal(a[0].force, c[0].force)
+    # 39460 samples: the sample RMS of the noise is within ~1 % of 2 %
+    assert rel_rms([r.force for r in a], clean) == pytest.approx(NOISE, rel=0.03)
+
+
+# --- the fits -------------------------------------------------------------------------------
+
+
+def test_algebraic_fit_recovers_forces_within_the_noise() -> None:
+    truth = MRDamperParams()
+    records, _ = rig_records(truth, noise=NOISE, seed=1)
+    val, val_clean = rig_records(truth, frequencies=(2.5, 4.5), amplitudes=(0.0075,),
+                                 levels=(0.25, 1.25, 1.75), noise=NOISE, seed=2)  # fmt: skip
+    result = df.fit_algebraic(records)
+    # the residual is the noise itself (sample RMS within a few % of 2 %) ...
+    assert result.rms_rel == pytest.approx(NOISE, rel=0.05)
+    # ... and on other records the fitted forces are far closer to the truth
+    # than the noise: measured 1.5e-4 of the RMS force; bar a tenth of the noise.
+    assert rel_rms(df.predict(result.params, val), val_clean) < 0.1 * NOISE
+    for name in df.ALGEBRAIC_FREE:  # measured within 1 %; bar 5 %
+        assert getattr(result.params, name) == pytest.approx(getattr(truth, name), rel=0.05)
+
+
+def test_bouc_wen_fit_recovers_forces_within_the_noise() -> None:
+    result, _ = bouc_wen_fit()
+    val, val_clean = rig_records(SpencerParams.published(), noise=NOISE, seed=2, **BW_VAL)
+    assert result.rms_rel == pytest.approx(NOISE, rel=0.1)
+    # Levels and motions the fit never saw; the error against the noise-free
+    # device is well inside the noise (measured: see docs/dampers.md).
+    assert rel_rms(df.predict(result.params, val), val_clean) < 0.25 * NOISE
+    assert result.seconds < 60.0  # "well under a minute" even on a loaded machine
+
+
+def test_device_file_round_trip_is_exact() -> None:
+    result, _ = bouc_wen_fit()
+    text = device_toml(result.params, input_name="voltage", fit={"data": "x.csv", "rms_n": 1.0,
+                       "rms_rel": 0.02, "samples": 10, "records": 1, "levels": [0.0, 2.25],
+                       "seconds": 1.0})  # fmt: skip
+    import tomllib
+
+    device = device_from_mapping(tomllib.loads(text))
+    assert device.params == result.params  # repr() floats read back bit for bit
+    assert device.u_max == 2.25
+    assert device.damper().model == "bouc-wen"
+
+
+# --- the command line -----------------------------------------------------------------------
+
+
+def test_cli_round_trip_with_differentiated_velocity(tmp_path, capsys) -> None:
+    data, other, out = tmp_path / "rig.csv", tmp_path / "val.csv", tmp_path / "dev" / "d.toml"
+    # the rig in-process (main() is the command line without the start-up cost) ...
+    assert main(["rig", "--out", str(data), "--noise", "0.02", "--seed", "1", "--no-velocity"]) == 0
+    assert main(["rig", "--out", str(other), "--noise", "0.02", "--seed", "2",
+                 "--frequencies", "2.5,4.5", "--amplitudes", "0.0075"]) == 0  # fmt: skip
+    assert "wrote" in capsys.readouterr().out
+    assert "velocity" not in data.read_text().splitlines()[0]
+    # ... the fit through the real command
+    py = [sys.executable, "-m", "sim"]
+    run = functools.partial(subprocess.run, capture_output=True, text=True, timeout=120)
+    r = run([*py, "fit-damper", str(data), "--model", "algebraic", "--out", str(out),
+             "--validate", str(other), "--json", "--lag", "0.02"])  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)  # one JSON line
+    assert r.stdout.count("\n") == 1
+    # The SG velocity adds a little error at the velocity reversals; measured
+    # 0.0203 fit / 0.0200 validate; bar 2.3 %.
+    assert NOISE * 0.95 < summary["fit_rms_rel"] < 0.023
+    assert NOISE * 0.95 < summary["validate_rms_rel"] < 0.023
+    device = load_device(out)
+    assert device.model == "algebraic" and device.params.tau == 0.02
+    assert device.params.fy_per_amp == pytest.approx(MRDamperParams().fy_per_amp, rel=0.05)
+    assert device.fit["validate_rms_rel"] == pytest.approx(summary["validate_rms_rel"])
+    assert (out.parent / "d_fit.png").stat().st_size > 10_000
+    assert (out.parent / "d_validate.png").stat().st_size > 10_000
+
+
+def _csv(tmp_path, header: str, rows: list[str]):
+    path = tmp_path / "bad.csv"
+    path.write_text("\n".join([header, *rows]) + "\n")
+    return path
+
+
+GOOD_ROWS = [f"{0.001 * k},{0.01 * math.sin(k / 5)},{-200 * math.cos(k / 5)},{k // 10}"
+             for k in range(20)]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("header", "rows", "fragment"),
+    [
+        ("time,displacement,force", GOOD_ROWS, "exactly one of the columns 'current'"),
+        ("time,displacment,force,current", GOOD_ROWS, "did you mean 'displacement'"),
+        ("time,force,current", [",".join(r.split(",")[::2][:1] + r.split(",")[2:])
+                                for r in GOOD_ROWS], "column 'displacement' is missing"),
+        ("time,displacement,force,current", [*GOOD_ROWS[:5], "0.005,nan,1.0,0", *GOOD_ROWS[6:]],
+         "row 7, column 'displacement': not a finite number"),
+        ("time,displacement,force,current", [*GOOD_ROWS[:5], "0.005,0.0,inf,0", *GOOD_ROWS[6:]],
+         "column 'force': not a finite number"),
+        ("time,displacement,force,current", [*GOOD_ROWS[:5], "0.0,0.0,1.0,0", *GOOD_ROWS[6:]],
+         "row 7: time is not increasing"),
+        ("time,displacement,force,current", GOOD_ROWS[:3], "3 samples, fewer than the 5"),
+        ("time,displacement,force,current", GOOD_ROWS[:10], "a single input level"),
+        ("time,displacement,force,current,voltage", [r + ",1" for r in GOOD_ROWS],
+         "exactly one of the columns"),
+        ("time,displacement,force,current",
+         [",".join([a, b, str(-float(c)), d]) for a, b, c, d in (r.split(",") for r in GOOD_ROWS)],
+         "negate the force column"),
+    ],
+    ids=["no_level", "misspelled", "missing", "nan", "inf", "time_back", "too_few",
+         "one_level", "both_levels", "sign"],
+)  # fmt: skip
+def test_bad_data_one_line_exit_2_nothing_written(tmp_path, capsys, header, rows, fragment):
+    data = _csv(tmp_path, header, rows)
+    out = tmp_path / "out" / "device.toml"
+    code = main(["fit-damper", str(data), "--model", "algebraic", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and fragment in err, err
+    assert not out.parent.exists()
+
+
+def test_bad_data_through_the_real_command(tmp_path) -> None:
+    one_level = [",".join([*r.split(",")[:3], "1.0"]) for r in GOOD_ROWS]
+    data = _csv(tmp_path, "time,displacement,force,current", one_level)
+    out = tmp_path / "device.toml"
+    r = subprocess.run([sys.executable, "-m", "sim", "fit-damper", str(data), "--model",
+                        "bouc-wen", "--out", str(out)], capture_output=True, text=True,
+                       timeout=120)  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and "single input level" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("data", "fragment"),
+    [
+        ({"model": "magic"}, "model: must be one of"),
+        ({"model": "algebraic", "params": {"c0": 1.0}}, "[params] c0: unknown key"),
+        ({"model": "algebraic", "params": {"v0": -1.0}}, "[params] v0: input should be greater"),
+        ({"model": "bouc-wen", "params": {"c0a": 1.0}}, "missing (required)"),
+        ({"model": "algebraic", "colour": "red"}, "colour: unknown key"),
+    ],
+    ids=["model", "unknown", "negative", "missing", "top_unknown"],
+)
+def test_device_file_schema_refuses_bad_files(data, fragment) -> None:
+    with pytest.raises(UserError) as info:
+        device_from_mapping(data, source="device file 'd.toml'")
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+
+
+def test_load_device_names_a_missing_file(tmp_path) -> None:
+    with pytest.raises(UserError, match=r"device file .* not found"):
+        load_device(tmp_path / "none.toml")
