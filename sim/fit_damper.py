@@ -243,6 +243,11 @@ def fit_damper(
     ):
         raise UserError(f"--lag must be a finite number (> 0 for bouc-wen), got {lag}")
     records, level_name = read_records(data)
+    if model == "algebraic" and level_name != "current":
+        raise UserError(
+            f"data file {str(data)!r}: the algebraic model is driven by a coil current; the data "
+            "gives 'voltage' (fit --model bouc-wen, or give a 'current' column)"
+        )
     check_records(records, model=model, source=f"data file {str(data)!r}")
     checked = None
     if validate is not None:
