@@ -32,6 +32,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares, nnls
@@ -87,6 +88,8 @@ class FitResult:
         rms_n: RMS force error on the fitting records, N.
         rms_rel: ``rms_n`` over the RMS measured force.
         seconds: wall time of the fit, s.
+        cpu_seconds: processor time of the fit, s (the figure to quote on a
+            loaded machine).
         nfev: residual evaluations of the final least-squares run.
         samples: samples fitted.
         records: records fitted.
@@ -98,6 +101,7 @@ class FitResult:
     rms_n: float
     rms_rel: float
     seconds: float
+    cpu_seconds: float
     nfev: int
     samples: int
     records: int
@@ -381,7 +385,7 @@ def fit_algebraic(
         UserError: data the fit cannot use (:func:`check_records`).
     """
     check_records(records, model="algebraic", source=source)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     speed = np.abs(np.concatenate([r.v for r in records]))
     sign = np.sign(np.concatenate([r.v for r in records]))
     cur = np.concatenate([np.full(len(r.v), max(r.level, 0.0)) for r in records])
@@ -420,10 +424,11 @@ def fit_algebraic(
         i_max=float(max(levels)) if i_max is None else i_max,
         tau=tau,
     )
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     rms_n, rms_rel = rms_error(algebraic_forces(params, records), records)
     return FitResult(
         model="algebraic", params=params, rms_n=rms_n, rms_rel=rms_rel, seconds=seconds,
+        cpu_seconds=cpu,
         nfev=int(sol.nfev), samples=len(mag), records=len(records), levels=levels,
     )  # fmt: skip
 
@@ -499,7 +504,7 @@ def fit_bouc_wen(
         UserError: data the fit cannot use (:func:`check_records`).
     """
     check_records(records, model="bouc-wen", source=source)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     grid = _grid(records, h)
     measured = np.concatenate([r.force for r in records])
     scale = float(np.sqrt(np.mean(measured**2)))
@@ -543,21 +548,29 @@ def fit_bouc_wen(
         n=n,
         eta=eta,
     )
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     rms_n, rms_rel = rms_error(bouc_wen_record_forces(params, records, h=h), records)
     return FitResult(
         model="bouc-wen", params=params, rms_n=rms_n, rms_rel=rms_rel, seconds=seconds,
+        cpu_seconds=cpu,
         nfev=int(sol.nfev), samples=len(measured), records=len(records),
         levels=tuple(sorted({r.level for r in records})),
     )  # fmt: skip
 
 
-def fit(records: Sequence[Record], *, model: str, **options: float) -> FitResult:
-    """:func:`fit_algebraic` or :func:`fit_bouc_wen` by name."""
-    if model == "algebraic":
-        return fit_algebraic(records, **options)
-    if model == "bouc-wen":
-        return fit_bouc_wen(records, **options)
+def fit(records: Sequence[Record], *, model: str, **options: Any) -> FitResult:
+    """:func:`fit_algebraic` or :func:`fit_bouc_wen` by name, on one BLAS thread.
+
+    The least-squares linear algebra is small (samples x 11); extra BLAS
+    threads only spin against the vectorised simulation.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        if model == "algebraic":
+            return fit_algebraic(records, **options)
+        if model == "bouc-wen":
+            return fit_bouc_wen(records, **options)
     raise UserError(f"unknown damper model {model!r} (valid: {', '.join(MODELS)})")
 
 

@@ -86,6 +86,7 @@ class FitSchema(Schema):
     records: int = pydantic.Field(ge=1)
     levels: list[float]
     seconds: NonNeg
+    cpu_seconds: NonNeg | None = None
     validate_data: str | None = None
     validate_rms_n: NonNeg | None = None
     validate_rms_rel: NonNeg | None = None

@@ -225,7 +225,7 @@ def fit_damper(
 
     Returns:
         ``{"model", "fit_rms_n", "fit_rms_rel", "validate_rms_n", "validate_rms_rel",
-        "fit_seconds", "samples", "records", "out", "plots"}`` (validate values
+        "fit_seconds", "fit_cpu_seconds", "samples", "records", "out", "plots"}`` (validate values
         ``None`` without ``validate``).
 
     Raises:
@@ -268,6 +268,7 @@ def fit_damper(
         "validate_rms_n": val[0],
         "validate_rms_rel": val[1],
         "fit_seconds": result.seconds,
+        "fit_cpu_seconds": result.cpu_seconds,
         "samples": result.samples,
         "records": result.records,
     }
@@ -279,6 +280,7 @@ def fit_damper(
         "records": result.records,
         "levels": list(result.levels),
         "seconds": result.seconds,
+        "cpu_seconds": result.cpu_seconds,
     }
     if checked:
         fit_info.update(validate_data=str(validate), validate_rms_n=val[0], validate_rms_rel=val[1])
