@@ -175,8 +175,8 @@ def test_cli_round_trip_with_differentiated_velocity(tmp_path, capsys) -> None:
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)  # one JSON line
     assert r.stdout.count("\n") == 1
-    # The SG velocity adds a little error at the velocity reversals; measured
-    # 0.0203 fit / 0.0200 validate; bar 2.3 %.
+    # With the velocity differentiated (SG) the errors are the noise's: measured
+    # 0.0201 fit / 0.0200 validate, as with the exact velocity; bar 2.3 %.
     assert NOISE * 0.95 < summary["fit_rms_rel"] < 0.023
     assert NOISE * 0.95 < summary["validate_rms_rel"] < 0.023
     device = load_device(out)
