@@ -344,10 +344,14 @@ def check_records(records: Sequence[Record], *, model: str, source: str) -> None
             f"{model} model"
         )
     levels = sorted({r.level for r in records})
-    if len(levels) < 2:
+    # Levels within 5 % of the largest of one another are one level (a noisy
+    # measured current): a fit across them would be ill-conditioned.
+    if levels[-1] - levels[0] <= 0.05 * max(abs(levels[0]), abs(levels[-1])):
         raise UserError(
-            f"{source}: a single input level ({levels[0]:g}); the {model} model's force grows "
-            "with the input, so it needs records at two levels or more"
+            f"{source}: a single input level ({levels[0]:g}"
+            + (f" to {levels[-1]:g}" if levels[-1] != levels[0] else "")
+            + f"); the {model} model's force grows with the input, so it needs records at "
+            "two levels or more"
         )
     v = np.concatenate([r.v for r in records])
     f = np.concatenate([r.force for r in records])
