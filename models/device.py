@@ -203,6 +203,39 @@ def load_device(path: str | Path) -> Device:
     )
 
 
+def resolve_device(
+    spec: str | Path | Mapping[str, Any] | None,
+    *,
+    base_dir: str | Path = ".",
+    source: str = "[damper] device",
+) -> Device | None:
+    """The device a scenario, sweep or tune file names, whichever way it names it.
+
+    This is the one call for the ``[damper]`` table: ``device = "DEVICE.toml"``
+    (a path, relative to the naming file's folder) or an inline
+    ``[damper.device]`` table with the device file's keys (``model``,
+    ``input``, ``[params]``).
+
+    Args:
+        spec: the path, the inline mapping, or ``None`` (no device: the
+            built-in ``MRDamperParams()``).
+        base_dir: folder relative paths are taken from (the naming file's).
+        source: where the mapping came from, for messages.
+
+    Returns:
+        The :class:`Device`, or ``None`` for ``spec=None``.
+
+    Raises:
+        UserError: a missing or invalid device (one line).
+    """
+    if spec is None:
+        return None
+    if isinstance(spec, Mapping):
+        return device_from_mapping(spec, source=source)
+    path = Path(spec)
+    return load_device(path if path.is_absolute() else Path(base_dir) / path)
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
@@ -263,4 +296,4 @@ def device_toml(
     return text
 
 
-__all__ = ["Device", "device_from_mapping", "device_toml", "load_device"]
+__all__ = ["Device", "device_from_mapping", "device_toml", "load_device", "resolve_device"]

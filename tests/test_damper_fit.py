@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from models import damper_fit as df
-from models.device import device_from_mapping, device_toml, load_device
+from models.device import device_from_mapping, device_toml, load_device, resolve_device
 from models.errors import UserError
 from models.mr_damper import MRDamperParams, SpencerParams
 from sim.cli import main
@@ -263,3 +263,17 @@ def test_device_file_schema_refuses_bad_files(data, fragment) -> None:
 def test_load_device_names_a_missing_file(tmp_path) -> None:
     with pytest.raises(UserError, match=r"device file .* not found"):
         load_device(tmp_path / "none.toml")
+
+
+def test_resolve_device_takes_a_path_or_an_inline_table(tmp_path) -> None:
+    text = device_toml(MRDamperParams(fy_per_amp=600.0), input_name="current")
+    (tmp_path / "d.toml").write_text(text)
+    by_path = resolve_device("d.toml", base_dir=tmp_path)
+    import tomllib
+
+    inline = resolve_device(tomllib.loads(text), source="scenario [damper.device]")
+    assert by_path.params == inline.params == MRDamperParams(fy_per_amp=600.0)
+    assert by_path.describe()["device_sha256"] and resolve_device(None) is None
+    with pytest.raises(UserError, match=r"scenario \[damper.device\]: \[params\] v0"):
+        resolve_device({"model": "algebraic", "params": {"v0": 0.0}},
+                       source="scenario [damper.device]")  # fmt: skip
