@@ -140,7 +140,7 @@ def test_bouc_wen_fit_recovers_forces_within_the_noise() -> None:
     # Levels and motions the fit never saw; the error against the noise-free
     # device is well inside the noise (measured: see docs/dampers.md).
     assert rel_rms(df.predict(result.params, val), val_clean) < 0.25 * NOISE
-    assert result.seconds < 60.0  # "well under a minute" even on a loaded machine
+    # (The fit time is a benchmark, not a test: benchmarks/bench_fit_damper.py.)
 
 
 def test_device_file_round_trip_is_exact() -> None:
