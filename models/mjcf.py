@@ -19,6 +19,18 @@ Layout (every element named; the names are in :data:`NAMES`):
   negative horizontal stiffness and let the free chassis wander.
 * ``damper_<C>``: a motor on the suspension tendon with ``gear = -1``, so a
   positive control pushes the body up and the wheel down (``B = T'``).
+* Lift-off: the tyre tendon's spring has a dead band, ``springlength = [L0,
+  LIFTED]``: it pushes with exactly ``k_t`` while compressed and gives zero
+  force once the wheel leaves the road (docs/paper.md, "Tyre lift-off").
+* ``tyre_damper_<C>``: a motor on the tyre tendon carrying the optional tyre
+  damping force (``c_tyre``), set by the plant each step, clipped so the
+  tyre never pulls.
+* ``bump_<C>_<j>``, ``rebound_<C>_<j>``: the travel stops, one dead-band tendon
+  spring per stage beside the suspension tendon (same sites), engaging at the
+  free travel plus ``j stop_stage`` (:mod:`models.elements`).
+
+The model holds physics only: no geoms, materials, lights, cameras or
+visual settings; :mod:`sim.render.scene` adds the look onto its own copy.
 
 Spring lengths are preloaded so that, with gravity on, the static
 equilibrium is the design ride height (every ``qpos`` at its design value);
@@ -37,7 +49,10 @@ import dataclasses
 
 import numpy as np
 
+import mujoco
+
 from models.conventions import CORNERS
+from models.elements import STOP_STAGES, stop_stage_offsets
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 
@@ -47,6 +62,9 @@ SUSPENSION_ANCHOR_HEIGHT = 2.0
 Long enough that the tendon stays vertical to 1e-3 rad when the chassis
 corner moves a millimetre sideways; it does not enter the vertical dynamics.
 """
+
+LIFTED = 100.0
+"""Upper end of the tyre and rebound springs' dead band, m: longer than any tendon gets."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,25 +84,48 @@ class ModelNames:
     hub_sites: tuple[str, ...] = tuple(f"hub_{c}" for c in CORNERS)
     strut_anchor_sites: tuple[str, ...] = tuple(f"strut_anchor_{c}" for c in CORNERS)
     contact_sites: tuple[str, ...] = tuple(f"contact_{c}" for c in CORNERS)
+    tyre_dampers: tuple[str, ...] = tuple(f"tyre_damper_{c}" for c in CORNERS)
     cameras: tuple[str, ...] = ("chase", "side", "rear")
+    """Cameras of the render model (:mod:`sim.render.scene`); the physics model has none."""
+
+    def bump_stops(self, corner: int) -> tuple[str, ...]:
+        """Tendon names of the bump-stop stages of ``corner``."""
+        return tuple(f"bump_{CORNERS[corner]}_{j}" for j in range(STOP_STAGES))
+
+    def rebound_stops(self, corner: int) -> tuple[str, ...]:
+        """Tendon names of the rebound-stop stages of ``corner``."""
+        return tuple(f"rebound_{CORNERS[corner]}_{j}" for j in range(STOP_STAGES))
 
 
 NAMES = ModelNames()
 
 
-def _fmt(*values: float) -> str:
-    return " ".join(repr(float(v)) for v in values)
+_INTEGRATORS = {
+    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+}
 
 
-def build_mjcf(
+def _spatial(spec: mujoco.MjSpec, name: str, sites: tuple[str, str], *, stiffness: float,
+             damping: float, springlength: tuple[float, float]) -> None:  # fmt: skip
+    tendon = spec.add_tendon(name=name, stiffness=stiffness, damping=damping)
+    tendon.springlength = list(springlength)
+    for site in sites:
+        tendon.wrap_site(site)
+
+
+def build_spec(
     params: VehicleParams,
     *,
     timestep: float = 0.001,
     preload: bool = True,
     gravity: bool = True,
     integrator: str = "RK4",
-) -> str:
-    """MJCF text of the full car on four kinematic road pads.
+    passive_damping: bool = True,
+) -> mujoco.MjSpec:
+    """The full car on four kinematic road pads, as a :class:`mujoco.MjSpec` (physics only).
 
     Args:
         params: the vehicle.
@@ -94,18 +135,25 @@ def build_mjcf(
             the springs are unloaded at the design height and the car sags by
             :meth:`FullCarLinear.static_deflection`.
         gravity: gravity on (``-params.gravity`` along ``z``) or off.
-        integrator: MuJoCo integrator name (``RK4``, ``Euler``, ``implicitfast``).
+        integrator: MuJoCo integrator name (``RK4``, ``Euler``, ``implicit``,
+            ``implicitfast``).
+        passive_damping: keep the passive damper ``c_s`` on the suspension
+            tendons (topology ``parallel``); ``False`` removes it (``replace``).
 
     Returns:
-        The MJCF document; ``mujoco.MjModel.from_xml_string`` compiles it.
+        A fresh spec; ``spec.compile()`` gives the model.
+
+    Raises:
+        ValueError: an unknown integrator.
     """
+    if integrator not in _INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r} (valid: {', '.join(_INTEGRATORS)})")
     lin = FullCarLinear(params)
     susp_load, tyre_load = lin.static_loads() if preload else (np.zeros(4), np.zeros(4))
-    k_s, c_s, k_t = params.k_susp, params.c_susp, params.k_tyres
+    k_s, k_t = params.k_susp, params.k_tyres
+    c_s = params.c_susp if passive_damping else np.zeros(4)
     xs, ys = params.corner_x, params.corner_y
-    h = params.ride_height
-    r = params.wheel_radius
-    g = params.gravity if gravity else 0.0
+    h, r = params.ride_height, params.wheel_radius
     # Suspension tendon: length L = anchor height at rest; tension k (L - L0)
     # lifts the corner by the static spring load.
     strut_rest = SUSPENSION_ANCHOR_HEIGHT - susp_load / k_s
@@ -113,111 +161,100 @@ def build_mjcf(
     # pushes the wheel up by the static tyre load (compression: L < L0).
     tyre_rest = r + tyre_load / k_t
     wheel_z = r - h  # wheel centre below the wheel body frame (which is at CG height)
+    offsets = stop_stage_offsets(params)
+    # The stops sit at their free travel from the *static* position: the design
+    # pose with the preload, the sagged pose without it.
+    static_ext = np.zeros(4) if preload else lin.T @ lin.static_deflection()
+    strut_static = SUSPENSION_ANCHOR_HEIGHT - static_ext
 
-    wheels, roads, tendons, actuators, sensors = [], [], [], [], []
+    spec = mujoco.MjSpec()
+    spec.modelname = "full_car"
+    spec.compiler.degree = False
+    spec.option.timestep = timestep
+    spec.option.gravity = [0.0, 0.0, -(params.gravity if gravity else 0.0)]
+    spec.option.integrator = _INTEGRATORS[integrator]
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+    chassis = spec.worldbody.add_body(name=NAMES.chassis, pos=[0.0, 0.0, h])
+    chassis.add_freejoint(name=NAMES.free_joint)
+    chassis.explicitinertial = True
+    chassis.mass = params.m_body
+    chassis.ipos = [0.0, 0.0, 0.0]  # inertia about the CG (unset is NaN: no inertial in the XML)
+    chassis.inertia = [params.i_roll, params.i_pitch, params.i_yaw]
+    chassis.add_site(name=NAMES.imu, size=[0.03, 0, 0])
+    for i in range(len(CORNERS)):
+        chassis.add_site(name=NAMES.corner_sites[i], pos=[xs[i], ys[i], 0.0], size=[0.02, 0, 0])
+    for i in range(len(CORNERS)):
+        wheel = spec.worldbody.add_body(name=NAMES.wheels[i], pos=[xs[i], ys[i], h])
+        wheel.add_joint(name=NAMES.joints[i], type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1])
+        wheel.explicitinertial = True
+        wheel.mass = params.wheel_mass[i]
+        wheel.ipos = [0.0, 0.0, wheel_z]
+        wheel.inertia = [1.0, 1.5, 1.0]
+        wheel.add_site(name=NAMES.hub_sites[i], pos=[0.0, 0.0, wheel_z], size=[0.01, 0, 0])
+        wheel.add_site(name=NAMES.strut_anchor_sites[i], pos=[0.0, 0.0, SUSPENSION_ANCHOR_HEIGHT],
+                       size=[0.01, 0, 0])  # fmt: skip
+    for i in range(len(CORNERS)):
+        road = spec.worldbody.add_body(name=NAMES.roads[i], mocap=True, pos=[xs[i], ys[i], 0.0])
+        road.add_site(name=NAMES.contact_sites[i], size=[0.01, 0, 0])
+    for i in range(len(CORNERS)):
+        tyre_sites = (NAMES.contact_sites[i], NAMES.hub_sites[i])
+        strut_sites = (NAMES.corner_sites[i], NAMES.strut_anchor_sites[i])
+        # Dead band [L0, LIFTED]: k_t (L0 - L) while compressed, nothing once lifted.
+        _spatial(spec, NAMES.tyres[i], tyre_sites, stiffness=k_t[i], damping=0.0,
+                 springlength=(tyre_rest[i], LIFTED))  # fmt: skip
+        _spatial(spec, NAMES.struts[i], strut_sites, stiffness=k_s[i], damping=c_s[i],
+                 springlength=(strut_rest[i], strut_rest[i]))  # fmt: skip
+        # The strut tendon's length is SUSPENSION_ANCHOR_HEIGHT - d: a compression
+        # beyond the free travel lengthens it past the bump band's top.
+        if params.bump_stop_rate > 0.0:
+            for name, off in zip(NAMES.bump_stops(i), offsets, strict=True):
+                top = strut_static[i] + params.bump_travel + off
+                _spatial(spec, name, strut_sites, stiffness=params.bump_stop_rate, damping=0.0,
+                         springlength=(0.0, top))  # fmt: skip
+        if params.rebound_stop_rate > 0.0:
+            for name, off in zip(NAMES.rebound_stops(i), offsets, strict=True):
+                low = strut_static[i] - params.rebound_travel - off
+                _spatial(spec, name, strut_sites, stiffness=params.rebound_stop_rate,
+                         damping=0.0, springlength=(low, LIFTED))  # fmt: skip
+    for i in range(len(CORNERS)):
+        spec.add_actuator(name=NAMES.actuators[i], target=NAMES.struts[i],
+                          trntype=mujoco.mjtTrn.mjTRN_TENDON, gear=[-1.0, 0, 0, 0, 0, 0])  # fmt: skip
+    for i in range(len(CORNERS)):
+        spec.add_actuator(name=NAMES.tyre_dampers[i], target=NAMES.tyres[i],
+                          trntype=mujoco.mjtTrn.mjTRN_TENDON, gear=[1.0, 0, 0, 0, 0, 0])  # fmt: skip
+    sensor = mujoco.mjtSensor
+    obj = mujoco.mjtObj
+    spec.add_sensor(name="imu_acc", type=sensor.mjSENS_ACCELEROMETER, objtype=obj.mjOBJ_SITE,
+                    objname=NAMES.imu)  # fmt: skip
+    spec.add_sensor(name="chassis_pos", type=sensor.mjSENS_FRAMEPOS, objtype=obj.mjOBJ_BODY,
+                    objname=NAMES.chassis)  # fmt: skip
     for i, corner in enumerate(CORNERS):
-        spin = "1.5707963267948966 0 0"
-        wheels.append(f"""
-    <body name="{NAMES.wheels[i]}" pos="{_fmt(xs[i], ys[i], h)}">
-      <joint name="{NAMES.joints[i]}" type="slide" axis="0 0 1"/>
-      <inertial pos="{_fmt(0, 0, wheel_z)}" mass="{_fmt(params.wheel_mass[i])}"
-                diaginertia="1.0 1.5 1.0"/>
-      <site name="{NAMES.hub_sites[i]}" pos="{_fmt(0, 0, wheel_z)}" size="0.01"/>
-      <site name="{NAMES.strut_anchor_sites[i]}" pos="{_fmt(0, 0, SUSPENSION_ANCHOR_HEIGHT)}"
-            size="0.01"/>
-      <geom name="rim_{corner}" class="visual" type="cylinder" pos="{_fmt(0, 0, wheel_z)}"
-            euler="{spin}" size="{_fmt(r * 0.62, params.wheel_width / 2 + 0.005)}" material="rim"/>
-      <geom name="tread_{corner}" class="visual" type="cylinder" pos="{_fmt(0, 0, wheel_z)}"
-            euler="{spin}" size="{_fmt(r, params.wheel_width / 2)}" material="tyre"/>
-      <geom name="strut_{corner}" class="visual" type="capsule"
-            fromto="{_fmt(0, 0, wheel_z, 0, 0, 0.05)}" size="0.03" material="strut"/>
-    </body>""")
-        roads.append(f"""
-    <body name="{NAMES.roads[i]}" mocap="true" pos="{_fmt(xs[i], ys[i], 0)}">
-      <geom name="pad_{corner}" class="visual" type="box" pos="0 0 -0.03"
-            size="{_fmt(0.25, params.wheel_width, 0.03)}" material="pad"/>
-      <site name="{NAMES.contact_sites[i]}" pos="0 0 0" size="0.01"/>
-    </body>""")
-        tendons.append(f"""
-    <spatial name="{NAMES.tyres[i]}" stiffness="{_fmt(k_t[i])}" springlength="{_fmt(tyre_rest[i])}"
-             damping="0" width="0.002" rgba="0 0 0 0">
-      <site site="{NAMES.contact_sites[i]}"/>
-      <site site="{NAMES.hub_sites[i]}"/>
-    </spatial>
-    <spatial name="{NAMES.struts[i]}" stiffness="{_fmt(k_s[i])}" damping="{_fmt(c_s[i])}"
-             springlength="{_fmt(strut_rest[i])}" width="0.002" rgba="0 0 0 0">
-      <site site="{NAMES.corner_sites[i]}"/>
-      <site site="{NAMES.strut_anchor_sites[i]}"/>
-    </spatial>""")
-        actuators.append(
-            f'\n    <motor name="{NAMES.actuators[i]}" tendon="{NAMES.struts[i]}" gear="-1"/>'
-        )
-        sensors.append(f"""
-    <jointpos name="wheel_pos_{corner}" joint="{NAMES.joints[i]}"/>
-    <tendonpos name="strut_len_{corner}" tendon="{NAMES.struts[i]}"/>
-    <tendonpos name="tyre_len_{corner}" tendon="{NAMES.tyres[i]}"/>
-    <actuatorfrc name="damper_force_{corner}" actuator="{NAMES.actuators[i]}"/>""")
+        for prefix, kind, objtype, target in (
+            ("wheel_pos", sensor.mjSENS_JOINTPOS, obj.mjOBJ_JOINT, NAMES.joints[i]),
+            ("strut_len", sensor.mjSENS_TENDONPOS, obj.mjOBJ_TENDON, NAMES.struts[i]),
+            ("tyre_len", sensor.mjSENS_TENDONPOS, obj.mjOBJ_TENDON, NAMES.tyres[i]),
+            ("damper_force", sensor.mjSENS_ACTUATORFRC, obj.mjOBJ_ACTUATOR, NAMES.actuators[i]),
+        ):
+            spec.add_sensor(name=f"{prefix}_{corner}", type=kind, objtype=objtype, objname=target)
+    return spec
 
-    corners = "".join(
-        f"""
-      <site name="{NAMES.corner_sites[i]}" pos="{_fmt(xs[i], ys[i], 0)}" size="0.02"/>"""
-        for i in range(len(CORNERS))
-    )
-    half = (params.body_length / 2, params.body_width / 2, params.body_height / 2)
-    body_z = r + 0.12 + half[2] - h  # shell floor 12 cm above the wheel centres
-    return f"""<mujoco model="full_car">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{_fmt(timestep)}" gravity="0 0 {_fmt(-g)}" integrator="{integrator}">
-    <flag contact="disable"/>
-  </option>
-  <visual>
-    <global offwidth="1920" offheight="1080"/>
-    <quality shadowsize="4096"/>
-  </visual>
-  <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.32 0.34 0.36" rgb2="0.22 0.23 0.25"
-             width="512" height="512" mark="edge" markrgb="0.8 0.8 0.8"/>
-    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.6 0.75 0.9" rgb2="0.15 0.2 0.3"
-             width="512" height="512"/>
-    <material name="ground" texture="grid" texrepeat="2 2" texuniform="true" reflectance="0.05"/>
-    <material name="paint" rgba="0.75 0.12 0.1 1" specular="0.6" shininess="0.6"/>
-    <material name="glass" rgba="0.2 0.3 0.4 0.9" specular="0.9"/>
-    <material name="tyre" rgba="0.08 0.08 0.08 1"/>
-    <material name="rim" rgba="0.75 0.75 0.78 1" specular="0.8"/>
-    <material name="strut" rgba="0.9 0.7 0.1 1"/>
-    <material name="pad" rgba="0.45 0.45 0.5 1"/>
-  </asset>
-  <default>
-    <default class="visual">
-      <geom contype="0" conaffinity="0" group="1" mass="0"/>
-    </default>
-  </default>
-  <worldbody>
-    <light name="sun" pos="2 -3 6" dir="-0.3 0.4 -1" directional="true" castshadow="true"
-           diffuse="0.8 0.8 0.8"/>
-    <geom name="ground" class="visual" type="plane" pos="0 0 -0.06" size="0 0 1" material="ground"/>
-    <body name="{NAMES.chassis}" pos="{_fmt(0, 0, h)}">
-      <freejoint name="{NAMES.free_joint}"/>
-      <inertial pos="0 0 0" mass="{_fmt(params.m_body)}"
-                diaginertia="{_fmt(params.i_roll, params.i_pitch, params.i_yaw)}"/>
-      <site name="{NAMES.imu}" pos="0 0 0" size="0.03"/>{corners}
-      <geom name="shell" class="visual" type="box" pos="{_fmt(0, 0, body_z)}"
-            size="{_fmt(*half)}" material="paint"/>
-      <geom name="cabin" class="visual" type="box"
-            pos="{_fmt(-0.2, 0, body_z + half[2] + 0.2)}"
-            size="{_fmt(half[0] * 0.5, half[1] * 0.9, 0.2)}" material="glass"/>
-      <camera name="chase" mode="trackcom" pos="-6.5 -5.5 3.2" xyaxes="0.65 -0.76 0 0.3 0.26 0.92"/>
-      <camera name="side" mode="trackcom" pos="0 -7.5 0.6" xyaxes="1 0 0 0 0.1 1"/>
-      <camera name="rear" mode="trackcom" pos="-8 0 1.2" xyaxes="0 -1 0 0.12 0 1"/>
-    </body>{"".join(wheels)}{"".join(roads)}
-  </worldbody>
-  <tendon>{"".join(tendons)}
-  </tendon>
-  <actuator>{"".join(actuators)}
-  </actuator>
-  <sensor>
-    <accelerometer name="imu_acc" site="{NAMES.imu}"/>
-    <framepos name="chassis_pos" objtype="body" objname="{NAMES.chassis}"/>{"".join(sensors)}
-  </sensor>
-</mujoco>
-"""
+
+def build_mjcf(
+    params: VehicleParams,
+    *,
+    timestep: float = 0.001,
+    preload: bool = True,
+    gravity: bool = True,
+    integrator: str = "RK4",
+    passive_damping: bool = True,
+) -> str:
+    """MJCF text of :func:`build_spec` (same arguments), for users and files.
+
+    Returns:
+        The MJCF document; ``mujoco.MjModel.from_xml_string`` compiles it.
+    """
+    spec = build_spec(params, timestep=timestep, preload=preload, gravity=gravity,
+                      integrator=integrator, passive_damping=passive_damping)  # fmt: skip
+    spec.compile()  # to_xml needs a compiled spec
+    return spec.to_xml()

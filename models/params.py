@@ -43,6 +43,9 @@ _POSITIVE = (
 )
 # Fields that may be zero but not negative.
 _NON_NEGATIVE = ("c_front", "c_rear")
+# Nonlinear elements (issue 11): fields checked by :func:`check_elements`.
+_ELEMENT_POSITIVE = ("bump_travel", "rebound_travel", "stop_stage")
+_ELEMENT_NON_NEGATIVE = ("c_tyre", "bump_stop_rate", "rebound_stop_rate")
 
 
 def check_numbers(
@@ -75,6 +78,30 @@ def check_numbers(
     for name in non_negative:
         if getattr(obj, name) < 0.0:
             raise ValueError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
+
+
+def check_elements(params: Any) -> None:
+    """Cross-field checks of the nonlinear elements (tyre damping, travel stops).
+
+    A stop must sit outside the static position (free travel > 0: a stop
+    touched at rest would carry static load, so the design pose would not be
+    the equilibrium); stiffnesses and the tyre damping must not be negative.
+
+    Raises:
+        ValueError: one line naming the key.
+    """
+    for name in _ELEMENT_POSITIVE:
+        value = getattr(params, name)
+        if not value > 0.0:
+            raise ValueError(
+                f"vehicle parameter {name!r} must be positive (a stop at or inside the static "
+                f"position), got {value}"
+            )
+    for name in _ELEMENT_NON_NEGATIVE:
+        if getattr(params, name) < 0.0:
+            raise ValueError(
+                f"vehicle parameter {name!r} must not be negative, got {getattr(params, name)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,6 +137,19 @@ class VehicleParams:
         body_width: *assumption*, visual only, m.
         body_height: *assumption*, visual only, m.
         gravity: gravitational acceleration, m/s^2.
+        c_tyre: tyre vertical damping, N s/m. The paper's tyres are undamped (0,
+            the default); a damped tyre still never pulls (docs/paper.md, "Tyre").
+        bump_travel: *assumption*: free compression travel from the static
+            position to the bump stop, m (70 mm: a compact car's jounce travel).
+        rebound_travel: *assumption*: free extension travel from the static
+            position to the rebound stop, m (80 mm).
+        bump_stop_rate: *assumption*: stiffness each stage of the bump stop
+            adds, N/m; with :data:`models.elements.STOP_STAGES` stages
+            ``stop_stage`` apart the rate grows from 1x to 4x this (a
+            progressive, piecewise-linear law close to a quadratic); 0 removes
+            the stop.
+        rebound_stop_rate: the same for the rebound stop, N/m.
+        stop_stage: *assumption*: travel into a stop between its stages, m.
     """
 
     m_body: float = 876.0
@@ -134,11 +174,19 @@ class VehicleParams:
     body_width: float = 1.70
     body_height: float = 0.55
     gravity: float = 9.81
+    # Nonlinear elements (issue 11); validated in check_elements.
+    c_tyre: float = 0.0
+    bump_travel: float = 0.070
+    rebound_travel: float = 0.080
+    bump_stop_rate: float = 1.0e5
+    rebound_stop_rate: float = 1.0e5
+    stop_stage: float = 0.010
 
     def __post_init__(self) -> None:
         check_numbers(
             self, what="vehicle parameter", positive=_POSITIVE, non_negative=_NON_NEGATIVE
         )
+        check_elements(self)
 
     @classmethod
     def paper(cls) -> VehicleParams:

@@ -20,7 +20,8 @@ from models.linear import (
     extension_matrix,
     modes_from_state_matrix,
 )
-from models.mjcf import NAMES, build_mjcf
+from models.elements import held_tyre_damping, stop_force, tyre_force
+from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
@@ -54,8 +55,10 @@ class MujocoCar:
     Args:
         params: the vehicle.
         timestep: physics timestep, s.
-        preload: see :func:`models.mjcf.build_mjcf`.
+        preload: see :func:`models.mjcf.build_spec`.
         integrator: MuJoCo integrator name.
+        passive_damping: keep the passive damper ``c_s`` (topology
+            ``parallel``); ``False`` removes it (``replace``).
     """
 
     def __init__(
@@ -65,11 +68,17 @@ class MujocoCar:
         timestep: float = 0.001,
         preload: bool = True,
         integrator: str = "RK4",
+        passive_damping: bool = True,
     ) -> None:
         self.params = params
-        self.model = mujoco.MjModel.from_xml_string(
-            build_mjcf(params, timestep=timestep, preload=preload, integrator=integrator)
-        )
+        self.passive_damping = passive_damping
+        self.model = build_spec(
+            params,
+            timestep=timestep,
+            preload=preload,
+            integrator=integrator,
+            passive_damping=passive_damping,
+        ).compile()
         self.data = mujoco.MjData(self.model)
         m = self.model
         joint_ids = [m.joint(name).id for name in NAMES.joints]
@@ -106,6 +115,11 @@ class MujocoCar:
         self._ctrl = self.data.ctrl
         self._build_observe_map()
         self._actuator_slice = _as_slice(self.actuator)
+        self._tyre_damper_slice = _as_slice(
+            np.array([m.actuator(name).id for name in NAMES.tyre_dampers])
+        )
+        self._static_tyre = FullCarLinear(params).static_loads()[1]
+        self._c_tyre = params.c_tyre
         self._road_base = self.data.mocap_pos[self.road_mocap, 2].copy()
         self._flat_base = not self._road_base.any()  # pads at z = 0: heights are mocap z
         self._design_qpos = self.data.qpos.copy()
@@ -160,10 +174,47 @@ class MujocoCar:
         """
         self._ctrl[self._actuator_slice] = force
         self._mocap_z[self._road_slice] = mid if self._flat_base else mid + self._road_base
+        if self._c_tyre:
+            self._ctrl[self._tyre_damper_slice] = self.tyre_damping(
+                self._qpos[self._wheel_slice], self._qvel[self._wheel_dof_slice], start, mid, end
+            )
         mujoco.mj_step(self.model, self.data)
         self._rec_qpos[k + 1] = self._qpos
         self._rec_qvel[k + 1] = self._qvel
         self._rec_qacc[k] = self._qacc
+
+    def tyre_damping(
+        self,
+        wheel: np.ndarray,
+        wheel_vel: np.ndarray,
+        start: np.ndarray,
+        mid: np.ndarray,
+        end: np.ndarray,
+    ) -> np.ndarray:
+        """Tyre damping force held over a step, (4,), N (up on the wheel).
+
+        ``c_tyre`` times the compression rate (road rate over the step minus the
+        wheel velocity), clipped so that the total tyre force, spring at the
+        step's road ``mid`` plus damping, is never negative, and zero while the
+        wheel is off the road (docs/paper.md, "Tyre lift-off"). A mocap road
+        has no velocity in MuJoCo, hence the rate from the step's road values.
+        """
+        return held_tyre_damping(
+            self._c_tyre, self._static_tyre, self.params.k_tyre, wheel, wheel_vel, start, mid, end,
+            self.timestep,
+        )  # fmt: skip
+
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Total tyre forces (lift-off) and stop forces of a record, each (N, 4), N."""
+        defl = road - x[:, WHEEL_COORDS]
+        rate = road_rate - xdot[:, WHEEL_COORDS]
+        return (
+            tyre_force(defl, rate, self._static_tyre, self.params),
+            stop_force(ext, self.params),
+        )
 
     def recorded(self) -> dict[str, np.ndarray]:
         """The record in the paper's coordinates, one row per step start.
