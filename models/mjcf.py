@@ -49,12 +49,15 @@ import dataclasses
 
 import numpy as np
 
-import mujoco
+from typing import TYPE_CHECKING
 
 from models.conventions import CORNERS
 from models.elements import STOP_STAGES, stop_stage_offsets
 from models.linear import FullCarLinear
 from models.params import VehicleParams
+
+if TYPE_CHECKING:
+    import mujoco
 
 SUSPENSION_ANCHOR_HEIGHT = 2.0
 """Height of each suspension tendon's anchor above its wheel centre, m.
@@ -100,11 +103,13 @@ class ModelNames:
 NAMES = ModelNames()
 
 
+# Integrator names -> mjtIntegrator members. mujoco is imported inside the
+# builders: importing models must leave the GL backend choice to the renderer.
 _INTEGRATORS = {
-    "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "RK4": "mjINT_RK4",
+    "Euler": "mjINT_EULER",
+    "implicit": "mjINT_IMPLICIT",
+    "implicitfast": "mjINT_IMPLICITFAST",
 }
 
 
@@ -146,6 +151,8 @@ def build_spec(
     Raises:
         ValueError: an unknown integrator.
     """
+    import mujoco
+
     if integrator not in _INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r} (valid: {', '.join(_INTEGRATORS)})")
     lin = FullCarLinear(params)
@@ -172,7 +179,7 @@ def build_spec(
     spec.compiler.degree = False
     spec.option.timestep = timestep
     spec.option.gravity = [0.0, 0.0, -(params.gravity if gravity else 0.0)]
-    spec.option.integrator = _INTEGRATORS[integrator]
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, _INTEGRATORS[integrator])
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
     chassis = spec.worldbody.add_body(name=NAMES.chassis, pos=[0.0, 0.0, h])

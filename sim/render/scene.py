@@ -1,11 +1,14 @@
 """The render-only scene: the physics MJCF dressed for the camera, posed from a trajectory.
 
-The physics model (:func:`models.mjcf.build_mjcf`) is left as it is; this
-module edits a copy of its text into a model that only draws:
+The physics model (:func:`models.mjcf.build_spec`) holds no visuals at all; this
+module adds every one onto its own copy (the spec's MJCF text, to which it
+only adds elements; it deletes nothing), into a model that only draws:
 
-* the tyre and rim geoms move onto a child body of each wheel with a hinge
-  ``spin_<C>``, set from the distance travelled over the wheel radius, with
-  spokes so the turning shows;
+* materials, textures, a skybox, the visual settings (offscreen buffer sized
+  for the video, shadows, fog, headlight) and a ``visual`` geom class;
+* a tyre and rim on a child body of each wheel with a hinge ``spin_<C>``,
+  set from the distance travelled over the wheel radius, with spokes so the
+  turning shows, and a strut from the wheel up to the chassis;
 * the chassis gets a car body (wheel arches, glasshouse, lights);
 * the ground is a mocap body ``ground`` carrying grass, a two-lane road, lane
   marks and roadside posts; it slides backwards at the vehicle speed, modulo
@@ -65,8 +68,10 @@ def _geom(parent: ET.Element, **attrs: Any) -> ET.Element:
 
 
 def _assets(asset: ET.Element) -> None:
-    for tex in asset.findall("texture"):
-        tex.set("random", "0")  # MuJoCo's default sprinkles 1 % black dots (stars in the sky)
+    # random="0": MuJoCo's default sprinkles 1 % black dots (stars in the sky)
+    ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient",
+                  rgb1="0.6 0.75 0.9", rgb2="0.15 0.2 0.3", width="512", height="512",
+                  random="0")  # fmt: skip
     for tex in (
         dict(name="asphalt", type="2d", builtin="flat", rgb1=".25 .25 .27", mark="random",
              random="0.25", markrgb=".38 .38 .40", width="512", height="512"),
@@ -89,6 +94,11 @@ def _assets(asset: ET.Element) -> None:
         dict(name="headlamp", rgba="1 .97 .85 1", emission="1"),
         dict(name="taillamp", rgba=".9 .05 .05 1", emission="0.8"),
         dict(name="rig", rgba=".55 .57 .6 1", specular="0.6"),
+        dict(name="paint", rgba="0.75 0.12 0.1 1", specular="0.6", shininess="0.6"),
+        dict(name="tyre", rgba="0.08 0.08 0.08 1"),
+        dict(name="rim", rgba="0.75 0.75 0.78 1", specular="0.8"),
+        dict(name="strut", rgba="0.9 0.7 0.1 1"),
+        dict(name="pad", rgba="0.45 0.45 0.5 1"),
     ):  # fmt: skip
         ET.SubElement(asset, "material", mat)
 
@@ -108,10 +118,7 @@ def _glasshouse(asset: ET.Element, params: VehicleParams) -> None:
 
 
 def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
-    """Replace the physics model's box shell with a car shape (visual only)."""
-    for geom in list(chassis.findall("geom")):
-        if geom.get("name") in ("shell", "cabin"):
-            chassis.remove(geom)
+    """A car shape on the chassis (visual only)."""
     r, h = params.wheel_radius, params.ride_height
     a, b = params.a, params.b
     length, width = params.body_length, params.body_width
@@ -151,21 +158,22 @@ def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
 
 
 def _spinning_wheels(worldbody: ET.Element, params: VehicleParams) -> None:
-    """Move each tyre and rim onto a child body that turns on a hinge."""
+    """A tyre and rim on a child body of each wheel that turns on a hinge, and a strut."""
     r, h = params.wheel_radius, params.ride_height
     half_w = params.wheel_width / 2
+    axle = _fmt(math.pi / 2, 0, 0)
     for corner, name in zip(CORNERS, NAMES.wheels, strict=True):
         wheel = worldbody.find(f"body[@name='{name}']")
         assert wheel is not None, name
+        _geom(wheel, name=f"strut_{corner}", type="capsule", material="strut", size="0.03",
+              fromto=_fmt(0, 0, r - h, 0, 0, 0.05))  # fmt: skip
         spin = ET.SubElement(wheel, "body", name=f"spin_{corner}", pos=_fmt(0, 0, r - h))
         ET.SubElement(spin, "inertial", pos="0 0 0", mass="1", diaginertia="1 1 1")
         ET.SubElement(spin, "joint", name=f"spin_{corner}", type="hinge", axis="0 1 0")
-        for prefix in ("rim_", "tread_"):
-            geom = wheel.find(f"geom[@name='{prefix}{corner}']")
-            assert geom is not None, prefix + corner
-            wheel.remove(geom)
-            geom.set("pos", "0 0 0")
-            spin.append(geom)
+        _geom(spin, name=f"rim_{corner}", type="cylinder", euler=axle, material="rim",
+              size=_fmt(r * 0.62, half_w + 0.005))  # fmt: skip
+        _geom(spin, name=f"tread_{corner}", type="cylinder", euler=axle, material="tyre",
+              size=_fmt(r, half_w))  # fmt: skip
         # Three spokes across the rim, 60 degrees apart (six-fold symmetry):
         # at the paper's 20 m/s and 30 fps a frame turns the wheel 127 deg,
         # which a six-fold pattern shows turning forward, not backward.
@@ -179,9 +187,6 @@ def _spinning_wheels(worldbody: ET.Element, params: VehicleParams) -> None:
 
 def _ground(worldbody: ET.Element) -> None:
     """A mocap body with the road and its surroundings; it slides backwards."""
-    for geom in list(worldbody.findall("geom")):
-        if geom.get("name") == "ground":
-            worldbody.remove(geom)
     ground = ET.SubElement(worldbody, "body", name="ground", mocap="true", pos="0 0 0")
     # Finite planes with a coarse grid: an infinite plane is drawn as a 1 m grid
     # out to the far clip, a heavy vertex load in every pass (lighting is uniform).
@@ -210,19 +215,19 @@ def _ground(worldbody: ET.Element) -> None:
                   pos=_fmt(x, y, _ROAD_Z + 0.85), size=_fmt(0.052, 0.052, 0.07))  # fmt: skip
 
 
-def _rig_posts(worldbody: ET.Element) -> None:
-    """A hydraulic post under each road pad: the four-post rig shows as the pads rise."""
+def _rig_posts(worldbody: ET.Element, params: VehicleParams) -> None:
+    """A pad and a hydraulic post under each wheel: the four-post rig shows as the pads rise."""
     for corner, name in zip(CORNERS, NAMES.roads, strict=True):
         pad = worldbody.find(f"body[@name='{name}']")
         assert pad is not None, name
+        _geom(pad, name=f"pad_{corner}", type="box", material="pad", pos="0 0 -0.03",
+              size=_fmt(0.25, params.wheel_width, 0.03))  # fmt: skip
         _geom(pad, name=f"rig_post_{corner}", type="cylinder", material="rig",
               pos=_fmt(0, 0, -0.06 - 0.3), size=_fmt(0.09, 0.3))  # fmt: skip
 
 
 def _cameras(chassis: ET.Element, params: VehicleParams) -> None:
     """Camera poses framing the car in a panel about 1.2 times wider than tall."""
-    for cam in list(chassis.findall("camera")):
-        chassis.remove(cam)
     x_mid = (params.a - params.b) / 2.0
     for name, pos, target in (
         ("chase", (x_mid - 6.2, -4.6, 2.4), (x_mid + 0.2, 0.0, -0.1)),
@@ -249,11 +254,8 @@ def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
     Returns:
         The MJCF document.
     """
-    root = ET.fromstring(build_mjcf(params))
-    visual = root.find("visual")
-    assert visual is not None
-    for child in list(visual):
-        visual.remove(child)
+    root = ET.fromstring(build_mjcf(params))  # the physics model: bodies, tendons, no look
+    visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth=str(max(width, 64)), offheight=str(max(height, 64)))
     # No multisampling: on llvmpipe (Mesa on the CPU) it doubles the cost of a frame.
     ET.SubElement(visual, "quality", shadowsize=str(SHADOW_SIZE), offsamples="0")
@@ -263,10 +265,11 @@ def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
     ET.SubElement(visual, "map", znear="0.01", zfar="30", fogstart="5", fogend="16")
     ET.SubElement(visual, "rgba", fog=".72 .8 .88 1", haze=".72 .8 .88 1")
     ET.SubElement(root, "statistic", center="0 0 0.3", extent="5")
-    asset = root.find("asset")
-    assert asset is not None
+    asset = ET.SubElement(root, "asset")
     _assets(asset)
     _glasshouse(asset, params)
+    default = ET.SubElement(ET.SubElement(root, "default"), "default", {"class": "visual"})
+    ET.SubElement(default, "geom", contype="0", conaffinity="0", group="1", mass="0")
     worldbody = root.find("worldbody")
     assert worldbody is not None
     chassis = worldbody.find(f"body[@name='{NAMES.chassis}']")
@@ -275,9 +278,11 @@ def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
     _cameras(chassis, params)
     _spinning_wheels(worldbody, params)
     _ground(worldbody)
-    _rig_posts(worldbody)
+    _rig_posts(worldbody, params)
     for site in worldbody.iter("site"):
         site.set("group", "4")  # hidden: MuJoCo draws site groups 0-2 by default
+    ET.SubElement(worldbody, "light", name="sun", pos="2 -3 6", dir="-0.3 0.4 -1",
+                  directional="true", castshadow="true", diffuse="0.8 0.8 0.8")  # fmt: skip
     ET.SubElement(worldbody, "light", name="fill", pos="-4 4 5", dir="0.5 -0.5 -1",
                   directional="true", castshadow="false", diffuse=".25 .25 .25")  # fmt: skip
     return ET.tostring(root, encoding="unicode")
