@@ -372,6 +372,7 @@ class FuzzyController:
     """
 
     name = "fuzzy"
+    adds_to_passive = True  # its force adds to the passive damper (models.damper)
 
     def __init__(
         self,

@@ -17,6 +17,7 @@ class PassiveController:
     """Zero desired force at every corner (the paper's passive suspension)."""
 
     name = "passive"
+    adds_to_passive = True  # its force adds to the passive damper (models.damper)
 
     def reset(self) -> None:
         """No internal state."""

@@ -12,9 +12,20 @@ A damper mode realises them, once per control step:
   (:class:`models.mr_damper.MRDamper`). The device has a small off-state force
   even at zero current.
 
-In every mode the passive spring and damper of the vehicle stay in parallel
-(PAPER_NOTES, "The passive suspension"); the force returned here is only the
-controllable part. Signs: :mod:`models.conventions` (``u`` > 0 pushes the
+Topology (docs/paper.md, "Damper topology"):
+
+* ``parallel`` (the paper's, the default): the passive spring and damper of
+  the vehicle stay; the force returned here is only the controllable part,
+  added to them.
+* ``replace``: the plant has no passive damper ``c_s`` (only the spring); the
+  damper here is the only one, so its minimum (zero for ``clipped``, the
+  device's off-state for ``mr``) is the car's minimum damping. A controller
+  whose output is a force *added to* the passive damper (the paper's fuzzy
+  controller, and ``passive`` itself, whose zero means "the passive damper
+  alone") has the passive force it replaces, ``-c_s d'``, added to its demand
+  (:class:`ReplacingDamper`); the other laws (skyhook, groundhook, hybrid,
+  ADD, LQR) already ask for a whole damper force and are realised as asked.
+  Controllers say which they are with the attribute ``adds_to_passive``. Signs: :mod:`models.conventions` (``u`` > 0 pushes the
 body up and the wheel down; the damper delivers power ``u * d'`` to the car).
 """
 
@@ -29,6 +40,21 @@ from models.conventions import N_CORNERS
 from models.mr_damper import MRDamper, MRDamperParams
 
 DAMPER_MODES: tuple[str, ...] = ("ideal", "clipped", "mr")
+TOPOLOGIES: tuple[str, ...] = ("parallel", "replace")
+
+REPLACE_DEVICE = MRDamperParams(c0_off=100.0, c0_per_amp=400.0, fy_off=10.0, fy_per_amp=490.0)
+"""The MR device sized for topology ``replace`` (docs/paper.md, "Damper topology").
+
+Off-state (0 A): ``100 v + 10 tanh(v / 0.02)`` N, an effective damping of
+100-200 N s/m above 0.1 m/s: 30-55 % of the paper's front ``c_s`` (348 N s/m)
+and 13-25 % of the rear (782 N s/m), the 25-50 % a production MR damper's
+off-state gives against the passive damper it replaces (issue 11). On-state
+(2 A): ``900 v + 990 tanh(v / 0.02)`` N: its viscous part alone (900 N s/m)
+is above the paper's ``c_s`` at every corner and speed, and the yield force
+keeps the band wide at low speed (the default device's 1000 N at full current,
+2.5x the largest fuzzy demand). Dynamic range (on/off force at 0.3 m/s):
+about 30, within the 10-100 MR dampers show. The coil lag is the default 15 ms.
+"""
 
 
 @runtime_checkable
@@ -66,6 +92,7 @@ class IdealDamper:
     """The paper's idealisation: the desired force is applied exactly."""
 
     mode = "ideal"
+    topology = "parallel"
 
     def reset(self) -> None:
         """No state."""
@@ -85,6 +112,7 @@ class ClippedDamper:
     """
 
     mode = "clipped"
+    topology = "parallel"
 
     def reset(self) -> None:
         """No state."""
@@ -111,6 +139,7 @@ class MRDamperMode:
     """
 
     mode = "mr"
+    topology = "parallel"
 
     def __init__(self, device: MRDamper | None = None) -> None:
         self.device = MRDamper() if device is None else device
@@ -177,23 +206,78 @@ class MRDamperMode:
         return self.device.force(self.current, ext_rate), self.current.copy()
 
 
-def make_damper(mode: str, *, mr_params: MRDamperParams | None = None) -> Damper:
-    """A fresh damper for ``mode``.
+class ReplacingDamper:
+    """Topology ``replace``: a damper mode that is the car's only damper.
+
+    Args:
+        inner: the damper mode that realises the demand.
+        c_passive: the passive damping it replaces, shape (4,), N s/m.
+        adds_to_passive: the controller's output is a force added to the
+            passive damper (``fuzzy``, ``passive``): the demand becomes
+            ``u - c_passive d'``; otherwise the output is the whole force.
+    """
+
+    topology = "replace"
+
+    def __init__(self, inner: Damper, c_passive: np.ndarray, *, adds_to_passive: bool) -> None:
+        self.inner = inner
+        self.mode = inner.mode
+        self.c_passive = np.asarray(c_passive, dtype=float)
+        self.adds_to_passive = adds_to_passive
+
+    def reset(self) -> None:
+        """Reset the inner mode."""
+        self.inner.reset()
+
+    def deliver(
+        self, u_cmd: np.ndarray, ext_rate: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The inner mode's force for the whole-damper demand (see :meth:`Damper.deliver`)."""
+        demand = u_cmd - self.c_passive * ext_rate if self.adds_to_passive else u_cmd
+        return self.inner.deliver(demand, ext_rate, dt)
+
+
+def make_damper(
+    mode: str,
+    *,
+    mr_params: MRDamperParams | None = None,
+    topology: str = "parallel",
+    c_passive: np.ndarray | None = None,
+    adds_to_passive: bool = False,
+) -> Damper:
+    """A fresh damper for ``mode`` in ``topology``.
 
     Args:
         mode: one of :data:`DAMPER_MODES`.
-        mr_params: MR device parameters for ``mr`` (default :class:`MRDamperParams`).
+        mr_params: MR device parameters for ``mr`` (default :class:`MRDamperParams`
+            in ``parallel``, :data:`REPLACE_DEVICE` in ``replace``).
+        topology: one of :data:`TOPOLOGIES`.
+        c_passive: the vehicle's passive damping per corner, (4,), N s/m
+            (needed by ``replace``).
+        adds_to_passive: the controller's output adds to the passive damper
+            (see :class:`ReplacingDamper`).
 
     Raises:
-        ValueError: an unknown mode (named, with the valid ones).
+        ValueError: an unknown mode or topology (named, with the valid ones),
+            or ``replace`` without ``c_passive``.
     """
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"unknown damper topology {topology!r} (valid: {', '.join(TOPOLOGIES)})")
     if mode == "ideal":
-        return IdealDamper()
-    if mode == "clipped":
-        return ClippedDamper()
-    if mode == "mr":
-        return MRDamperMode(MRDamper(mr_params))
-    raise ValueError(f"unknown damper mode {mode!r} (valid: {', '.join(DAMPER_MODES)})")
+        damper: Damper = IdealDamper()
+    elif mode == "clipped":
+        damper = ClippedDamper()
+    elif mode == "mr":
+        if mr_params is None and topology == "replace":
+            mr_params = REPLACE_DEVICE
+        damper = MRDamperMode(MRDamper(mr_params))
+    else:
+        raise ValueError(f"unknown damper mode {mode!r} (valid: {', '.join(DAMPER_MODES)})")
+    if topology == "parallel":
+        return damper
+    if c_passive is None:
+        raise ValueError("topology 'replace' needs the passive damping it replaces (c_passive)")
+    return ReplacingDamper(damper, c_passive, adds_to_passive=adds_to_passive)
 
 
 __all__ = [
@@ -202,6 +286,9 @@ __all__ = [
     "Damper",
     "IdealDamper",
     "MRDamperMode",
+    "REPLACE_DEVICE",
+    "TOPOLOGIES",
+    "ReplacingDamper",
     "delivered_power",
     "make_damper",
 ]

@@ -13,6 +13,7 @@ import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
+from models.elements import linear_tyre_force
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
 
@@ -45,14 +46,25 @@ def discretise(
 class LinearCar:
     """The analytic model stepped exactly, with :class:`MujocoCar`'s accessors.
 
+    Every nonlinear element of the vehicle (tyre lift-off, travel stops, tyre
+    damping) is ignored: this is exactly the paper's model.
+
     Args:
         params: the vehicle.
         timestep: s.
+        passive_damping: keep the passive damper ``c_s`` (topology
+            ``parallel``); ``False`` removes it (``replace``).
     """
 
-    def __init__(self, params: VehicleParams, *, timestep: float = 0.001) -> None:
+    def __init__(
+        self, params: VehicleParams, *, timestep: float = 0.001, passive_damping: bool = True
+    ) -> None:
         self.params = params
-        self.linear = FullCarLinear(params)
+        self.passive_damping = passive_damping
+        self.linear = FullCarLinear(
+            params if passive_damping else params.replace(c_front=0.0, c_rear=0.0)
+        )
+        self._static_tyre = self.linear.static_loads()[1]
         self._dt = float(timestep)
         a, bu, bq = self.linear.state_space
         phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
@@ -132,6 +144,24 @@ class LinearCar:
             "ext": x @ t.T,
             "ext_rate": xdot @ t.T,
         }
+
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The linear model's tyre forces ``F0 + k_t delta`` (may be negative) and no stops.
+
+        Args:
+            x, xdot: coordinates and rates, (N, 7).
+            ext: suspension extensions, (N, 4), m.
+            road: road heights, (N, 4), m.
+            road_rate: their rates, (N, 4), m/s (unused: the linear tyre is undamped).
+
+        Returns:
+            ``(tyre_force, stop_force)``, each (N, 4), N; the stop force is zero.
+        """
+        defl = road - x[:, WHEEL_COORDS]
+        return linear_tyre_force(defl, self._static_tyre, self.params), np.zeros_like(ext)
 
     def diverged(self) -> str:
         """Always ``""``: the exact discretisation has no instability of its own."""

@@ -67,6 +67,11 @@ class Plant(Protocol):
 
     def diverged(self) -> str: ...
 
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]: ...  # fmt: skip
+
 
 _ARRAYS = (
     "t",
@@ -79,6 +84,8 @@ _ARRAYS = (
     "force_cmd",
     "force",
     "current",
+    "tyre_force",
+    "stop_force",
 )
 
 
@@ -101,6 +108,13 @@ class Trajectory:
         current: MR coil currents, shape (N, 4), A (NaN outside ``mr`` mode).
         params: the vehicle.
         meta: engine, controller, damper mode, timestep, control period, road.
+        tyre_force: total vertical tyre force, static load included, shape
+            (N, 4), N: never negative on the ``mujoco`` and ``lumped`` engines
+            (lift-off); on ``linear`` it is ``F0 + k_t delta`` and may be
+            negative (a tyre pulling: outside the model's validity). NaN when
+            loaded from a file written before it was recorded.
+        stop_force: force of the bump and rebound stops, shape (N, 4), N
+            (positive pushes the body up; zero on ``linear``).
     """
 
     t: np.ndarray
@@ -115,8 +129,13 @@ class Trajectory:
     current: np.ndarray
     params: VehicleParams
     meta: dict[str, Any]
+    tyre_force: np.ndarray | None = None
+    stop_force: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        for name in ("tyre_force", "stop_force"):
+            if getattr(self, name) is None:  # an older file, or a hand-made trajectory
+                object.__setattr__(self, name, np.full(self.ext.shape, np.nan))
         for name in _ARRAYS:
             getattr(self, name).setflags(write=False)  # frozen all the way down
 
@@ -151,7 +170,7 @@ class Trajectory:
         """
         try:
             with np.load(path, allow_pickle=False) as data:
-                arrays = {name: data[name] for name in _ARRAYS}
+                arrays = {name: data[name] for name in _ARRAYS if name in data}
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
         except FileNotFoundError:
@@ -349,6 +368,9 @@ def run(
     if final:
         raise SimulationDiverged(final)
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    tyre_forces, stop_forces = plant.element_forces(
+        rec["x"], rec["xdot"], rec["ext"], q[:-1], np.diff(q, axis=0) / dt
+    )
     return Trajectory(
         t=times[:-1],
         x=rec["x"],
@@ -362,4 +384,6 @@ def run(
         current=currents,
         params=params,
         meta=meta,
+        tyre_force=tyre_forces,
+        stop_force=stop_forces,
     )

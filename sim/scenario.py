@@ -33,12 +33,12 @@ from pathlib import Path
 from typing import Any
 
 from controllers.registry import CONTROLLER_NAMES, make_controller
-from models.damper import DAMPER_MODES, make_damper
+from models.damper import DAMPER_MODES, TOPOLOGIES, make_damper
 from models.params import VehicleParams
 from models.schema import read_toml
 from sim.road import ISO8608_BAND, ISO8608_CLASSES, BumpRoad, Road, SineRoad, iso8608_road
 
-ENGINES = ("mujoco", "linear")
+ENGINES = ("mujoco", "linear", "lumped")
 
 # Road parameters per type: name -> (default, check) where check(value) says what is wrong.
 _NUMBER = (int, float)
@@ -111,6 +111,11 @@ _TOP_SCHEMA: dict[str, tuple[Any, type | tuple[type, ...], Any]] = {
         str,
         lambda v: "" if v in DAMPER_MODES else f"must be one of {', '.join(DAMPER_MODES)}",
     ),
+    "topology": (
+        "parallel",
+        str,
+        lambda v: "" if v in TOPOLOGIES else f"must be one of {', '.join(TOPOLOGIES)}",
+    ),
 }
 
 
@@ -162,11 +167,13 @@ class Scenario:
         controller: controller name.
         controller_options: keyword options of the controller.
         damper: damper mode (``ideal``, ``clipped``, ``mr``).
-        engine: ``mujoco`` or ``linear``.
+        engine: ``mujoco``, ``linear`` or ``lumped``.
         duration: s.
         timestep: s.
         control_rate: controller calls per second, Hz.
         settle: metrics ignore ``t < settle``, s.
+        topology: ``parallel`` (the passive damper stays, the paper's) or
+            ``replace`` (the damper is the only one): :mod:`models.damper`.
     """
 
     name: str = "scenario"
@@ -180,6 +187,7 @@ class Scenario:
     timestep: float = 0.001
     control_rate: float = 1000.0
     settle: float = 2.0
+    topology: str = "parallel"
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> Scenario:
@@ -341,6 +349,7 @@ class Scenario:
             "controller": self.controller,
             "controller_options": dict(self.controller_options),
             "damper": self.damper,
+            "topology": self.topology,
             "road": dict(self.road),
             "duration": self.duration,
             "timestep": self.timestep,
@@ -353,14 +362,19 @@ class Scenario:
 def make_plant(scenario: Scenario, engine: str | None = None):
     """The plant for ``engine`` (default the scenario's)."""
     engine = scenario.engine if engine is None else engine
+    passive = scenario.topology == "parallel"
     if engine == "mujoco":
         from sim.mujoco_engine import MujocoCar
 
-        return MujocoCar(scenario.vehicle, timestep=scenario.timestep)
+        return MujocoCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
     if engine == "linear":
         from sim.linear_engine import LinearCar
 
-        return LinearCar(scenario.vehicle, timestep=scenario.timestep)
+        return LinearCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
+    if engine == "lumped":
+        from sim.lumped_engine import LumpedCar
+
+        return LumpedCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
     raise ValueError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
 
 
@@ -387,15 +401,24 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
     engine = scenario.engine if engine is None else engine
     plant = make_plant(scenario, engine)
     meta = scenario.describe() | {"engine": engine}
-    if controller is not None:
+    if controller is None:
+        controller = scenario.make_controller()
+    else:
         meta["controller"] = getattr(controller, "name", type(controller).__name__)
         meta["controller_options"] = {}
     if damper is not None:
         meta["damper"] = getattr(damper, "mode", type(damper).__name__)
+    if damper is None:
+        damper = make_damper(
+            scenario.damper,
+            topology=scenario.topology,
+            c_passive=scenario.vehicle.c_susp,
+            adds_to_passive=getattr(controller, "adds_to_passive", False),
+        )
     return run(
         plant,
-        scenario.make_controller() if controller is None else controller,
-        make_damper(scenario.damper) if damper is None else damper,
+        controller,
+        damper,
         scenario.make_road(),
         duration=scenario.duration,
         control_period=1.0 / scenario.control_rate,
