@@ -25,8 +25,9 @@ Topology (docs/paper.md, "Damper topology"):
   alone") has the passive force it replaces, ``-c_s d'``, added to its demand
   (:class:`ReplacingDamper`); the other laws (skyhook, groundhook, hybrid,
   ADD, LQR) already ask for a whole damper force and are realised as asked.
-  Controllers say which they are with the attribute ``adds_to_passive``. Signs: :mod:`models.conventions` (``u`` > 0 pushes the
-body up and the wheel down; the damper delivers power ``u * d'`` to the car).
+  Controllers say which they are with the attribute ``adds_to_passive``.
+
+Signs: :mod:`models.conventions` (``u`` > 0 pushes the body up and the wheel down; the damper delivers power ``u * d'`` to the car).
 """
 
 from __future__ import annotations
@@ -282,12 +283,12 @@ def make_damper(
 
 __all__ = [
     "DAMPER_MODES",
+    "REPLACE_DEVICE",
+    "TOPOLOGIES",
     "ClippedDamper",
     "Damper",
     "IdealDamper",
     "MRDamperMode",
-    "REPLACE_DEVICE",
-    "TOPOLOGIES",
     "ReplacingDamper",
     "delivered_power",
     "make_damper",

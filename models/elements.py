@@ -126,8 +126,8 @@ def held_tyre_damping(
 
 
 __all__ = [
-    "held_tyre_damping",
     "STOP_STAGES",
+    "held_tyre_damping",
     "linear_tyre_force",
     "stop_energy",
     "stop_force",

@@ -46,10 +46,9 @@ pitch and roll move them vertically only (to first order), as in the model.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
-
-from typing import TYPE_CHECKING
 
 from models.conventions import CORNERS
 from models.elements import STOP_STAGES, stop_stage_offsets
@@ -224,12 +223,14 @@ def build_spec(
                 low = strut_static[i] - params.rebound_travel - off
                 _spatial(spec, name, strut_sites, stiffness=params.rebound_stop_rate,
                          damping=0.0, springlength=(low, LIFTED))  # fmt: skip
-    for i in range(len(CORNERS)):
-        spec.add_actuator(name=NAMES.actuators[i], target=NAMES.struts[i],
-                          trntype=mujoco.mjtTrn.mjTRN_TENDON, gear=[-1.0, 0, 0, 0, 0, 0])  # fmt: skip
-    for i in range(len(CORNERS)):
-        spec.add_actuator(name=NAMES.tyre_dampers[i], target=NAMES.tyres[i],
-                          trntype=mujoco.mjtTrn.mjTRN_TENDON, gear=[1.0, 0, 0, 0, 0, 0])  # fmt: skip
+    tendon_trn = mujoco.mjtTrn.mjTRN_TENDON
+    for names, targets, gear in (
+        (NAMES.actuators, NAMES.struts, -1.0),  # positive pushes the body up, wheel down
+        (NAMES.tyre_dampers, NAMES.tyres, 1.0),  # positive pushes the wheel up
+    ):
+        for name, target in zip(names, targets, strict=True):
+            spec.add_actuator(name=name, target=target, trntype=tendon_trn,
+                              gear=[gear, 0, 0, 0, 0, 0])  # fmt: skip
     sensor = mujoco.mjtSensor
     obj = mujoco.mjtObj
     spec.add_sensor(name="imu_acc", type=sensor.mjSENS_ACCELEROMETER, objtype=obj.mjOBJ_SITE,

@@ -13,6 +13,7 @@ import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import WHEEL_COORDS
+from models.elements import held_tyre_damping, stop_force, tyre_force
 from models.linear import (
     FullCarLinear,
     Mode,
@@ -20,7 +21,6 @@ from models.linear import (
     extension_matrix,
     modes_from_state_matrix,
 )
-from models.elements import held_tyre_damping, stop_force, tyre_force
 from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 
