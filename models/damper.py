@@ -27,7 +27,8 @@ Topology (docs/paper.md, "Damper topology"):
   ADD, LQR) already ask for a whole damper force and are realised as asked.
   Controllers say which they are with the attribute ``adds_to_passive``.
 
-Signs: :mod:`models.conventions` (``u`` > 0 pushes the body up and the wheel down; the damper delivers power ``u * d'`` to the car).
+Signs: :mod:`models.conventions` (``u`` > 0 pushes the body up and the wheel
+down; the damper delivers power ``u * d'`` to the car).
 """
 
 from __future__ import annotations
