@@ -120,7 +120,7 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from sim.metrics import trajectory_metrics
+    from sim.metrics import trajectory_metrics, validity_warning
     from sim.outputs import write_json
     from sim.plots import overview_figure
     from sim.scenario import Scenario, simulate
@@ -138,6 +138,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
         f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}); wrote {out}/"
     )
+    warning = validity_warning(traj, metrics)
+    if warning:
+        print(f"suspension: {warning}", file=sys.stderr)
     return 0
 
 
@@ -229,7 +232,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate = sub.add_parser("simulate", help="run one scenario file")
     simulate.add_argument("scenario", metavar="SCENARIO.toml")
     simulate.add_argument("--out", required=True, help="output folder")
-    simulate.add_argument("--engine", choices=("mujoco", "linear"), help="override the engine")
+    simulate.add_argument(
+        "--engine", choices=("mujoco", "linear", "lumped"), help="override the engine"
+    )
     simulate.set_defaults(func=_cmd_simulate)
 
     results = sub.add_parser("results", help="regenerate docs/results.md from fresh runs")

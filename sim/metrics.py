@@ -176,7 +176,57 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> dict[str, Any]:
         "damper_power_mean": _per_corner(
             np.mean(delivered_power(traj.force[window], traj.ext_rate[window]), axis=0)
         ),
+    } | validity_metrics(traj, window)
+
+
+def validity_metrics(traj: Any, window: np.ndarray) -> dict[str, Any]:
+    """How often the run left the linear model's validity, per corner, over ``window``.
+
+    The same definitions on every engine (docs/paper.md, "Validity"):
+
+    * ``tyre_off_road``: share of the window with the total tyre force ``<= 0``
+      (a wheel in the air on ``mujoco``/``lumped``; on ``linear`` a tyre that
+      would pull the wheel down, which no tyre can);
+    * ``stop_contact``: share with the suspension beyond a stop's free travel
+      (on ``linear`` the stop is not modelled: the travel it would exceed);
+    * ``outside_linear_validity``: either happened anywhere (for a ``linear``
+      run: its numbers describe no real car there).
+
+    Args:
+        traj: a :class:`sim.runner.Trajectory`.
+        window: boolean mask of the metric window, shape (N,).
+
+    Returns:
+        ``{"tyre_off_road": {corner: share}, "stop_contact": {...},
+        "outside_linear_validity": bool}``.
+    """
+    p = traj.params
+    force = traj.tyre_force[window]
+    if np.isnan(force).any():  # a trajectory saved before tyre_force was recorded
+        static = FullCarLinear(p).static_loads()[1]
+        force = static + p.k_tyre * traj.tyre_defl[window]
+    ext = traj.ext[window]
+    off = (force <= 0.0).mean(axis=0)
+    stop = ((ext < -p.bump_travel) | (ext > p.rebound_travel)).mean(axis=0)
+    return {
+        "tyre_off_road": _per_corner(off),
+        "stop_contact": _per_corner(stop),
+        "outside_linear_validity": bool(off.any() or stop.any()),
     }
+
+
+def validity_warning(traj: Any, metrics: Mapping[str, Any]) -> str:
+    """One line for the command line when a ``linear`` run left its validity, else ``""``."""
+    if traj.meta.get("engine") != "linear" or not metrics.get("outside_linear_validity"):
+        return ""
+    off = max(metrics["tyre_off_road"].values())
+    stop = max(metrics["stop_contact"].values())
+    return (
+        f"warning: outside the linear model's validity: a tyre pulls the wheel down "
+        f"{100 * off:.1f} % of the time and the suspension is beyond a stop's free travel "
+        f"{100 * stop:.1f} % (worst corners); run engine 'mujoco' or 'lumped' for a car that "
+        "lifts off and hits its stops"
+    )
 
 
 def improvement(metrics: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict[str, Any]:
@@ -195,6 +245,8 @@ def improvement(metrics: Mapping[str, Any], baseline: Mapping[str, Any]) -> dict
         base = baseline.get(key)
         if key in ("damper_power_mean", "force_rms"):
             continue  # the passive car has no controllable force: no baseline
+        if key in ("tyre_off_road", "stop_contact"):
+            continue  # validity shares, not ride quality
         if isinstance(value, Mapping):
             out[key] = improvement(value, base)
         elif isinstance(value, float) and isinstance(base, float):
