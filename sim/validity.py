@@ -275,8 +275,8 @@ def validity_markdown(study: ValidityStudy, *, figure: str = "validity.png") -> 
     for speed, cases in study.iso.items():
         for c in cases:
             lines.append(
-                f"| {speed:g} | {c.road['road_class']} | {c.nrmse_worst:.2%} | {c.tyre_off_road:.1%} | "
-                f"{c.stop_contact:.1%} | {c.linear_tyre_pull:.1%} |"
+                f"| {speed:g} | {c.road['road_class']} | {c.nrmse_worst:.2%} | "
+                f"{c.tyre_off_road:.1%} | {c.stop_contact:.1%} | {c.linear_tyre_pull:.1%} |"
             )
     lines += ["", f"![linear against MuJoCo by road amplitude]({figure})", ""]
     return "\n".join(lines)
