@@ -1,8 +1,8 @@
 """The render-only scene: the physics MJCF dressed for the camera, posed from a trajectory.
 
 The physics model (:func:`models.mjcf.build_spec`) holds no visuals at all; this
-module adds every one onto its own copy (the spec's MJCF text, to which it
-only adds elements; it deletes nothing), into a model that only draws:
+module adds every one onto its own copy of the spec (it only adds elements,
+it deletes nothing), into a model that only draws:
 
 * materials, textures, a skybox, the visual settings (offscreen buffer sized
   for the video, shadows, fog, headlight) and a ``visual`` geom class;
@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import xml.etree.ElementTree as ET
 from typing import Any
 
 import numpy as np
 
 from models.conventions import CORNERS, WHEEL_COORDS, Coord
-from models.mjcf import NAMES, build_mjcf
+from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 from sim.render.gl import select_backend
 
@@ -58,52 +57,96 @@ _FLOOR, _BELT, _ROOF = 0.20, 0.75, 1.40  # car body heights above the ground, m 
 _GLASS_TOP = _ROOF - 0.06
 
 
-def _fmt(*values: float) -> str:
-    return " ".join(f"{float(v):.6g}" for v in values)
+_TEX_2D, _TEX_SKYBOX = mujoco.mjtTexture.mjTEXTURE_2D, mujoco.mjtTexture.mjTEXTURE_SKYBOX
 
 
-def _geom(parent: ET.Element, **attrs: Any) -> ET.Element:
-    attrs.setdefault("class", "visual")
-    return ET.SubElement(parent, "geom", {k: str(v) for k, v in attrs.items()})
+def _quat_from_euler(euler: tuple[float, float, float]) -> list[float]:
+    quat = np.zeros(4)
+    mujoco.mju_euler2Quat(quat, np.asarray(euler, dtype=float), "xyz")  # MJCF's default sequence
+    return quat.tolist()
 
 
-def _assets(asset: ET.Element) -> None:
-    # random="0": MuJoCo's default sprinkles 1 % black dots (stars in the sky)
-    ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient",
-                  rgb1="0.6 0.75 0.9", rgb2="0.15 0.2 0.3", width="512", height="512",
-                  random="0")  # fmt: skip
-    for tex in (
-        dict(name="asphalt", type="2d", builtin="flat", rgb1=".25 .25 .27", mark="random",
-             random="0.25", markrgb=".38 .38 .40", width="512", height="512"),
-        dict(name="grass", type="2d", builtin="checker", rgb1=".30 .45 .22", rgb2=".25 .40 .19",
-             width="256", height="256", random="0"),
-    ):  # fmt: skip
-        ET.SubElement(asset, "texture", tex)
+def _geom(
+    body: Any,
+    *,
+    name: str,
+    type: str,
+    material: str,
+    size: tuple[float, ...] = (0.0,),
+    pos: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    euler: tuple[float, float, float] | None = None,
+    fromto: tuple[float, ...] | None = None,
+    mesh: str | None = None,
+) -> Any:
+    """A visual geom: no mass, collides with nothing, group 1."""
+    geom = body.add_geom(
+        name=name,
+        type=getattr(mujoco.mjtGeom, f"mjGEOM_{type.upper()}"),
+        material=material,
+        size=[*size, *([0.0] * (3 - len(size)))],
+        pos=list(pos),
+        contype=0,
+        conaffinity=0,
+        group=1,
+        mass=0.0,
+    )
+    if euler is not None:
+        geom.quat = _quat_from_euler(euler)
+    if fromto is not None:
+        geom.fromto = list(fromto)
+    if mesh is not None:
+        geom.meshname = mesh
+    return geom
+
+
+def _rgb(text: str) -> list[float]:
+    return [float(v) for v in text.split()]
+
+
+def _assets(spec: mujoco.MjSpec) -> None:
+    builtin, mark = mujoco.mjtBuiltin, mujoco.mjtMark
+    # random=0: MuJoCo's default sprinkles 1 % black dots (stars in the sky)
+    spec.add_texture(name="sky", type=_TEX_SKYBOX, builtin=builtin.mjBUILTIN_GRADIENT,
+                     rgb1=_rgb("0.6 0.75 0.9"), rgb2=_rgb("0.15 0.2 0.3"), width=512, height=512,
+                     random=0.0)  # fmt: skip
+    spec.add_texture(name="asphalt", type=_TEX_2D, builtin=builtin.mjBUILTIN_FLAT,
+                     rgb1=_rgb(".25 .25 .27"), mark=mark.mjMARK_RANDOM, random=0.25,
+                     markrgb=_rgb(".38 .38 .40"), width=512, height=512)  # fmt: skip
+    spec.add_texture(name="grass", type=_TEX_2D, builtin=builtin.mjBUILTIN_CHECKER,
+                     rgb1=_rgb(".30 .45 .22"), rgb2=_rgb(".25 .40 .19"), width=256, height=256,
+                     random=0.0)  # fmt: skip
     for mat in (
         # texuniform: the tile size follows texrepeat, not the plane size; at 0.25 a
         # tile repeats every 8 m on these planes (checked in tests), dividing GROUND_PERIOD
-        dict(name="asphalt", texture="asphalt", texrepeat="0.25 0.25", texuniform="true",
-             reflectance="0"),
-        dict(name="grass", texture="grass", texrepeat="0.25 0.25", texuniform="true"),
+        dict(name="asphalt", texture="asphalt", texrepeat=[0.25, 0.25], texuniform=True,
+             reflectance=0.0),
+        dict(name="grass", texture="grass", texrepeat=[0.25, 0.25], texuniform=True),
         dict(name="lane_paint", rgba=".92 .92 .88 1"),
         dict(name="post_white", rgba=".95 .95 .95 1"),
         dict(name="post_black", rgba=".05 .05 .05 1"),
-        dict(name="window", rgba=".10 .13 .18 1", specular="0.9", shininess="0.9"),
+        dict(name="window", rgba=".10 .13 .18 1", specular=0.9, shininess=0.9),
         dict(name="spoke", rgba=".25 .25 .28 1"),
-        dict(name="trim", rgba=".12 .12 .13 1", specular="0.2"),
-        dict(name="headlamp", rgba="1 .97 .85 1", emission="1"),
-        dict(name="taillamp", rgba=".9 .05 .05 1", emission="0.8"),
-        dict(name="rig", rgba=".55 .57 .6 1", specular="0.6"),
-        dict(name="paint", rgba="0.75 0.12 0.1 1", specular="0.6", shininess="0.6"),
+        dict(name="trim", rgba=".12 .12 .13 1", specular=0.2),
+        dict(name="headlamp", rgba="1 .97 .85 1", emission=1.0),
+        dict(name="taillamp", rgba=".9 .05 .05 1", emission=0.8),
+        dict(name="rig", rgba=".55 .57 .6 1", specular=0.6),
+        dict(name="paint", rgba="0.75 0.12 0.1 1", specular=0.6, shininess=0.6),
         dict(name="tyre", rgba="0.08 0.08 0.08 1"),
-        dict(name="rim", rgba="0.75 0.75 0.78 1", specular="0.8"),
+        dict(name="rim", rgba="0.75 0.75 0.78 1", specular=0.8),
         dict(name="strut", rgba="0.9 0.7 0.1 1"),
         dict(name="pad", rgba="0.45 0.45 0.5 1"),
     ):  # fmt: skip
-        ET.SubElement(asset, "material", mat)
+        texture = mat.pop("texture", None)
+        if "rgba" in mat:
+            mat["rgba"] = _rgb(mat["rgba"])
+        material = spec.add_material(**mat)
+        if texture is not None:
+            textures = list(material.textures)
+            textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture
+            material.textures = textures
 
 
-def _glasshouse(asset: ET.Element, params: VehicleParams) -> None:
+def _glasshouse(spec: mujoco.MjSpec, params: VehicleParams) -> None:
     """A convex prism for the windows: wide at the belt line, narrower and shorter at the roof."""
     h, a, hw = params.ride_height, params.a, params.body_width / 2
     x_rear = (params.a - params.b) / 2.0 - params.body_length / 2.0
@@ -114,10 +157,10 @@ def _glasshouse(asset: ET.Element, params: VehicleParams) -> None:
         (x_rear + 0.95, a - 0.8, hw - 0.18, top),
     ):
         vertices += [(x, y, z) for x in (x_back, x_front) for y in (-half_y, half_y)]
-    ET.SubElement(asset, "mesh", name="glasshouse", vertex=_fmt(*np.ravel(vertices)))
+    spec.add_mesh(name="glasshouse", uservert=np.ravel(vertices).tolist())
 
 
-def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
+def _car_body(chassis: Any, params: VehicleParams) -> None:
     """A car shape on the chassis (visual only)."""
     r, h = params.wheel_radius, params.ride_height
     a, b = params.a, params.b
@@ -131,8 +174,8 @@ def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
 
     def box(name: str, x0: float, x1: float, half_y: float, z0: float, z1: float, mat: str):
         _geom(chassis, name=name, type="box", material=mat,
-              pos=_fmt((x0 + x1) / 2, 0, (z0 + z1) / 2),
-              size=_fmt((x1 - x0) / 2, half_y, (z1 - z0) / 2))  # fmt: skip
+              pos=((x0 + x1) / 2, 0, (z0 + z1) / 2),
+              size=((x1 - x0) / 2, half_y, (z1 - z0) / 2))  # fmt: skip
 
     hw = width / 2
     inner = min(params.track_front, params.track_rear) / 2 - params.wheel_width / 2 - 0.03
@@ -154,79 +197,77 @@ def _car_body(chassis: ET.Element, params: VehicleParams) -> None:
         for name, x, mat in (("head", x_front + 0.005, "headlamp"),
                              ("tail", x_rear - 0.005, "taillamp")):  # fmt: skip
             _geom(chassis, name=f"{name}lamp_{side}", type="box", material=mat,
-                  pos=_fmt(x, y, belt - 0.1), size=_fmt(0.012, 0.14, 0.045))  # fmt: skip
+                  pos=(x, y, belt - 0.1), size=(0.012, 0.14, 0.045))  # fmt: skip
 
 
-def _spinning_wheels(worldbody: ET.Element, params: VehicleParams) -> None:
+def _spinning_wheels(spec: mujoco.MjSpec, params: VehicleParams) -> None:
     """A tyre and rim on a child body of each wheel that turns on a hinge, and a strut."""
     r, h = params.wheel_radius, params.ride_height
     half_w = params.wheel_width / 2
-    axle = _fmt(math.pi / 2, 0, 0)
+    axle = (math.pi / 2, 0.0, 0.0)
     for corner, name in zip(CORNERS, NAMES.wheels, strict=True):
-        wheel = worldbody.find(f"body[@name='{name}']")
-        assert wheel is not None, name
-        _geom(wheel, name=f"strut_{corner}", type="capsule", material="strut", size="0.03",
-              fromto=_fmt(0, 0, r - h, 0, 0, 0.05))  # fmt: skip
-        spin = ET.SubElement(wheel, "body", name=f"spin_{corner}", pos=_fmt(0, 0, r - h))
-        ET.SubElement(spin, "inertial", pos="0 0 0", mass="1", diaginertia="1 1 1")
-        ET.SubElement(spin, "joint", name=f"spin_{corner}", type="hinge", axis="0 1 0")
+        wheel = spec.body(name)
+        _geom(wheel, name=f"strut_{corner}", type="capsule", material="strut", size=(0.03,),
+              fromto=(0, 0, r - h, 0, 0, 0.05))  # fmt: skip
+        spin = wheel.add_body(name=f"spin_{corner}", pos=[0.0, 0.0, r - h])
+        spin.explicitinertial = True
+        spin.mass, spin.ipos, spin.inertia = 1.0, [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]
+        spin.add_joint(name=f"spin_{corner}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
         _geom(spin, name=f"rim_{corner}", type="cylinder", euler=axle, material="rim",
-              size=_fmt(r * 0.62, half_w + 0.005))  # fmt: skip
+              size=(r * 0.62, half_w + 0.005))  # fmt: skip
         _geom(spin, name=f"tread_{corner}", type="cylinder", euler=axle, material="tyre",
-              size=_fmt(r, half_w))  # fmt: skip
+              size=(r, half_w))  # fmt: skip
         # Three spokes across the rim, 60 degrees apart (six-fold symmetry):
         # at the paper's 20 m/s and 30 fps a frame turns the wheel 127 deg,
         # which a six-fold pattern shows turning forward, not backward.
         for k in range(3):
             angle = k * math.pi / 3
             _geom(spin, name=f"spoke_{corner}_{k}", type="box", material="spoke",
-                  euler=_fmt(0, angle, 0), size=_fmt(0.6 * r, half_w + 0.008, 0.028))  # fmt: skip
+                  euler=(0, angle, 0), size=(0.6 * r, half_w + 0.008, 0.028))  # fmt: skip
         _geom(spin, name=f"hub_cap_{corner}", type="cylinder", material="trim",
-              euler=_fmt(math.pi / 2, 0, 0), size=_fmt(0.05, half_w + 0.012))  # fmt: skip
+              euler=axle, size=(0.05, half_w + 0.012))  # fmt: skip
 
 
-def _ground(worldbody: ET.Element) -> None:
+def _ground(spec: mujoco.MjSpec) -> None:
     """A mocap body with the road and its surroundings; it slides backwards."""
-    ground = ET.SubElement(worldbody, "body", name="ground", mocap="true", pos="0 0 0")
+    ground = spec.worldbody.add_body(name="ground", mocap=True, pos=[0.0, 0.0, 0.0])
     # Finite planes with a coarse grid: an infinite plane is drawn as a 1 m grid
     # out to the far clip, a heavy vertex load in every pass (lighting is uniform).
     extent = _VISIBLE + GROUND_PERIOD
-    _geom(ground, name="grass", type="plane", size=_fmt(extent + 30, extent, 10),
-          pos=_fmt(0, 0, _ROAD_Z - 0.01), material="grass")  # fmt: skip
+    _geom(ground, name="grass", type="plane", size=(extent + 30, extent, 10),
+          pos=(0, 0, _ROAD_Z - 0.01), material="grass")  # fmt: skip
     y_mid = _LANE / 2  # two lanes: ours at y in [-L/2, L/2], the other to its left
-    _geom(ground, name="road", type="plane", material="asphalt", pos=_fmt(0, y_mid, _ROAD_Z),
-          size=_fmt(extent, _LANE + 0.3, 10))  # fmt: skip
+    _geom(ground, name="road", type="plane", material="asphalt", pos=(0, y_mid, _ROAD_Z),
+          size=(extent, _LANE + 0.3, 10))  # fmt: skip
     mark_z = _ROAD_Z + 0.0015
     for name, y in (("edge_right", -_LANE / 2 - 0.1), ("edge_left", 1.5 * _LANE + 0.1)):
-        _geom(ground, name=name, type="box", material="lane_paint", pos=_fmt(0, y, mark_z),
-              size=_fmt(_VISIBLE + GROUND_PERIOD, 0.07, 0.001))  # fmt: skip
+        _geom(ground, name=name, type="box", material="lane_paint", pos=(0, y, mark_z),
+              size=(_VISIBLE + GROUND_PERIOD, 0.07, 0.001))  # fmt: skip
     n_dash = int((_VISIBLE + GROUND_PERIOD) // _DASH_PERIOD)
     for k in range(-n_dash, n_dash + 1):
         _geom(ground, name=f"dash_{k + n_dash}", type="box", material="lane_paint",
-              pos=_fmt(k * _DASH_PERIOD, y_mid, mark_z),
-              size=_fmt(_DASH / 2, 0.07, 0.001))  # fmt: skip
+              pos=(k * _DASH_PERIOD, y_mid, mark_z), size=(_DASH / 2, 0.07, 0.001))  # fmt: skip
     n_post = int((_VISIBLE + GROUND_PERIOD) // _POST_PERIOD)
     for side, y, offset in (("R", -_LANE / 2 - 1.0, 0.0), ("L", 1.5 * _LANE + 1.0, 6.0)):
         for k in range(-n_post, n_post + 1):
             x = k * _POST_PERIOD + offset
             _geom(ground, name=f"post_{side}{k + n_post}", type="box", material="post_white",
-                  pos=_fmt(x, y, _ROAD_Z + 0.5), size=_fmt(0.05, 0.05, 0.5))  # fmt: skip
+                  pos=(x, y, _ROAD_Z + 0.5), size=(0.05, 0.05, 0.5))  # fmt: skip
             _geom(ground, name=f"band_{side}{k + n_post}", type="box", material="post_black",
-                  pos=_fmt(x, y, _ROAD_Z + 0.85), size=_fmt(0.052, 0.052, 0.07))  # fmt: skip
+                  pos=(x, y, _ROAD_Z + 0.85), size=(0.052, 0.052, 0.07))  # fmt: skip
 
 
-def _rig_posts(worldbody: ET.Element, params: VehicleParams) -> None:
+def _rig_posts(spec: mujoco.MjSpec, params: VehicleParams) -> None:
     """A pad and a hydraulic post under each wheel: the four-post rig shows as the pads rise."""
     for corner, name in zip(CORNERS, NAMES.roads, strict=True):
-        pad = worldbody.find(f"body[@name='{name}']")
-        assert pad is not None, name
-        _geom(pad, name=f"pad_{corner}", type="box", material="pad", pos="0 0 -0.03",
-              size=_fmt(0.25, params.wheel_width, 0.03))  # fmt: skip
+        pad = spec.body(name)
+        _geom(pad, name=f"pad_{corner}", type="box", material="pad", pos=(0, 0, -0.03),
+              size=(0.25, params.wheel_width, 0.03))  # fmt: skip
         _geom(pad, name=f"rig_post_{corner}", type="cylinder", material="rig",
-              pos=_fmt(0, 0, -0.06 - 0.3), size=_fmt(0.09, 0.3))  # fmt: skip
+              pos=(0, 0, -0.06 - 0.3), size=(0.09, 0.3))  # fmt: skip
 
 
-def _cameras(chassis: ET.Element, params: VehicleParams) -> None:
+def _cameras(chassis: Any, params: VehicleParams) -> None:
     """Camera poses framing the car in a panel about 1.2 times wider than tall."""
     x_mid = (params.a - params.b) / 2.0
     for name, pos, target in (
@@ -239,12 +280,27 @@ def _cameras(chassis: ET.Element, params: VehicleParams) -> None:
         right = np.cross(forward, (0.0, 0.0, 1.0))
         right /= np.linalg.norm(right)
         up = np.cross(right, forward)
-        ET.SubElement(chassis, "camera", name=name, mode="trackcom", fovy="40",
-                      pos=_fmt(*pos), xyaxes=_fmt(*right, *up))  # fmt: skip
+        # The camera looks along its -z: the frame's columns are right, up, -forward.
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.column_stack((right, up, -forward)).ravel())
+        chassis.add_camera(name=name, mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM, fovy=40.0,
+                           pos=list(pos), quat=quat.tolist())  # fmt: skip
 
 
-def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
-    """MJCF text of the render-only model (see the module docstring).
+def _visual(spec: mujoco.MjSpec, *, width: int, height: int) -> None:
+    vis = spec.visual
+    vis.global_.offwidth, vis.global_.offheight = max(width, 64), max(height, 64)
+    # No multisampling: on llvmpipe (Mesa on the CPU) it doubles the cost of a frame.
+    vis.quality.shadowsize, vis.quality.offsamples = SHADOW_SIZE, 0
+    vis.headlight.ambient = vis.headlight.diffuse = [0.35, 0.35, 0.35]
+    vis.headlight.specular = [0.1, 0.1, 0.1]
+    vis.map.znear, vis.map.zfar, vis.map.fogstart, vis.map.fogend = 0.01, 30.0, 5.0, 16.0
+    vis.rgba.fog = vis.rgba.haze = [0.72, 0.8, 0.88, 1.0]
+    spec.stat.center, spec.stat.extent = [0.0, 0.0, 0.3], 5.0
+
+
+def render_spec(params: VehicleParams, *, width: int, height: int) -> mujoco.MjSpec:
+    """The render-only model (see the module docstring): the physics spec plus the look.
 
     Args:
         params: the vehicle.
@@ -252,40 +308,33 @@ def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
         height: tallest image, pixels.
 
     Returns:
-        The MJCF document.
+        A fresh :class:`mujoco.MjSpec` (its own copy: the physics model is untouched).
     """
-    root = ET.fromstring(build_mjcf(params))  # the physics model: bodies, tendons, no look
-    visual = ET.SubElement(root, "visual")
-    ET.SubElement(visual, "global", offwidth=str(max(width, 64)), offheight=str(max(height, 64)))
-    # No multisampling: on llvmpipe (Mesa on the CPU) it doubles the cost of a frame.
-    ET.SubElement(visual, "quality", shadowsize=str(SHADOW_SIZE), offsamples="0")
-    ET.SubElement(visual, "headlight", ambient=".35 .35 .35", diffuse=".35 .35 .35",
-                  specular=".1 .1 .1")  # fmt: skip
-    # Fog from 25 m to 80 m (multiples of the extent) hides the ground's far edge.
-    ET.SubElement(visual, "map", znear="0.01", zfar="30", fogstart="5", fogend="16")
-    ET.SubElement(visual, "rgba", fog=".72 .8 .88 1", haze=".72 .8 .88 1")
-    ET.SubElement(root, "statistic", center="0 0 0.3", extent="5")
-    asset = ET.SubElement(root, "asset")
-    _assets(asset)
-    _glasshouse(asset, params)
-    default = ET.SubElement(ET.SubElement(root, "default"), "default", {"class": "visual"})
-    ET.SubElement(default, "geom", contype="0", conaffinity="0", group="1", mass="0")
-    worldbody = root.find("worldbody")
-    assert worldbody is not None
-    chassis = worldbody.find(f"body[@name='{NAMES.chassis}']")
-    assert chassis is not None
+    spec = build_spec(params)  # a fresh spec of the physics model: bodies, tendons, no look
+    _visual(spec, width=width, height=height)
+    _assets(spec)
+    _glasshouse(spec, params)
+    chassis = spec.body(NAMES.chassis)
     _car_body(chassis, params)
     _cameras(chassis, params)
-    _spinning_wheels(worldbody, params)
-    _ground(worldbody)
-    _rig_posts(worldbody, params)
-    for site in worldbody.iter("site"):
-        site.set("group", "4")  # hidden: MuJoCo draws site groups 0-2 by default
-    ET.SubElement(worldbody, "light", name="sun", pos="2 -3 6", dir="-0.3 0.4 -1",
-                  directional="true", castshadow="true", diffuse="0.8 0.8 0.8")  # fmt: skip
-    ET.SubElement(worldbody, "light", name="fill", pos="-4 4 5", dir="0.5 -0.5 -1",
-                  directional="true", castshadow="false", diffuse=".25 .25 .25")  # fmt: skip
-    return ET.tostring(root, encoding="unicode")
+    _spinning_wheels(spec, params)
+    _ground(spec)
+    _rig_posts(spec, params)
+    for site in spec.sites:
+        site.group = 4  # hidden: MuJoCo draws site groups 0-2 by default
+    directional = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
+    spec.worldbody.add_light(name="sun", pos=[2, -3, 6], dir=[-0.3, 0.4, -1], type=directional,
+                             castshadow=True, diffuse=[0.8, 0.8, 0.8])  # fmt: skip
+    spec.worldbody.add_light(name="fill", pos=[-4, 4, 5], dir=[0.5, -0.5, -1], type=directional,
+                             castshadow=False, diffuse=[0.25, 0.25, 0.25])  # fmt: skip
+    return spec
+
+
+def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
+    """MJCF text of :func:`render_spec` (same arguments)."""
+    spec = render_spec(params, width=width, height=height)
+    spec.compile()
+    return spec.to_xml()
 
 
 def vehicle_speed(meta: dict[str, Any]) -> float:
@@ -383,7 +432,7 @@ class RenderScene:
 
     def __init__(self, params: VehicleParams, *, width: int, height: int) -> None:
         self.params = params
-        self.model = mujoco.MjModel.from_xml_string(render_mjcf(params, width=width, height=height))
+        self.model = render_spec(params, width=width, height=height).compile()
         m = self.model
         free = m.joint(NAMES.free_joint)
         self._free = int(free.qposadr[0])
