@@ -195,3 +195,46 @@ def test_free_chassis_does_not_wander(params: VehicleParams) -> None:
         drift, yaw = car.horizontal_drift()
         assert np.hypot(*drift) <= 1e-4
         assert abs(yaw) <= 1e-6
+
+
+def test_physics_model_holds_physics_only(model) -> None:
+    """No geoms, materials, textures, meshes, lights or cameras, MuJoCo's default
+    offscreen buffer (640x480); the renderer adds the look to its own spec."""
+    assert model.ngeom == model.nmat == model.ntex == model.nmesh == 0
+    assert model.nlight == model.ncam == 0
+    assert (model.vis.global_.offwidth, model.vis.global_.offheight) == (640, 480)
+
+
+def test_every_named_element_is_accessible(model, params: VehicleParams) -> None:
+    """Each name of NAMES resolves, and the stop stages are tendons on the strut's sites."""
+    for i in range(len(CORNERS)):
+        for name in (NAMES.wheels[i], NAMES.roads[i]):
+            model.body(name)
+        model.joint(NAMES.joints[i])
+        for name in (NAMES.tyres[i], NAMES.struts[i], *NAMES.bump_stops(i),
+                     *NAMES.rebound_stops(i)):  # fmt: skip
+            model.tendon(name)
+        for name in (NAMES.actuators[i], NAMES.tyre_dampers[i]):
+            model.actuator(name)
+        for name in (NAMES.corner_sites[i], NAMES.hub_sites[i], NAMES.strut_anchor_sites[i],
+                     NAMES.contact_sites[i]):  # fmt: skip
+            model.site(name)
+        tyre = model.tendon(NAMES.tyres[i]).id
+        assert model.tendon_lengthspring[tyre, 1] >= 10.0  # the dead band: no force when lifted
+    model.body(NAMES.chassis)
+    model.joint(NAMES.free_joint)
+    model.site(NAMES.imu)
+
+
+def test_build_mjcf_text_compiles_to_the_spec_model(params: VehicleParams) -> None:
+    """The text is the spec's ``to_xml``, which writes 6 significant digits (MuJoCo's XML
+    writer): the text model matches the spec model to 1e-6 relative (the plants compile
+    the spec itself, at full precision)."""
+    from models.mjcf import build_spec
+
+    from_text = mujoco.MjModel.from_xml_string(build_mjcf(params))
+    from_spec = build_spec(params).compile()
+    for field in ("body_mass", "body_inertia", "tendon_stiffness", "tendon_damping",
+                  "tendon_lengthspring", "actuator_gear", "qpos0"):  # fmt: skip
+        np.testing.assert_allclose(getattr(from_text, field), getattr(from_spec, field),
+                                   rtol=1e-6, atol=1e-15)  # fmt: skip
