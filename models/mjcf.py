@@ -260,7 +260,7 @@ def build_mjcf(
     """MJCF text of :func:`build_spec` (same arguments), for users and files.
 
     MuJoCo's XML writer keeps 6 significant digits, so a model compiled from
-    this text differs from the spec's by up to 1e-6 relative (a spring rest
+    this text differs from the spec's by up to 5e-6 relative (a spring rest
     length by a micrometre); the plants compile the spec itself.
 
     Returns:

@@ -228,7 +228,7 @@ def test_every_named_element_is_accessible(model, params: VehicleParams) -> None
 
 def test_build_mjcf_text_compiles_to_the_spec_model(params: VehicleParams) -> None:
     """The text is the spec's ``to_xml``, which writes 6 significant digits (MuJoCo's XML
-    writer): the text model matches the spec model to 1e-6 relative (the plants compile
+    writer): the text model matches the spec model to 5e-6 relative (the plants compile
     the spec itself, at full precision)."""
     from models.mjcf import build_spec
 
@@ -237,4 +237,4 @@ def test_build_mjcf_text_compiles_to_the_spec_model(params: VehicleParams) -> No
     for field in ("body_mass", "body_inertia", "tendon_stiffness", "tendon_damping",
                   "tendon_lengthspring", "actuator_gear", "qpos0"):  # fmt: skip
         np.testing.assert_allclose(getattr(from_text, field), getattr(from_spec, field),
-                                   rtol=1e-6, atol=1e-15)  # fmt: skip
+                                   rtol=5e-6, atol=1e-15)  # fmt: skip
