@@ -293,3 +293,22 @@ def test_bad_element_parameters_are_one_line_naming_the_key(key: str, value: flo
     with pytest.raises(ValueError, match=key) as info:
         VehicleParams(**{key: value})
     assert "\n" not in str(info.value)
+
+
+def test_damped_tyre_never_pulls_and_both_engines_agree() -> None:
+    """``c_tyre`` = 1500 N s/m on a pothole that lifts wheels: the tyre force is never
+    negative, the damping changes the run (against ``c_tyre`` = 0), and MuJoCo (the
+    damping a held motor force) and the lumped engine agree within 1 % NRMSE on the
+    extensions and tyre forces (measured 1.3e-6: the same held force in both; the
+    damping changes the FL tyre force by 43 % NRMSE and the time off the road from
+    6.7 % to 2.3 %)."""
+    road = {"type": "pothole", "depth": 0.10, "length": 0.5, "speed": 10.0}
+    base = {"road": road, "duration": 2.0, "settle": 0.2}
+    damped = Scenario.from_mapping(base | {"vehicle": {"c_tyre": 1500.0}})
+    a, b = simulate(damped, "mujoco"), simulate(damped, "lumped")
+    undamped = simulate(Scenario.from_mapping(base), "mujoco")
+    assert a.tyre_force.min() == 0.0 and (a.tyre_force >= 0.0).all()
+    assert nrmse(a.tyre_force[:, 0], undamped.tyre_force[:, 0]) > 1e-2
+    for name in ("ext", "tyre_force"):
+        for i in range(4):
+            assert nrmse(getattr(a, name)[:, i], getattr(b, name)[:, i]) <= 1e-2, (name, i)
