@@ -132,6 +132,9 @@ class Controller(Protocol):
     LQR): studies and sweeps run it once, in ``ideal`` mode, not per damper mode."""
     Options: ClassVar[type[Schema]]
     """The schema of its keyword options (what a scenario's ``[controller]`` table may set)."""
+    # Optional ``adds_to_passive: ClassVar[bool]`` (default False): its output is a
+    # force added to the passive damper (the paper's fuzzy law, passive itself), so
+    # topology ``replace`` adds the passive force it removes (models.damper).
 
     def reset(self) -> None:
         """Forget any internal state (filters, last commands)."""

@@ -402,6 +402,7 @@ class FuzzyController:
     name = "fuzzy"
     ignores_damper: ClassVar[bool] = False
     Options: ClassVar[type[Schema]] = FuzzyOptions
+    adds_to_passive: ClassVar[bool] = True  # its force adds to the passive damper (models.damper)
 
     def __init__(
         self,

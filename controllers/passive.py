@@ -21,6 +21,7 @@ class PassiveController:
     name = "passive"
     ignores_damper: ClassVar[bool] = True
     Options: ClassVar[type[NoOptions]] = NoOptions
+    adds_to_passive: ClassVar[bool] = True  # its force adds to the passive damper (models.damper)
 
     def reset(self) -> None:
         """No internal state."""

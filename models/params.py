@@ -91,6 +91,20 @@ class VehicleParams(Schema):
         body_width: *assumption*, visual only, m [0.3, 5].
         body_height: *assumption*, visual only, m [0.1, 6].
         gravity: gravitational acceleration, m/s^2 [1, 30].
+        c_tyre: tyre vertical damping, N s/m [0, 1e5]. The paper's tyres are undamped (0,
+            the default); a damped tyre still never pulls (docs/paper.md, "Tyre").
+        bump_travel: *assumption*: free compression travel from the static
+            position to the bump stop, m (0, 1] (70 mm: a compact car's jounce
+            travel; a stop at or inside the static position is refused).
+        rebound_travel: *assumption*: free extension travel from the static
+            position to the rebound stop, m (0, 1] (80 mm).
+        bump_stop_rate: *assumption*: stiffness each stage of the bump stop
+            adds, N/m [0, 1e8]; with :data:`models.elements.STOP_STAGES` stages
+            ``stop_stage`` apart the rate grows from 1x to 4x this (a
+            progressive, piecewise-linear law close to a quadratic); 0 removes
+            the stop.
+        rebound_stop_rate: the same for the rebound stop, N/m [0, 1e8].
+        stop_stage: *assumption*: travel into a stop between its stages, m (0, 0.5].
     """
 
     schema_name: ClassVar[str] = "vehicle"
@@ -117,6 +131,13 @@ class VehicleParams(Schema):
     body_width: float = number(1.70, unit="m", ge=0.3, le=5.0)
     body_height: float = number(0.55, unit="m", ge=0.1, le=6.0)
     gravity: float = number(9.81, unit="m/s^2", ge=1.0, le=30.0)
+    # Nonlinear elements (docs/paper.md, "Tyre lift-off" and "Travel stops").
+    c_tyre: float = number(0.0, unit="N s/m", ge=0.0, le=1e5)
+    bump_travel: float = number(0.070, unit="m", gt=0.0, le=1.0)
+    rebound_travel: float = number(0.080, unit="m", gt=0.0, le=1.0)
+    bump_stop_rate: float = number(1.0e5, unit="N/m", ge=0.0, le=1e8)
+    rebound_stop_rate: float = number(1.0e5, unit="N/m", ge=0.0, le=1e8)
+    stop_stage: float = number(0.010, unit="m", gt=0.0, le=0.5)
 
     @classmethod
     def paper(cls) -> VehicleParams:

@@ -106,9 +106,24 @@ def field_ranges(model: type[pydantic.BaseModel]) -> dict[str, str]:
     return out
 
 
+# The names pydantic puts in an error's location for the branch of a union
+# (``MRDamperParams | str``): a model's class name or a scalar type.
+_SCALAR_BRANCHES = frozenset({"str", "int", "float", "bool"})
+
+
+def _union_branch(part: int | str) -> bool:
+    if not isinstance(part, str):
+        return False
+    if part in _SCALAR_BRANCHES or part.startswith("function-"):
+        return True
+    # A class name: keys are snake_case (Spencer's single-letter "A" stays a key).
+    return part[:1].isupper() and any(c.islower() for c in part)
+
+
 def key_path(loc: tuple[int | str, ...]) -> str:
-    """``("road", "amplitude")`` as ``[road] amplitude``; ``("duration",)`` as ``duration``."""
-    parts = [str(p) for p in loc if not (isinstance(p, str) and p.startswith("function-"))]
+    """``("road", "amplitude")`` as ``[road] amplitude``; ``("duration",)`` as ``duration``
+    (union branch names such as ``MRDamperParams`` left out)."""
+    parts = [str(p) for p in loc if not _union_branch(p)]
     if not parts:
         return "(top level)"
     if len(parts) == 1:
@@ -129,6 +144,10 @@ def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, .
         further errors is appended when there are more.
     """
     errors = exc.errors(include_url=False)
+    # A value that fails every branch of a union: report the branch of its own
+    # kind (a table's errors, not "input should be a string").
+    tabular = [e for e in errors if not any(p in _SCALAR_BRANCHES for p in e["loc"])]
+    errors = tabular or errors
     first = errors[0]
     loc = (*prefix, *first["loc"])
     where = key_path(loc)

@@ -163,11 +163,17 @@ class TrajectoryMetrics(Mapping[str, Any]):
         susp_defl_rms: suspension extension RMS per corner, m.
         susp_travel_peak: largest absolute extension per corner, m.
         tyre_defl_rms: tyre deflection RMS per corner, m.
-        tyre_load_rms: dynamic tyre load RMS per corner, N.
+        tyre_load_rms: dynamic tyre load RMS per corner, N: the recorded total
+            tyre force less the static load (a wheel in the air carries
+            ``-static``, not ``k_t`` times its gap to the road).
         tyre_load_rel_rms: dynamic over static tyre load, RMS per corner, -.
         force_rms: controllable force RMS per corner, N.
         damper_power_mean: mean power the damper delivers per corner, W
             (negative = dissipated).
+        tyre_off_road: share of the window with the total tyre force <= 0, per
+            corner (:func:`validity_metrics`).
+        stop_contact: share of the window beyond a stop's free travel, per corner.
+        outside_linear_validity: either share is non-zero somewhere.
     """
 
     body_acc_rms: float = field(metadata=_about("body acc. RMS", "m/s²"))
@@ -185,6 +191,15 @@ class TrajectoryMetrics(Mapping[str, Any]):
     force_rms: CornerValues = field(metadata=_about("controllable force RMS", "N", baseline=False))
     damper_power_mean: CornerValues = field(
         metadata=_about("mean damper power", "W", baseline=False)
+    )
+    tyre_off_road: CornerValues = field(
+        metadata=_about("share of time a tyre is off the road", "-", baseline=False)
+    )
+    stop_contact: CornerValues = field(
+        metadata=_about("share of time beyond a stop's free travel", "-", baseline=False)
+    )
+    outside_linear_validity: bool = field(
+        metadata=_about("outside the linear model's validity", "", baseline=False)
     )
 
     @classmethod
@@ -249,7 +264,7 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> TrajectoryMetrics:
     heave_acc = traj.body_acc
     weighted = iso2631_wk(heave_acc, fs)[window]
     static_tyre = FullCarLinear(traj.params).static_loads()[1]
-    dyn_load = traj.params.k_tyre * traj.tyre_defl[window]
+    dyn_load = _total_tyre_force(traj)[window] - static_tyre
     wk_rms = float(rms(weighted))
     return TrajectoryMetrics(
         body_acc_rms=float(rms(heave_acc[window])),
@@ -268,6 +283,64 @@ def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> TrajectoryMetrics:
         damper_power_mean=_per_corner(
             np.mean(delivered_power(traj.force[window], traj.ext_rate[window]), axis=0)
         ),
+        **validity_metrics(traj, window),
+    )
+
+
+def _total_tyre_force(traj: Any) -> np.ndarray:
+    """The total vertical tyre force, (N, 4), N: as recorded (zero off the road), or
+    ``static + k_t * tyre_defl`` for a trajectory saved before it was recorded."""
+    force = traj.tyre_force
+    if np.isnan(force).any():
+        static = FullCarLinear(traj.params).static_loads()[1]
+        force = static + traj.params.k_tyre * traj.tyre_defl
+    return force
+
+
+def validity_metrics(traj: Any, window: np.ndarray) -> dict[str, Any]:
+    """How often the run left the linear model's validity, per corner, over ``window``.
+
+    The same definitions on every engine (docs/paper.md, "Validity"):
+
+    * ``tyre_off_road``: share of the window with the total tyre force ``<= 0``
+      (a wheel in the air on ``mujoco``/``lumped``; on ``linear`` a tyre that
+      would pull the wheel down, which no tyre can);
+    * ``stop_contact``: share with the suspension beyond a stop's free travel
+      (on ``linear`` the stop is not modelled: the travel it would exceed);
+    * ``outside_linear_validity``: either happened anywhere (for a ``linear``
+      run: its numbers describe no real car there).
+
+    Args:
+        traj: a :class:`sim.runner.Trajectory`.
+        window: boolean mask of the metric window, shape (N,).
+
+    Returns:
+        ``{"tyre_off_road": {corner: share}, "stop_contact": {...},
+        "outside_linear_validity": bool}``.
+    """
+    p = traj.params
+    force = _total_tyre_force(traj)[window]
+    ext = traj.ext[window]
+    off = (force <= 0.0).mean(axis=0)
+    stop = ((ext < -p.bump_travel) | (ext > p.rebound_travel)).mean(axis=0)
+    return {
+        "tyre_off_road": _per_corner(off),
+        "stop_contact": _per_corner(stop),
+        "outside_linear_validity": bool(off.any() or stop.any()),
+    }
+
+
+def validity_warning(traj: Any, metrics: Mapping[str, Any]) -> str:
+    """One line for the command line when a ``linear`` run left its validity, else ``""``."""
+    if traj.meta.get("engine") != "linear" or not metrics.get("outside_linear_validity"):
+        return ""
+    off = max(metrics["tyre_off_road"].values())
+    stop = max(metrics["stop_contact"].values())
+    return (
+        f"warning: outside the linear model's validity: a tyre pulls the wheel down "
+        f"{100 * off:.1f} % of the time and the suspension is beyond a stop's free travel "
+        f"{100 * stop:.1f} % (worst corners); run engine 'mujoco' or 'lumped' for a car that "
+        "lifts off and hits its stops"
     )
 
 

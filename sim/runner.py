@@ -71,6 +71,11 @@ class Plant(Protocol):
 
     def diverged(self) -> str: ...
 
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]: ...  # fmt: skip
+
 
 _ARRAYS = (
     "t",
@@ -83,6 +88,8 @@ _ARRAYS = (
     "force_cmd",
     "force",
     "current",
+    "tyre_force",
+    "stop_force",
 )
 
 
@@ -107,6 +114,13 @@ class Trajectory:
         meta: engine, controller, damper mode, timestep, control period, road.
         road_speed: the forward speed over the road, m/s (None for a road
             that has none); the renderer reads it, never ``meta``.
+        tyre_force: total vertical tyre force, static load included, shape
+            (N, 4), N: never negative on the ``mujoco`` and ``lumped`` engines
+            (lift-off); on ``linear`` it is ``F0 + k_t delta`` and may be
+            negative (a tyre pulling: outside the model's validity). NaN when
+            loaded from a file written before it was recorded.
+        stop_force: force of the bump and rebound stops, shape (N, 4), N
+            (positive pushes the body up; zero on ``linear``).
     """
 
     t: np.ndarray
@@ -122,8 +136,13 @@ class Trajectory:
     params: VehicleParams
     meta: dict[str, Any]
     road_speed: float | None = None
+    tyre_force: np.ndarray | None = None
+    stop_force: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        for name in ("tyre_force", "stop_force"):
+            if getattr(self, name) is None:  # an older file, or a hand-made trajectory
+                object.__setattr__(self, name, np.full(self.ext.shape, np.nan))
         for name in _ARRAYS:
             getattr(self, name).setflags(write=False)  # frozen all the way down
 
@@ -159,7 +178,7 @@ class Trajectory:
         """
         try:
             with np.load(path, allow_pickle=False) as data:
-                arrays = {name: data[name] for name in _ARRAYS}
+                arrays = {name: data[name] for name in _ARRAYS if name in data}
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
                 speed = float(data["road_speed"]) if "road_speed" in data else _meta_speed(meta)
@@ -400,6 +419,9 @@ def run(
     if final:
         raise SimulationDiverged(final)
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    tyre_forces, stop_forces = plant.element_forces(
+        rec["x"], rec["xdot"], rec["ext"], q[:-1], np.diff(q, axis=0) / dt
+    )
     return Trajectory(
         t=times[:-1],
         x=rec["x"],
@@ -414,4 +436,6 @@ def run(
         params=params,
         meta=meta,
         road_speed=getattr(road, "speed", None),
+        tyre_force=tyre_forces,
+        stop_force=stop_forces,
     )

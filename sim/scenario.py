@@ -24,12 +24,17 @@ Example (``scenarios/paper.toml``)::
     omega = 13.0
     speed = 20.0
 
-The damper may also be a table that sets the MR device (mode ``mr`` only)::
+The damper may also be a table: its topology (``parallel``, the paper's: the
+passive damper stays; ``replace``: the controlled damper is the only one) and,
+in mode ``mr`` only, the MR device, inline or as a device file (relative to
+the scenario file; ``suspension fit-damper`` writes one)::
 
     [damper]
     mode = "mr"
-    [damper.device]
-    tau = 0.0  # any field of models.mr_damper.MRDamperParams
+    topology = "replace"
+    device = "my_damper.toml"  # or a [damper.device] table:
+    # [damper.device]
+    # tau = 0.0  # any field of models.mr_damper.MRDamperParams
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from typing import Any, ClassVar, Literal
 
 import pydantic
 
-from controllers.registry import CONTROLLER_NAMES, check_options, make_controller
+from controllers.registry import CONTROLLER_NAMES, check_options, controller_class, make_controller
 from models.damper import DamperSpec
 from models.errors import UserError
 from models.mr_damper import MRDamperParams
@@ -49,7 +54,7 @@ from models.params import VehicleParams
 from models.schema import Schema, number, read_toml, validate
 from sim.road import Road, RoadSpec, SineRoadSpec, road_spec
 
-ENGINES = ("mujoco", "linear")
+ENGINES = ("mujoco", "linear", "lumped")
 DEFAULT_CONTROLLER = "passive"
 """The controller of a scenario that names none (files and Python alike)."""
 
@@ -63,7 +68,7 @@ class ScenarioFile(Schema):
 
     schema_name: ClassVar[str] = "scenario"
     name: str = pydantic.Field("scenario", strict=True)
-    engine: Literal["mujoco", "linear"] = "mujoco"
+    engine: Literal["mujoco", "linear", "lumped"] = "mujoco"
     duration: float = number(10.0, unit="s", gt=0.0)
     timestep: float = number(0.001, unit="s", gt=0.0)
     control_rate: float = number(1000.0, unit="Hz", gt=0.0)
@@ -109,12 +114,16 @@ class Scenario:
         controller_options: keyword options of the controller (validated by
             its ``Options`` schema).
         damper: damper mode (``ideal``, ``clipped``, ``mr``).
-        damper_device: the MR device's parameters in mode ``mr`` (None: defaults).
-        engine: ``mujoco`` or ``linear``.
+        damper_device: the MR device in mode ``mr``: its parameters, or the
+            path of a device file (:mod:`models.device`); None: the defaults.
+        engine: ``mujoco``, ``linear`` or ``lumped``.
         duration: s.
         timestep: s.
         control_rate: controller calls per second, Hz.
         settle: metrics ignore ``t < settle``, s.
+        topology: ``parallel`` (the passive damper stays, the paper's) or
+            ``replace`` (the damper is the only one): :mod:`models.damper`; in a
+            file, ``[damper] topology``.
     """
 
     name: str = _default("name")
@@ -123,12 +132,13 @@ class Scenario:
     controller: str = DEFAULT_CONTROLLER
     controller_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     damper: str = _default("damper").mode
-    damper_device: MRDamperParams | None = None
+    damper_device: MRDamperParams | str | None = None
     engine: str = _default("engine")
     duration: float = _default("duration")
     timestep: float = _default("timestep")
     control_rate: float = _default("control_rate")
     settle: float = _default("settle")
+    topology: str = _default("damper").topology
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], *, source: str = "scenario") -> Scenario:
@@ -156,6 +166,7 @@ class Scenario:
                 controller_options=options,
                 damper=spec.damper.mode,
                 damper_device=spec.damper.device,
+                topology=spec.damper.topology,
                 engine=spec.engine,
                 duration=spec.duration,
                 timestep=spec.timestep,
@@ -173,6 +184,13 @@ class Scenario:
             UserError: missing file, bad TOML, or a bad key (the file is named).
         """
         data = read_toml(path, kind="scenario")
+        damper = data.get("damper")
+        if isinstance(damper, dict) and isinstance(damper.get("device"), str):
+            # A device file is named relative to the scenario file's folder.
+            device = Path(damper["device"]).expanduser()
+            if not device.is_absolute():
+                device = Path(path).parent / device
+            data["damper"] = damper | {"device": str(device)}
         return cls.from_mapping(data, source=f"scenario file {str(path)!r}")
 
     def __post_init__(self) -> None:
@@ -180,7 +198,7 @@ class Scenario:
 
     def _fields(self) -> ScenarioFile:
         """This scenario's fields through the file schema (the road's defaults filled in)."""
-        damper: dict[str, Any] = {"mode": self.damper}
+        damper: dict[str, Any] = {"mode": self.damper, "topology": self.topology}
         if self.damper_device is not None:
             damper["device"] = self.damper_device
         values = {
@@ -248,9 +266,18 @@ class Scenario:
         """The road as its typed spec (``.speed``, ``.type``, ...)."""
         return road_spec(self.road, source="scenario")
 
-    def make_damper(self):
-        """A fresh damper for this scenario's mode (and MR device)."""
-        return DamperSpec(mode=self.damper, device=self.damper_device).build()
+    def make_damper(self, *, adds_to_passive: bool | None = None):
+        """A fresh damper for this scenario's mode, topology and MR device.
+
+        Args:
+            adds_to_passive: whether the controller's output is a force added to
+                the passive damper (``replace`` adds the passive force it
+                removes); default: the scenario's controller class says.
+        """
+        if adds_to_passive is None:
+            adds_to_passive = getattr(controller_class(self.controller), "adds_to_passive", False)
+        spec = DamperSpec(mode=self.damper, topology=self.topology, device=self.damper_device)
+        return spec.build(c_passive=self.vehicle.c_susp, adds_to_passive=adds_to_passive)
 
     def make_controller(self):
         """A fresh controller for this scenario.
@@ -264,19 +291,27 @@ class Scenario:
         """A copy with ``changes``, validated again (on construction)."""
         return dataclasses.replace(self, **changes)
 
+    def _device_record(self) -> dict[str, Any]:
+        """What a run records about its MR device: the parameters, or for a device
+        file its path, SHA-256, model, parameters and fit error."""
+        if isinstance(self.damper_device, str):
+            from models.device import load_device
+
+            return load_device(self.damper_device).describe()
+        return self.damper_device.model_dump()
+
     def describe(self) -> dict[str, Any]:
         """JSON-ready summary (vehicle overrides only where they differ from the paper)."""
         paper = VehicleParams.paper().model_dump()
         mine = self.vehicle.model_dump()
-        device = (
-            {} if self.damper_device is None else {"damper_device": self.damper_device.model_dump()}
-        )
+        device = {} if self.damper_device is None else {"damper_device": self._device_record()}
         return {
             "name": self.name,
             "engine": self.engine,
             "controller": self.controller,
             "controller_options": dict(self.controller_options),
             "damper": self.damper,
+            "topology": self.topology,
             "road": dict(self.road),
             "duration": self.duration,
             "timestep": self.timestep,
@@ -289,14 +324,19 @@ class Scenario:
 def make_plant(scenario: Scenario, engine: str | None = None):
     """The plant for ``engine`` (default the scenario's)."""
     engine = scenario.engine if engine is None else engine
+    passive = scenario.topology == "parallel"
     if engine == "mujoco":
         from sim.mujoco_engine import MujocoCar
 
-        return MujocoCar(scenario.vehicle, timestep=scenario.timestep)
+        return MujocoCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
     if engine == "linear":
         from sim.linear_engine import LinearCar
 
-        return LinearCar(scenario.vehicle, timestep=scenario.timestep)
+        return LinearCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
+    if engine == "lumped":
+        from sim.lumped_engine import LumpedCar
+
+        return LumpedCar(scenario.vehicle, timestep=scenario.timestep, passive_damping=passive)
     raise UserError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
 
 
@@ -305,7 +345,7 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
 
     Args:
         scenario: what to run.
-        engine: ``"mujoco"`` or ``"linear"``; default the scenario's.
+        engine: ``"mujoco"``, ``"linear"`` or ``"lumped"``; default the scenario's.
         controller: a controller object to use instead of the scenario's
             (for studies of controller variants that have no name).
         damper: a damper-mode object to use instead of the scenario's (for
@@ -323,15 +363,19 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
     engine = scenario.engine if engine is None else engine
     plant = make_plant(scenario, engine)
     meta = scenario.describe() | {"engine": engine}
-    if controller is not None:
+    if controller is None:
+        controller = scenario.make_controller()
+    else:
         meta["controller"] = getattr(controller, "name", type(controller).__name__)
         meta["controller_options"] = {}
     if damper is not None:
         meta["damper"] = getattr(damper, "mode", type(damper).__name__)
+    if damper is None:
+        damper = scenario.make_damper(adds_to_passive=getattr(controller, "adds_to_passive", False))
     return run(
         plant,
-        scenario.make_controller() if controller is None else controller,
-        scenario.make_damper() if damper is None else damper,
+        controller,
+        damper,
         scenario.make_road(),
         duration=scenario.duration,
         control_period=1.0 / scenario.control_rate,

@@ -29,7 +29,7 @@ def test_shipped_scenarios_are_valid(path: Path) -> None:
         ({"duration": "long"}, "duration: input should be a valid number, got 'long'"),
         ({"duration": -1.0}, "duration: input should be greater than 0"),
         ({"timestep": 0.02}, "too coarse for the rear wheel tramp mode"),
-        ({"engine": "simulink"}, "engine: input should be 'mujoco' or 'linear'"),
+        ({"engine": "simulink"}, "engine: input should be 'mujoco', 'linear' or 'lumped'"),
         ({"damper": "magic"}, "[damper] mode: input should be 'ideal', 'clipped' or 'mr'"),
         ({"controller": "pid"}, "controller: must be one of passive"),
         ({"controller": {"name": "skyhook", "c_skyy": 1.0}}, "[controller] c_skyy: unknown key"),
