@@ -65,22 +65,55 @@ MIN_SAMPLE_RATE = 400.0
 """Lowest sample rate the Wk filter accepts, Hz (its f2 = 100 Hz edge must not fold)."""
 
 
+def wk_zpk() -> tuple[np.ndarray, np.ndarray, float]:
+    """The Wk weighting of :func:`wk_analog` as analogue zeros, poles and gain (rad/s).
+
+    Each factor's roots are taken from its own quadratic, never from the
+    8th-order product, whose coefficients span ~20 orders of magnitude.
+
+    Returns:
+        ``(zeros, poles, gain)``: zeros shape (5,), poles shape (8,), complex.
+    """
+    p = WK_PARAMETERS
+    w1, w2, w3, w4, w5, w6 = (2 * np.pi * p[k] for k in ("f1", "f2", "f3", "f4", "f5", "f6"))
+    sqrt2 = math.sqrt(2.0)
+    zeros = np.array([0.0, 0.0, -w3, *np.roots([1.0, w5 / p["q5"], w5**2])], dtype=complex)
+    poles = np.array(
+        [
+            *np.roots([1.0, sqrt2 * w1, w1**2]),
+            *np.roots([1.0, sqrt2 * w2, w2**2]),
+            *np.roots([1.0, w4 / p["q4"], w4**2]),
+            *np.roots([1.0, w6 / p["q6"], w6**2]),
+        ],
+        dtype=complex,
+    )
+    return zeros, poles, w2**2 * w4**2 / w3
+
+
 def wk_sos(fs: float) -> np.ndarray:
     """The Wk weighting as a digital filter (second-order sections) at sample rate ``fs``.
 
-    Bilinear transform of :func:`wk_analog`. At fs = 1 kHz it matches the
-    analogue weighting within 1 % up to 40 Hz (tested against Table 3).
+    Bilinear transform of :func:`wk_zpk` in pole-zero form, then paired into
+    sections: stable at every rate (the largest pole is 0.99998 at 100 kHz).
+    The polynomial form loses the 0.4 Hz poles to round-off, already at
+    1 kHz (0.07 % at 0.5 Hz) and beyond the unit circle from 4 kHz. It
+    matches the analogue weighting within the bilinear warping, ~2 (pi f /
+    fs)^2 (tested from 400 Hz to 100 kHz).
 
     Raises:
         ValueError: ``fs`` below 400 Hz (the f2 = 100 Hz band edge would fold).
     """
-    if fs < MIN_SAMPLE_RATE:
+    if not (fs >= MIN_SAMPLE_RATE and math.isfinite(fs)):
         raise ValueError(
             f"ISO 2631 weighting needs a sample rate of at least {MIN_SAMPLE_RATE:g} Hz, got {fs}"
         )
-    num, den = wk_analog()
-    bz, az = scipy.signal.bilinear(num, den, fs)
-    return scipy.signal.tf2sos(bz, az)
+    zeros, poles, gain = wk_zpk()
+    zd, pd, kd = scipy.signal.bilinear_zpk(zeros, poles, gain, fs)
+    return scipy.signal.zpk2sos(zd, pd, kd)
+
+
+class NonFiniteMetric(ArithmeticError):
+    """A metric came out NaN or infinite from a finite record: a bug, never a result."""
 
 
 def iso2631_wk(acc: np.ndarray, fs: float) -> np.ndarray:
@@ -92,8 +125,18 @@ def iso2631_wk(acc: np.ndarray, fs: float) -> np.ndarray:
 
     Returns:
         Weighted acceleration, shape (N,), m/s^2 (causal filter, from rest).
+
+    Raises:
+        NonFiniteMetric: a finite ``acc`` gave a non-finite output (never
+            reported as a number).
     """
-    return scipy.signal.sosfilt(wk_sos(fs), np.asarray(acc, dtype=float))
+    acc = np.asarray(acc, dtype=float)
+    weighted = scipy.signal.sosfilt(wk_sos(fs), acc)
+    if np.isfinite(acc).all() and not np.isfinite(weighted).all():
+        raise NonFiniteMetric(
+            f"the ISO 2631 Wk filter at {fs:g} Hz gave a non-finite output from a finite input"
+        )
+    return weighted
 
 
 def rms(x: np.ndarray, axis: int = 0) -> np.ndarray:

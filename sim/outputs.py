@@ -1,17 +1,33 @@
 """Atomic file output: a file is either absent, the old version, or complete.
 
 Everything the command line writes goes through these helpers: write to a
-temporary file in the same folder, flush, then rename over the target.
+temporary file in the same folder (``.<name>.<pid>.<random>.tmp``), flush and
+fsync it, rename it over the target, then fsync the folder so the rename
+itself survives a power cut. A temporary file is removed when its write
+fails or is interrupted (Ctrl-C, or SIGTERM once :func:`terminate_as_exit`
+is installed); one left by a process that no longer exists (a ``kill -9``)
+is removed by the next write of the same file.
+
+JSON is strict (RFC 8259): a NaN or an infinity is written as ``null``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
+import re
+import signal
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
+
+from models.errors import UserError
+
+EXIT_TERMINATED = 143
+"""Exit status after SIGTERM (128 + 15), as a shell reports it."""
 
 
 def _file_mode() -> int:
@@ -24,6 +40,55 @@ def _file_mode() -> int:
 FILE_MODE = _file_mode()
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+def temporary_prefix(path: Path) -> str:
+    """The prefix of this process's temporary files for ``path``."""
+    return f".{path.name}.{os.getpid()}."
+
+
+def remove_stale_temporaries(path: str | Path) -> list[Path]:
+    """Remove the temporary files of ``path`` left by processes that no longer exist.
+
+    Only names of this module's pattern (``.<name>.<pid>.<random>.tmp``) with
+    a dead ``pid`` are removed; a live process's files are its own.
+
+    Returns:
+        The files removed.
+    """
+    path = Path(path)
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.[^/]+\.tmp$")
+    removed = []
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        match = pattern.match(entry.name)
+        if match and not _pid_alive(int(match.group(1))):
+            with contextlib.suppress(OSError):
+                entry.unlink()
+                removed.append(entry)
+    return removed
+
+
+def fsync_directory(folder: str | Path) -> None:
+    """fsync a folder, so that a rename inside it is durable."""
+    fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
     """Create ``path`` atomically; ``write(handle)`` fills the temporary file.
 
@@ -32,7 +97,8 @@ def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp")
     try:
         with os.fdopen(
             fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})
@@ -45,7 +111,26 @@ def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    fsync_directory(path.parent)
     return path
+
+
+def json_ready(data: Any) -> Any:
+    """``data`` with every non-finite float replaced by ``None`` (recursively)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: json_ready(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [json_ready(v) for v in data]
+    if hasattr(data, "item") and getattr(data, "ndim", None) == 0:  # a NumPy scalar
+        return json_ready(data.item())
+    return data
+
+
+def json_text(data: Any, *, indent: int | None = 2) -> str:
+    """Strict JSON text of ``data`` (NaN and infinities as ``null``), with a newline."""
+    return json.dumps(json_ready(data), indent=indent, allow_nan=False) + "\n"
 
 
 def write_text(path: str | Path, text: str) -> Path:
@@ -54,8 +139,8 @@ def write_text(path: str | Path, text: str) -> Path:
 
 
 def write_json(path: str | Path, data: Any) -> Path:
-    """Write JSON (indented, trailing newline) atomically."""
-    return write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+    """Write strict JSON (indented, trailing newline, NaN as ``null``) atomically."""
+    return write_text(path, json_text(data))
 
 
 def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
@@ -63,3 +148,65 @@ def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
     return write_atomic(path, lambda f: fig.savefig(f, format=fmt, **kwargs), binary=True)
+
+
+def terminate_as_exit() -> None:
+    """Make SIGTERM raise ``SystemExit(143)`` in the main thread.
+
+    Then every ``finally`` and ``except BaseException`` runs, so the
+    temporary file being written is removed, as on Ctrl-C.
+    """
+
+    def handler(signum: int, frame: Any) -> None:
+        del signum, frame
+        raise SystemExit(EXIT_TERMINATED)
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def check_output_file(path: str | Path, *, what: str = "output file") -> Path:
+    """Refuse an output file path before any work: empty, a folder, or under a file.
+
+    Raises:
+        UserError: one line naming the path and the problem.
+    """
+    text = str(path)
+    if not text.strip():
+        raise UserError(f"the {what} path is empty")
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{what} {text!r} is a folder")
+    _check_parents(path, what=what)
+    return path
+
+
+def check_output_folder(
+    path: str | Path, *, what: str = "output folder", files: Iterable[str] = ()
+) -> Path:
+    """Refuse an output folder before any work: empty, a file, under a file, or
+    one of the ``files`` it will hold already a folder.
+
+    Raises:
+        UserError: one line naming the path and the problem.
+    """
+    text = str(path)
+    if not text.strip():
+        raise UserError(f"the {what} path is empty (give a folder, e.g. --out renders/run)")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UserError(f"{what} {text!r} exists and is not a folder")
+    _check_parents(path, what=what)
+    for name in files:
+        if (path / name).is_dir():
+            raise UserError(f"{what} {text!r}: {name!r} in it is a folder, not a file")
+    return path
+
+
+def _check_parents(path: Path, *, what: str) -> None:
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UserError(f"{what} {str(path)!r}: {str(parent)!r} is a file, not a folder")
+            if not os.access(parent, os.W_OK | os.X_OK) and not path.exists():
+                raise UserError(f"{what} {str(path)!r}: cannot write in {str(parent)!r}")
+            return

@@ -7,6 +7,7 @@ import pytest
 import scipy.signal
 
 from sim.metrics import (
+    NonFiniteMetric,
     comfort_band,
     improvement,
     iso2631_wk,
@@ -15,6 +16,7 @@ from sim.metrics import (
     vdv,
     wk_analog,
     wk_sos,
+    wk_zpk,
 )
 
 # ISO 2631-1:1997 Table 3, weighting Wk (x 1000) at one-third-octave centres.
@@ -155,3 +157,64 @@ def test_trajectory_metrics_in_closed_form(params) -> None:
         assert m["force_rms"][corner] == pytest.approx(1000 * amp[i] / root2, rel=1e-9)
         # u d' = 1000 a^2 cos^2: mean half of that, positive (this force feeds power in).
         assert m["damper_power_mean"][corner] == pytest.approx(500 * amp[i] ** 2, rel=1e-9)
+
+
+# --------------------------------------------------------------------------- issue 9, item 1
+
+FINE_RATES = np.geomspace(400.0, 1e5, 9)  # Hz: 400 Hz to 100 kHz (timesteps 2.5 ms to 10 us)
+
+
+@pytest.mark.parametrize("fs", FINE_RATES)
+def test_digital_wk_follows_the_analogue_filter_at_every_rate(fs: float) -> None:
+    """Stable, and within the bilinear warping of the analogue Wk from 0.1 Hz to fs/40.
+
+    The bilinear transform shifts a frequency by ~(pi f/fs)^2/3 and Wk's slope
+    is at most ~4 in log-log below fs/40, so the response is within
+    2 (pi f/fs)^2, plus 1e-5 for round-off of the sections.
+    """
+    sos = wk_sos(fs)
+    poles = np.concatenate([np.roots(section[3:]) for section in sos])
+    assert np.abs(poles).max() < 1.0
+    f = np.geomspace(0.1, min(fs / 40, 80.0), 60)
+    zeros, poles_a, gain = wk_zpk()
+    num, den = scipy.signal.zpk2tf(zeros, poles_a, gain)
+    _, analogue = scipy.signal.freqs(num, den, worN=2 * np.pi * f)
+    _, digital = scipy.signal.sosfreqz(sos, worN=f, fs=fs)
+    error = np.abs(np.abs(digital) / np.abs(analogue) - 1)
+    assert (error < 2 * (np.pi * f / fs) ** 2 + 1e-5).all(), error.max()
+
+
+def test_wk_analogue_forms_agree_and_the_digital_filter_holds_at_half_a_hertz() -> None:
+    """The pole-zero form is wk_analog's polynomial exactly (to 1e-9 over 0.1-80 Hz),
+    and at 0.5 Hz the 1 kHz digital filter is within 1e-5 of it (the polynomial
+    bilinear form was 7e-4 off there, as Project Chrono's comparison found)."""
+    f = np.geomspace(0.1, 80.0, 40)
+    zeros, poles, gain = wk_zpk()
+    _, from_zpk = scipy.signal.freqs_zpk(zeros, poles, gain, worN=2 * np.pi * f)
+    _, from_tf = scipy.signal.freqs(*wk_analog(), worN=2 * np.pi * f)
+    np.testing.assert_allclose(np.abs(from_zpk), np.abs(from_tf), rtol=1e-9)
+    _, analogue = scipy.signal.freqs(*wk_analog(), worN=[2 * np.pi * 0.5])
+    for fs in (1000.0, 4000.0, 1e5):
+        _, digital = scipy.signal.sosfreqz(wk_sos(fs), worN=[0.5], fs=fs)
+        assert abs(abs(digital[0]) / abs(analogue[0]) - 1) < 1e-5, fs
+
+
+def test_weighted_rms_of_a_run_does_not_depend_on_the_timestep() -> None:
+    """A 2 Hz sine sampled at 1 kHz and at 10 kHz weighs the same to 1e-4 (warping at
+    2 Hz is < 1e-5; the rest is where the window's samples fall)."""
+    amplitude, freq = 1.0, 2.0
+    out = []
+    for fs in (1000.0, 10000.0):
+        t = np.arange(0, 12.0, 1 / fs)
+        weighted = iso2631_wk(amplitude * np.sin(2 * np.pi * freq * t), fs)
+        out.append(rms(weighted[t >= 6.0]))
+    assert out[1] == pytest.approx(out[0], rel=1e-4)
+
+
+def test_a_non_finite_weighted_signal_is_refused(monkeypatch) -> None:
+    import sim.metrics as metrics
+
+    unstable = np.array([[1.0, 0.0, 0.0, 1.0, -2.5, 1.0]])  # a pole at 2: grows without bound
+    monkeypatch.setattr(metrics, "wk_sos", lambda fs: unstable)
+    with pytest.raises(NonFiniteMetric, match="non-finite"):
+        iso2631_wk(np.ones(20000), 1000.0)

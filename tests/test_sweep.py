@@ -22,6 +22,7 @@ import pandas as pd
 import pytest
 
 from models.conventions import CORNERS
+from models.errors import UserError
 from sim.metrics import trajectory_metrics
 from sim.scenario import simulate
 from sim.sweep import (
@@ -123,36 +124,67 @@ def test_case_ids_are_stable_and_depend_on_every_input() -> None:
 @pytest.mark.parametrize(
     ("data", "message"),
     [
-        ({"sweep": {"duraton": 1.0}, "grid": {}}, "unknown key 'duraton' in [sweep]"),
-        (_grid(controller=["passive"], road_class=["B"], speeds=[1.0]), "unknown key 'speeds'"),
-        ({**_grid(controller=["passive"], road_class=["B"]), "extra": {}}, "unknown key 'extra'"),
+        ({"sweep": {"duraton": 1.0}, "grid": {}}, "[sweep] duraton: unknown key"),
+        (
+            _grid(controller=["passive"], road_class=["B"], speeds=[1.0]),
+            "[grid] speeds: unknown key",
+        ),
+        ({**_grid(controller=["passive"], road_class=["B"]), "extra": {}}, "extra: unknown key"),
         ({"sweep": {"engine": "linear"}}, "the [grid] is empty"),
         ({"sweep": {}, "grid": {}}, "the [grid] is empty"),
-        (_grid(controller=[], road_class=["B"]), "[grid] controller is an empty list"),
-        (_grid(controller="passive", road_class=["B"]), "[grid] controller must be a list"),
+        (_grid(controller=[], road_class=["B"]), "[grid] controller: must be a non-empty list"),
+        (
+            _grid(controller="passive", road_class=["B"]),
+            "[grid] controller: must be a non-empty list of controller names, got 'passive'",
+        ),
         (_grid(controller=["passive", "fuzy"], road_class=["B"]), "unknown 'fuzy'"),
         (_grid(controller=["fuzzy"], damper=["magic"], road_class=["B"]), "unknown 'magic'"),
         (_grid(controller=["fuzzy"], road_class=["Z"]), "[grid] road_class: unknown 'Z'"),
-        (_grid(controller=["fuzzy"]), "[grid] needs a road_class list"),
+        (_grid(controller=["fuzzy"]), "[grid] road_class: missing (required)"),
         (_grid(controller=["fuzzy"], road_class=["B"], speed=[-5.0]), "speed must be positive"),
         (_grid(controller=["fuzzy"], road_class=["B"], seed=[0, 0]), "repeats case"),
         (
+            _grid(controller=["fuzzy"], road_class=["B"], speed=["fast"]),
+            "[grid] speed: must be a non-empty list of numbers (m/s), got ['fast']",
+        ),
+        (_grid(controller=["fuzzy"], road_class=["B"], seed=[0.5]), "[grid] seed: must be"),
+        (
+            {**_grid(controller=["fuzzy"], road_class=["B"]), "vehicle": {"m_body": "big"}},
+            "[vehicle] m_body: must be a number or a non-empty list of numbers, got 'big'",
+        ),
+        (
+            {
+                "sweep": {"duration": "long"},
+                "grid": _grid(controller=["passive"], road_class=["B"])["grid"],
+            },
+            "[sweep] duration: input should be a valid number, got 'long'",
+        ),
+        (
             {**_grid(controller=["fuzzy"], road_class=["B"]), "vehicle": {"mass": 1.0}},
-            "unknown key 'mass' in [vehicle]",
+            "[vehicle] mass: unknown key",
         ),
         (
             {**_grid(controller=["fuzzy"], road_class=["B"]), "vehicle": {"m_body": []}},
-            "[vehicle] m_body is an empty list",
+            "[vehicle] m_body: must be a number or a non-empty list",
         ),
         (
-            {"sweep": {"duration": 1.0, "settle": 2.0}, "grid": {"controller": ["passive"]}},
+            {
+                "sweep": {"duration": 1.0, "settle": 2.0},
+                "grid": _grid(controller=["passive"], road_class=["B"])["grid"],
+            },
             "[sweep] settle (2 s) must be shorter than duration",
         ),
-        ({"sweep": {"correlation": 2.0}, "grid": {}}, "[sweep] correlation must be between 0"),
+        (
+            {
+                "sweep": {"correlation": 2.0},
+                "grid": _grid(controller=["passive"], road_class=["B"])["grid"],
+            },
+            "[sweep] correlation must be between 0",
+        ),
     ],
 )
 def test_bad_sweep_is_refused_with_a_message_naming_the_problem(data, message) -> None:
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(UserError) as info:
         sweep_from_mapping(data)
     assert message in str(info.value)
     assert "\n" not in str(info.value)

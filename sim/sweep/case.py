@@ -1,0 +1,111 @@
+"""Running one case: a row of inputs, status and flattened metrics."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from models.conventions import CORNERS
+from sim.sweep.grid import Case, one_blas_thread
+
+CaseFn = Callable[[Case], dict[str, Any]]
+
+ROW_STATUSES: tuple[str, ...] = ("ok", "failed")
+
+
+def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Metrics as one flat row: per-corner dicts become ``<metric>_<corner>`` columns.
+
+    ``{"susp_defl_rms": {"FL": x, ...}}`` gives ``susp_defl_rms_FL`` = x, corners
+    in :data:`models.conventions.CORNERS` order.
+    """
+    flat: dict[str, Any] = {}
+    for key, value in metrics.items():
+        if isinstance(value, Mapping):
+            flat.update({f"{key}_{corner}": value[corner] for corner in CORNERS})
+        else:
+            flat[key] = value
+    return flat
+
+
+def _worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _row(
+    case: Case, status: str, error: str | None, wall_s: float, worker: str | None
+) -> dict[str, Any]:
+    s = case.scenario
+    return {
+        "case_id": case.case_id,
+        **case.inputs,
+        "engine": s.engine,
+        "duration": s.duration,
+        "status": status,
+        "error": error,
+        "wall_s": wall_s,
+        "worker": worker,
+    }
+
+
+def failed_row(
+    case: Case, error: str, *, wall_s: float = math.nan, worker: str | None = None
+) -> dict[str, Any]:
+    """The row of a case that did not complete, with its one-line ``error``.
+
+    Args:
+        case: the case.
+        error: ``"ExceptionType: message"``.
+        wall_s: time it ran, s (NaN when unknown, e.g. its workers died; stored as
+            JSON ``null``).
+        worker: ``host:pid`` where it failed (``None``: not on a worker).
+    """
+    return _row(case, "failed", error, wall_s, worker)
+
+
+def is_row(data: Any, case_id: str) -> bool:
+    """Whether parsed JSON is a row of case ``case_id`` (a row file that is not is absent).
+
+    A row is a mapping with this ``case_id``, a known ``status`` and, when
+    ``ok``, a metric (``body_acc_wk_rms``) that is a number.
+    """
+    if not isinstance(data, Mapping) or data.get("case_id") != case_id:
+        return False
+    if data.get("status") not in ROW_STATUSES:
+        return False
+    if data["status"] == "ok":
+        wk = data.get("body_acc_wk_rms")
+        return isinstance(wk, int | float) and not isinstance(wk, bool)
+    return True
+
+
+def run_case(case: Case) -> dict[str, Any]:
+    """Simulate one case and return its row (never raises on a failing case).
+
+    Returns:
+        The case's inputs, ``engine``, ``duration`` (s), ``status`` (``ok`` or
+        ``failed``), ``error`` (``None`` or ``"ExceptionType: message"``),
+        ``wall_s`` (s), ``worker`` (``host:pid``) and every metric of
+        :func:`sim.metrics.trajectory_metrics`, flattened.
+    """
+    from sim.metrics import trajectory_metrics
+    from sim.scenario import simulate
+
+    start = time.perf_counter()
+    try:
+        with one_blas_thread():
+            traj = simulate(case.scenario)
+            metrics = trajectory_metrics(traj, settle=case.scenario.settle)
+    except Exception as exc:  # a raising case is a result, not a crash of the sweep
+        message = " ".join(str(exc).split()) or "(no message)"
+        error = f"{type(exc).__name__}: {message}"
+        return failed_row(case, error, wall_s=_since(start), worker=_worker_name())
+    return _row(case, "ok", None, _since(start), _worker_name()) | flatten_metrics(metrics)
+
+
+def _since(start: float) -> float:
+    return time.perf_counter() - start

@@ -1,0 +1,248 @@
+"""The league: controllers x road classes, as Markdown and heatmaps."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from models.conventions import CORNERS
+from models.params import VehicleParams
+from sim.road import ISO8608_CLASSES
+from sim.sweep.grid import INPUT_COLUMNS, ROAD_COLUMNS
+from sim.sweep.store import rows_frame
+
+
+def variant_label(controller: str, damper: str) -> str:
+    """Row name of the league: ``passive``, ``fuzzy (mr)``, ``lqr (ideal)``."""
+    return controller if damper == "none" else f"{controller} ({damper})"
+
+
+def scored_cases(rows: Sequence[Mapping[str, Any]] | Any):
+    """The ``ok`` cases with the league's per-case scores.
+
+    Args:
+        rows: result rows (or their DataFrame, as in ``results.parquet``).
+
+    Returns:
+        A DataFrame, one row per ``ok`` case: the inputs and ``variant``
+        (:func:`variant_label`), ``wk_rms`` (ISO 2631 weighted body
+        acceleration RMS, m/s^2), ``improvement_pct`` (``100 (passive -
+        variant) / passive`` of ``wk_rms`` against passive on the same road
+        case: class, speed, seed and vehicle; NaN where passive is missing),
+        ``travel_mm`` (the largest corner's suspension travel peak, mm) and
+        ``tyre_pct`` (the largest corner's dynamic tyre load RMS, % of static).
+    """
+    import pandas as pd
+
+    frame = rows if isinstance(rows, pd.DataFrame) else rows_frame(rows)
+    if frame.empty:
+        return pd.DataFrame(columns=[*INPUT_COLUMNS, "variant", *_SCORES])
+    ok = frame[frame["status"] == "ok"].copy()
+    if ok.empty:
+        return pd.DataFrame(columns=[*frame.columns, "variant", *_SCORES])
+    road_keys = [*ROAD_COLUMNS, *(c for c in frame.columns if c in VehicleParams.field_names())]
+    ok["variant"] = [
+        variant_label(c, d) for c, d in zip(ok["controller"], ok["damper"], strict=True)
+    ]
+    ok["travel_mm"] = 1e3 * ok[[f"susp_travel_peak_{c}" for c in CORNERS]].max(axis=1)
+    ok["tyre_pct"] = 1e2 * ok[[f"tyre_load_rel_rms_{c}" for c in CORNERS]].max(axis=1)
+    passive = ok.loc[ok["controller"] == "passive", [*road_keys, "body_acc_wk_rms"]]
+    ok = ok.merge(passive.rename(columns={"body_acc_wk_rms": "_passive"}), on=road_keys, how="left")
+    ok["wk_rms"] = ok["body_acc_wk_rms"]
+    ok["improvement_pct"] = 1e2 * (ok["_passive"] - ok["wk_rms"]) / ok["_passive"]
+    return ok.drop(columns="_passive")
+
+
+_SCORES = ("wk_rms", "improvement_pct", "travel_mm", "tyre_pct")
+
+
+def league_frame(rows: Sequence[Mapping[str, Any]] | Any):
+    """Medians per controller variant and road class over the ``ok`` cases.
+
+    Args:
+        rows: result rows (or their DataFrame).
+
+    Returns:
+        A DataFrame indexed by (``variant``, ``road_class``) with the medians
+        of the scores of :func:`scored_cases` (``wk_rms`` m/s^2,
+        ``improvement_pct`` %, ``travel_mm`` mm, ``tyre_pct`` %) and
+        ``cases``. Variants are ranked by their median improvement over all
+        road cases (:func:`overall_improvement`), best first; classes in ISO order.
+    """
+    scored = scored_cases(rows)
+    table = scored.groupby(["variant", "road_class"]).agg(
+        **{k: (k, "median") for k in _SCORES}, cases=("wk_rms", "size")
+    )
+    if scored.empty:
+        return table
+    overall = overall_improvement(scored)
+    ranking = sorted(overall, key=lambda v: (-_finite_or(overall[v], -math.inf), v))
+    classes = [c for c in ISO8608_CLASSES if c in set(scored["road_class"])]
+    return table.loc[[(v, c) for v in ranking for c in classes if (v, c) in table.index]]
+
+
+def overall_improvement(scored: Any) -> dict[str, float]:
+    """Median comfort improvement over every road case, per variant, % (of :func:`scored_cases`)."""
+    medians = scored.groupby("variant")["improvement_pct"].median()
+    return {str(v): float(x) for v, x in medians.items()}
+
+
+def _finite_or(value: float, default: float) -> float:
+    return value if math.isfinite(value) else default
+
+
+def _fmt(value: float, spec: str) -> str:
+    return "–" if value is None or not math.isfinite(value) else format(value, spec)
+
+
+def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
+    """The league as Markdown: an overview, then one table per road class.
+
+    Args:
+        rows: result rows of one sweep.
+        title: the sweep's name (its file).
+    """
+    frame = rows_frame(rows)
+    scored = scored_cases(frame)
+    table = league_frame(frame)
+    ok = scored
+    lines = [f"# Controller league: `{title}`", ""]
+    if ok.empty:
+        return "\n".join([*lines, f"No completed case among {len(frame)}.", ""])
+    variants = list(dict.fromkeys(table.index.get_level_values(0)))
+    classes = list(dict.fromkeys(table.index.get_level_values(1)))
+    n_failed = len(frame) - len(ok)
+    speeds = ", ".join(f"{s:g}" for s in sorted(set(ok["speed"])))
+    seeds = ", ".join(str(s) for s in sorted(set(ok["seed"])))
+    lines += [
+        f"{len(frame)} cases ({len(ok)} ok, {n_failed} failed), engine "
+        f"{', '.join(sorted(set(ok['engine'])))}, {_fmt(ok['duration'].max(), 'g')} s each; "
+        f"ISO 8608 roads, classes {', '.join(classes)}, speed {speeds} m/s, seeds {seeds}. "
+        "Each cell is a median over the road cases of that class.",
+        "",
+        "## Comfort improvement over passive [%]",
+        "",
+        "ISO 2631-1 Wk-weighted body acceleration RMS, `100 (passive - controller) / passive`, "
+        "each case against passive on the same road; positive is better. Ranked by the median "
+        "over all road cases.",
+        "",
+        "| rank | controller (damper) | " + " | ".join(classes) + " | all |",
+        "|---:|---|" + "---:|" * (len(classes) + 1),
+    ]
+    overall = overall_improvement(scored)
+    for rank, variant in enumerate(variants, start=1):
+        cells = [
+            _fmt(table.loc[(variant, c), "improvement_pct"], "+.1f")
+            if (variant, c) in table.index
+            else "–"
+            for c in classes
+        ]
+        total = _fmt(overall.get(variant, math.nan), "+.1f")
+        lines.append(f"| {rank} | {variant} | " + " | ".join(cells) + f" | {total} |")
+    for road_class in classes:
+        lines += [
+            "",
+            f"## Road class {road_class}",
+            "",
+            "| controller (damper) | Wk RMS [m/s²] | vs passive [%] | susp. travel peak [mm] "
+            "| tyre load RMS [% static] | cases |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for variant in variants:
+            if (variant, road_class) not in table.index:
+                continue
+            r = table.loc[(variant, road_class)]
+            lines.append(
+                f"| {variant} | {_fmt(r['wk_rms'], '.3f')} | {_fmt(r['improvement_pct'], '+.1f')} "
+                f"| {_fmt(r['travel_mm'], '.1f')} | {_fmt(r['tyre_pct'], '.1f')} "
+                f"| {int(r['cases'])} |"
+            )
+    lines += [
+        "",
+        "Suspension travel: the largest corner's peak extension or compression over the "
+        "metric window; tyre load: the largest corner's dynamic tyre load RMS over its "
+        "static load. A controller that wins comfort by using more travel or by unloading "
+        "the tyres shows it here. A tyre load RMS near or above 100 % means a real tyre "
+        "would leave the road part of the time; the model's tyre is a spring that also "
+        "pulls (no lift-off), so such cells are beyond what the model can say.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title: str) -> Path:
+    """Three heatmaps, variants x road classes: comfort gain, travel, tyre load.
+
+    Saved atomically to ``path`` (PNG); returns ``path``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from sim.outputs import save_figure
+
+    table = league_frame(rows)
+    variants = list(dict.fromkeys(table.index.get_level_values(0)))
+    classes = list(dict.fromkeys(table.index.get_level_values(1)))
+    panels = (
+        ("improvement_pct", "comfort gain over passive [%]", "RdYlGn", "+.0f"),
+        ("travel_mm", "susp. travel peak [mm]", "viridis", ".0f"),
+        ("tyre_pct", "tyre load RMS [% static]", "viridis", ".1f"),
+    )
+    fig, axes = plt.subplots(
+        1, 3, figsize=(12, 1.2 + 0.38 * max(len(variants), 1)), sharey=True, squeeze=False
+    )
+    for ax, (column, label, cmap, spec) in zip(axes[0], panels, strict=True):
+        grid = np.full((len(variants), len(classes)), np.nan)
+        for i, v in enumerate(variants):
+            for j, c in enumerate(classes):
+                if (v, c) in table.index:
+                    grid[i, j] = table.loc[(v, c), column]
+        finite = grid[np.isfinite(grid)]
+        kwargs: dict[str, Any] = {}
+        if column == "improvement_pct" and finite.size:
+            span = max(float(np.abs(finite).max()), 1.0)
+            kwargs = {"vmin": -span, "vmax": span}
+        image = ax.imshow(grid, cmap=cmap, aspect="auto", **kwargs)
+        for (i, j), value in np.ndenumerate(grid):
+            r, g, b, _ = image.cmap(image.norm(value)) if np.isfinite(value) else (1, 1, 1, 1)
+            dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
+            color = "white" if dark else "black"
+            ax.text(j, i, _fmt(value, spec), ha="center", va="center", fontsize=7, color=color)
+        ax.set_xticks(range(len(classes)), classes)
+        ax.set_yticks(range(len(variants)), variants)
+        ax.set_xlabel("ISO 8608 road class")
+        ax.set_title(label, fontsize=10)
+    fig.suptitle(f"Controller league: {title} (medians)", fontsize=11)
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def write_league(
+    rows: Sequence[Mapping[str, Any]],
+    out_dir: str | Path,
+    *,
+    title: str,
+    league_md: str | Path | None = None,
+) -> str:
+    """Write ``league.md`` and ``league.png`` into ``out_dir`` (and ``league_md``).
+
+    Returns:
+        The Markdown text.
+    """
+    from sim.outputs import write_text
+
+    out_dir = Path(out_dir)
+    markdown = league_markdown(rows, title=title)
+    write_text(out_dir / "league.md", markdown)
+    if league_md is not None:
+        write_text(league_md, markdown)
+    league_figure(rows, out_dir / "league.png", title=title)
+    return markdown

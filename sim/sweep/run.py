@@ -1,0 +1,260 @@
+"""Running a sweep: what is pending, where it runs, what an interrupt keeps."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from sim.sweep.case import CaseFn, run_case
+from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
+from sim.sweep.grid import Case, Sweep
+from sim.sweep.league import write_league
+from sim.sweep.store import ResultStore, folder_lock, prepare_writer
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was interrupted; completed cases are kept (the message says where)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepReport:
+    """What a sweep did.
+
+    Attributes:
+        out_dir: the output folder.
+        total: cases in the sweep.
+        ran: cases computed in this run.
+        skipped: cases already ``ok`` on disk, not recomputed.
+        ok: cases ``ok`` after the run.
+        failed: cases ``failed`` after the run.
+        workers: Dask workers used (0: in-process).
+        startup_s: connecting to or starting the cluster, s.
+        wall_s: running the cases, after start-up, s.
+        league_markdown: the league table.
+    """
+
+    out_dir: Path
+    total: int
+    ran: int
+    skipped: int
+    ok: int
+    failed: int
+    workers: int
+    startup_s: float
+    wall_s: float
+    league_markdown: str
+
+    def summary(self) -> str:
+        """One paragraph for the end of the command."""
+        head = f"{self.total} cases: {self.ok} ok, {self.failed} failed; "
+        tail = f"; wrote {self.out_dir}/results.parquet, league.md, league.png"
+        if self.ran == 0:
+            return f"{head}nothing to run ({self.skipped} already done){tail}"
+        where = "in-process" if self.workers == 0 else f"on {self.workers} workers"
+        return (
+            f"{head}ran {self.ran} ({self.skipped} already done) {where} in {self.wall_s:.1f} s "
+            f"+ {self.startup_s:.1f} s start-up ({self.ran / self.wall_s:.2f} cases/s){tail}"
+        )
+
+
+class InterruptGuard:
+    """Records every SIGINT, so that none is lost.
+
+    Python raises ``KeyboardInterrupt`` wherever the main thread happens to
+    be; inside a garbage-collector callback (distributed registers one) or a
+    ``__del__`` it is printed as "Exception ignored" and dropped. The guard's
+    handler sets :attr:`hit` first; while :attr:`deferred` it raises nothing
+    (the sweep's loop polls :attr:`hit`), otherwise it raises
+    ``KeyboardInterrupt`` as usual.
+    """
+
+    def __init__(self) -> None:
+        self.hit = 0
+        self.deferred = False
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        del signum, frame
+        self.hit += 1
+        if not self.deferred:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[InterruptGuard]:
+        """Install the handler for the block (main thread only; elsewhere a no-op)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _serial_rows(cases: Sequence[Case], case_fn: CaseFn) -> Iterator[dict[str, Any]]:
+    for case in cases:
+        yield case_fn(case)
+
+
+def run_sweep(
+    sweep: Sweep,
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+    force: bool = False,
+    case_fn: CaseFn = run_case,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+    show_progress: bool = True,
+    table_interval_s: float = 1.0,
+    league_md: str | Path | None = None,
+) -> SweepReport:
+    """Run every case not yet done and write the results and the league table.
+
+    Args:
+        sweep: what to run (:func:`load_sweep`).
+        out_dir: output folder (created, and locked while the sweep runs).
+        workers: local Dask worker processes (default one per core, at most
+            :func:`~sim.sweep.cluster.max_workers`); ``0`` runs the cases in
+            this process without Dask.
+        scheduler: address of an existing Dask scheduler instead.
+        client: an existing ``distributed.Client`` instead (for tests and notebooks).
+        force: recompute cases already ``ok``.
+        case_fn: computes one row (a picklable top-level function; default :func:`run_case`).
+        on_row: called with each new row after it is stored.
+        show_progress: draw a progress bar on stderr.
+        table_interval_s: rewrite ``results.parquet`` at most this often while
+            running, s (always at the end and on interrupt).
+        league_md: also write the league table to this path.
+
+    Returns:
+        What ran and where it went.
+
+    Raises:
+        SweepInterrupted: on Ctrl-C (every time), after the table is written.
+        SchedulerLost: the scheduler went away; the finished rows are kept.
+        UserError: a bad worker count, the folder locked by another sweep.
+        OSError: an unreachable scheduler.
+    """
+    check_workers(workers)
+    prepare_writer()
+    with folder_lock(out_dir):
+        return _run_locked(
+            sweep,
+            ResultStore(out_dir),
+            workers=workers,
+            scheduler=scheduler,
+            client=client,
+            force=force,
+            case_fn=case_fn,
+            on_row=on_row,
+            show_progress=show_progress,
+            table_interval_s=table_interval_s,
+            league_md=league_md,
+        )
+
+
+def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
+    ids = [case.case_id for case in sweep.cases]
+    rows = {} if kw["force"] else store.load(ids)
+    pending = [case for case in sweep.cases if rows.get(case.case_id, {}).get("status") != "ok"]
+    if rows:
+        store.write_table([rows[cid] for cid in ids if cid in rows])
+    start = time.perf_counter()
+    guard = InterruptGuard()
+    with guard.installed(), contextlib.ExitStack() as stack:
+        client = kw["client"]
+        in_process = client is None and kw["workers"] == 0 and kw["scheduler"] is None
+        n_workers = 0
+        guard.deferred = not in_process
+        if not pending or in_process:
+            source = _serial_rows(pending, kw["case_fn"])
+        else:
+            if client is None:
+                client = stack.enter_context(
+                    dask_client(workers=kw["workers"], scheduler=kw["scheduler"])
+                )
+            n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
+            source = dask_rows(client, pending, kw["case_fn"], stop=lambda: guard.hit > 0)
+        startup_s = time.perf_counter() - start
+        ran = _consume(sweep, store, rows, pending, source, guard, kw)
+        wall_s = time.perf_counter() - start - startup_s
+    final = [rows[cid] for cid in ids if cid in rows]
+    store.write_table(final)
+    markdown = write_league(final, store.out_dir, title=sweep.source, league_md=kw["league_md"])
+    n_ok = sum(1 for r in final if r["status"] == "ok")
+    return SweepReport(
+        out_dir=store.out_dir,
+        total=len(ids),
+        ran=ran,
+        skipped=len(sweep.cases) - len(pending),
+        ok=n_ok,
+        failed=len(final) - n_ok,
+        workers=n_workers,
+        startup_s=startup_s,
+        wall_s=wall_s,
+        league_markdown=markdown,
+    )
+
+
+def _consume(
+    sweep: Sweep,
+    store: ResultStore,
+    rows: dict[str, dict[str, Any]],
+    pending: Sequence[Case],
+    source: Iterator[dict[str, Any]],
+    guard: InterruptGuard,
+    kw: dict[str, Any],
+) -> int:
+    """Store each row of ``source`` as it arrives; returns how many arrived."""
+    from sim.progress import Progress
+
+    ids = [case.case_id for case in sweep.cases]
+    labels = {case.case_id: case.label for case in pending}
+    progress = Progress(len(pending), "sweep", enabled=kw["show_progress"] and bool(pending))
+    last_table = time.perf_counter()
+    in_flight: dict[str, Any] | None = None
+    ran = 0
+
+    def keep_and_say(what: str) -> str:
+        if in_flight is not None and store.row_path(in_flight["case_id"]).exists():
+            rows[in_flight["case_id"]] = in_flight  # interrupted just after its rename
+        store.write_table([rows[cid] for cid in ids if cid in rows])
+        done = sum(1 for r in rows.values() if r["status"] == "ok")
+        return (
+            f"{what}: {done} of {len(ids)} cases done, kept in {store.out_dir}/; "
+            "rerun the same command to finish"
+        )
+
+    try:
+        for row in source:
+            in_flight = row
+            store.put(row)
+            rows[row["case_id"]] = row
+            in_flight = None
+            ran += 1
+            if time.perf_counter() - last_table >= kw["table_interval_s"]:
+                store.write_table([rows[cid] for cid in ids if cid in rows])
+                last_table = time.perf_counter()
+            progress.advance(f"{labels[row['case_id']]}: {row['status']}")
+            if kw["on_row"] is not None:
+                kw["on_row"](row)
+            if guard.hit:
+                raise KeyboardInterrupt
+        if guard.hit:  # an interrupt that Python dropped still interrupts
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        guard.deferred = True  # a further Ctrl-C while the table is written is recorded only
+        source.close()  # cancels what is still queued on the cluster
+        raise SweepInterrupted(keep_and_say("interrupted")) from None
+    except SchedulerLost as exc:
+        source.close()
+        raise SchedulerLost(keep_and_say(str(exc))) from None
+    return ran
