@@ -10,9 +10,10 @@ reaches the user.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from models.linear import FullCarLinear
@@ -62,14 +63,31 @@ def _positive_float(text: str) -> float:
     return value
 
 
+REPRODUCE_FILES = (
+    "metrics.json",
+    "metrics.md",
+    "fig6_suspension_deflection.png",
+    "fig7_tyre_deflection.png",
+    "fig8_body_acceleration.png",
+)
+"""Files ``reproduce`` writes into its ``--out`` folder, besides a trajectory per variant."""
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     """Figures, metrics and trajectories, then the video unless ``--no-video``.
 
     Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
     rendered (no OpenGL driver); every other output is written by then.
     """
-    from sim.reproduce import reproduce, summary
+    from sim.outputs import check_output_folder, terminate_as_exit
+    from sim.render import VIDEO_NAME
+    from sim.reproduce import VARIANTS, check_duration, reproduce, summary
 
+    terminate_as_exit()
+    check_duration(args.duration)
+    runs = tuple(f"{name}.npz" for name in VARIANTS)
+    video = () if args.no_video else (VIDEO_NAME,)
+    check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
     doc, runs = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
     print(summary(doc))
     print(
@@ -93,6 +111,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_render(args: argparse.Namespace) -> int:
     """A video of a saved run, a ``reproduce`` folder or a scenario; exit 1 without a GL driver."""
+    from sim.outputs import terminate_as_exit
     from sim.render import (
         RenderUnavailable,
         VideoOptions,
@@ -100,6 +119,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
         load_runs,
         render_video,
     )
+
+    terminate_as_exit()
 
     options = VideoOptions(
         width=args.width,
@@ -121,16 +142,18 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from sim.metrics import trajectory_metrics
-    from sim.outputs import write_json
+    from sim.outputs import check_output_folder, terminate_as_exit, write_json
     from sim.plots import overview_figure
     from sim.scenario import Scenario, simulate
 
+    terminate_as_exit()
+    out = check_output_folder(args.out, files=SIMULATE_FILES)
     scenario = Scenario.from_toml(args.scenario)  # validated before anything is written
     if args.engine is not None:
         scenario = scenario.replace(engine=args.engine)
-    traj = simulate(scenario)
+    with _run_progress("simulate"):
+        traj = simulate(scenario)
     metrics = trajectory_metrics(traj, settle=scenario.settle)
-    out = Path(args.out)
     traj.save(out / "trajectory.npz")
     write_json(out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics})
     overview_figure(traj, out / "overview.png")
@@ -141,17 +164,56 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+SIMULATE_FILES = ("trajectory.npz", "metrics.json", "overview.png")
+"""What ``simulate`` writes into its ``--out`` folder."""
+
+
+@contextlib.contextmanager
+def _run_progress(title: str) -> Iterator[None]:
+    """A progress bar of the run's steps on a terminal (nothing elsewhere)."""
+    from sim.progress import Progress
+    from sim.runner import reporting_progress
+
+    if not sys.stderr.isatty():
+        yield
+        return
+    bar: list[Progress] = []
+
+    def report(k: int, n: int) -> None:
+        if not bar:
+            bar.append(Progress(n, title))
+        bar[0].advance(f"step {k:,}", count=k - bar[0].done)
+
+    with reporting_progress(report):
+        yield
+    if bar:
+        bar[0].advance("done", count=bar[0].total - bar[0].done)
+
+
 def _cmd_results(args: argparse.Namespace) -> int:
     from sim.findings import write_results
+    from sim.outputs import check_output_file, terminate_as_exit
 
+    terminate_as_exit()
+    check_output_file(args.out, what="results file")
     path = write_results(args.out)
     print(f"wrote {path}")
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from sim.sweep import SweepInterrupted, load_sweep, run_sweep
+SWEEP_FILES = ("results.parquet", "league.md", "league.png")
+"""The files ``sweep`` writes into its ``--out`` folder (beside ``cases/``)."""
 
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sim.outputs import check_output_file, check_output_folder, terminate_as_exit
+    from sim.sweep import SchedulerLost, SweepInterrupted, check_workers, load_sweep, run_sweep
+
+    terminate_as_exit()
+    check_workers(args.workers)
+    check_output_folder(args.out, files=SWEEP_FILES)
+    if args.league_md is not None:
+        check_output_file(args.league_md, what="--league-md file")
     sweep = load_sweep(args.sweep)  # every case is validated before any runs
     try:
         report = run_sweep(
@@ -166,6 +228,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as exc:
         print(f"suspension: {exc}", file=sys.stderr)
         return 130
+    except SchedulerLost as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     print(report.summary())
     if report.failed:
         print(

@@ -58,14 +58,15 @@ def temporary_prefix(path: Path) -> str:
 def remove_stale_temporaries(path: str | Path) -> list[Path]:
     """Remove the temporary files of ``path`` left by processes that no longer exist.
 
-    Only names of this module's pattern (``.<name>.<pid>.<random>.tmp``) with
+    Only names of this module's pattern (``.<name>.<pid>.<random>.tmp``, or
+    ``.tmp.<ext>`` for a writer that needs the extension, the video's) with
     a dead ``pid`` are removed; a live process's files are its own.
 
     Returns:
         The files removed.
     """
     path = Path(path)
-    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.[^/]+\.tmp$")
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.[^/]+\.tmp(\.[a-z0-9]+)?$")
     removed = []
     try:
         entries = list(path.parent.iterdir())
@@ -78,6 +79,15 @@ def remove_stale_temporaries(path: str | Path) -> list[Path]:
                 entry.unlink()
                 removed.append(entry)
     return removed
+
+
+def fsync_file(path: str | Path) -> None:
+    """fsync a closed file (one another program wrote, e.g. the video encoder)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def fsync_directory(folder: str | Path) -> None:

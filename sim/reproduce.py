@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from models.conventions import CORNERS
+from models.errors import UserError
 from sim.metrics import crosscheck, improvement, trajectory_metrics
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
@@ -161,6 +162,24 @@ def _pct(value: float | None) -> str:
     return "n/a" if value is None else f"{value:+.1f}"
 
 
+MIN_DURATION = 1.0
+"""Shortest ``reproduce`` run, s: its metric window (the second half at least)
+must hold a period of the body modes (~1 Hz) and ~500 samples at 1 kHz."""
+
+
+def check_duration(duration: float) -> None:
+    """Refuse a run too short for its metric window.
+
+    Raises:
+        UserError: naming the minimum.
+    """
+    if not duration >= MIN_DURATION:
+        raise UserError(
+            f"--duration {duration:g} s is too short for the metric window: use at least "
+            f"{MIN_DURATION:g} s (the window is the run after the first min(2 s, half))"
+        )
+
+
 def reproduce(
     out_dir: str | Path,
     *,
@@ -178,9 +197,13 @@ def reproduce(
 
     Returns:
         ``(metrics document, MuJoCo trajectories by variant)``.
+
+    Raises:
+        UserError: ``duration`` below :data:`MIN_DURATION`.
     """
     from sim.plots import paper_figures
 
+    check_duration(duration)
     out = Path(out_dir)
     base = paper_scenario(duration=duration, settle=settle)
     progress = Progress(2 * len(VARIANTS) + 1, "reproduce", enabled=show_progress)

@@ -10,10 +10,13 @@ order); the linear plant integrates a road linear over the step exactly.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import json
 import math
 import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -23,6 +26,7 @@ from threadpoolctl import threadpool_limits
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
@@ -214,7 +218,12 @@ def control_steps(timestep: float, control_period: float) -> int:
 def _divergence(
     t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
 ) -> str:
-    """Why a state is a runaway, or ``""``."""
+    """Why a state is a runaway, or ``""``, with a likely cause that fits the run.
+
+    ``damper`` is the damper mode, or ``"passive"`` for a passive run (no
+    controller: nothing can feed energy in, so neither a force source nor
+    gains can be to blame).
+    """
     if not (np.isfinite(x).all() and np.isfinite(ext).all()):
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
@@ -229,14 +238,69 @@ def _divergence(
         what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
         return ""
-    cause = (
-        "an ideal force source can feed energy in and self-excite (try damper 'clipped' or "
-        "'mr'), or the controller gains are too high for the control rate"
-        if damper == "ideal"
-        else "the controller gains are too high for the control rate, or the road is far "
-        "outside what the car can take"
-    )
+    if damper == "passive":  # nothing feeds energy in: the input or the integration
+        cause = (
+            "the road input is too large for the model (bump height, road class or speed: "
+            "wheels and body move more than it can represent)"
+            if np.isfinite(x).all() and np.isfinite(ext).all()
+            else "the road input is too large for the model, or the timestep too coarse"
+        )
+    elif damper == "ideal":
+        cause = (
+            "an ideal force source can feed energy in and self-excite (try damper 'clipped' "
+            "or 'mr'), the controller gains are too high for the control rate, or the road "
+            "input is too large for the model"
+        )
+    else:
+        cause = (
+            "the controller gains are too high for the control rate, or the road is far "
+            "outside what the car can take"
+        )
     return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
+
+
+RECORD_BYTES_PER_STEP = 8 * (1 + 3 * 7 + 6 * 4 + 2 * 4) + 3 * 120
+"""Memory a run holds per physics step while it runs, bytes: the trajectory's
+float64 arrays (t; x, xdot, xddot of 7 coordinates; six corner arrays), the
+two road tables, and the three per-step logs (an ndarray object each, ~120 B)."""
+
+_PROGRESS: contextvars.ContextVar[Callable[[int, int], None] | None] = contextvars.ContextVar(
+    "run_progress", default=None
+)
+
+
+@contextlib.contextmanager
+def reporting_progress(callback: Callable[[int, int], None]) -> Iterator[None]:
+    """Within the block, :func:`run` calls ``callback(step, steps)`` ~200 times per run.
+
+    The callback (a terminal progress bar) is the caller's; the loop only counts.
+    """
+    token = _PROGRESS.set(callback)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
+
+
+def check_record_memory(n: int, *, available: int | None = None) -> None:
+    """Refuse a run whose record would not fit in the memory available now.
+
+    Args:
+        n: physics steps.
+        available: bytes (default :func:`sim.resources.available_memory`).
+
+    Raises:
+        UserError: naming the steps, the memory needed and the memory available.
+    """
+    from sim.resources import available_memory, gib
+
+    available = available_memory() if available is None else available
+    need = n * RECORD_BYTES_PER_STEP
+    if available is not None and need > available:
+        raise UserError(
+            f"the run's record of {n:,} steps needs ~{gib(need)} but {gib(available)} of "
+            "memory is available: shorten the duration or use a coarser timestep"
+        )
 
 
 def run(
@@ -276,7 +340,10 @@ def run(
     n = step_count(duration, dt)
     every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
-    damper_mode = str(meta.get("damper", ""))
+    damper_mode = "passive" if meta.get("controller") == "passive" else str(meta.get("damper", ""))
+    check_record_memory(n)
+    report = _PROGRESS.get()
+    report_every = max(n // 200, 1)
 
     times = np.arange(n + 1) * dt
     q = road.heights(times)
@@ -314,6 +381,8 @@ def run(
                     raise
             force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
             plant.advance(k, force, q[k], q_mid[k], q[k + 1])
+            if report is not None and k % report_every == 0:
+                report(k, n)
             cmd_log.append(u_cmd)
             force_log.append(force)
             current_log.append(current)

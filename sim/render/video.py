@@ -27,8 +27,15 @@ from typing import Any
 
 import numpy as np
 
+from models.errors import UserError
 from models.params import VehicleParams
-from sim.outputs import FILE_MODE
+from sim.outputs import (
+    FILE_MODE,
+    fsync_directory,
+    fsync_file,
+    remove_stale_temporaries,
+    temporary_prefix,
+)
 from sim.progress import Progress
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
@@ -41,11 +48,14 @@ VARIANT_LABELS = {"passive": "passive", "fuzzy_ideal": "fuzzy (ideal)", "fuzzy_m
 """Panel label of each variant of :mod:`sim.reproduce`, in panel order."""
 _SEPARATOR = 2  # pixels between panels
 _MIN_PANEL = (96, 64)  # smallest panel, (width, height) pixels
+MAX_FRAME_SIDE = 8192
+"""Largest frame width or height, pixels: H.264's largest level (6.2) allows 8192
+pixels a side, and every OpenGL 3 driver's offscreen buffer at least that."""
 
 
 @dataclasses.dataclass(frozen=True)
 class VideoOptions:
-    """How to render (checked on construction; a bad value is a ``ValueError``).
+    """How to render (checked on construction; a bad value is a ``UserError``).
 
     Attributes:
         width: frame width, pixels, even; ``None``: 1280 for several panels, 960 for one.
@@ -67,14 +77,17 @@ class VideoOptions:
             value = getattr(self, name)
             if value is None and name == "width":
                 continue
-            if not isinstance(value, int) or value < 64 or value % 2:
-                raise ValueError(f"{name} must be an even number of pixels >= 64, got {value}")
+            if not isinstance(value, int) or not 64 <= value <= MAX_FRAME_SIDE or value % 2:
+                raise UserError(
+                    f"{name} must be an even number of pixels from 64 to {MAX_FRAME_SIDE} "
+                    f"(the largest frame H.264 and the offscreen buffer take), got {value}"
+                )
         if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 240.0):
-            raise ValueError(f"fps must be between 1 and 240, got {self.fps:g}")
+            raise UserError(f"fps must be between 1 and 240, got {self.fps:g}")
         if not (math.isfinite(self.exaggerate) and 0.0 < self.exaggerate <= 100.0):
-            raise ValueError(f"exaggerate must be in (0, 100], got {self.exaggerate:g}")
+            raise UserError(f"exaggerate must be in (0, 100], got {self.exaggerate:g}")
         if self.camera not in CAMERAS:
-            raise ValueError(f"camera must be one of {', '.join(CAMERAS)}, got {self.camera!r}")
+            raise UserError(f"camera must be one of {', '.join(CAMERAS)}, got {self.camera!r}")
 
     def frame_size(self, n_panels: int) -> tuple[int, int]:
         """(width, height) of the frame for ``n_panels`` panels, pixels."""
@@ -160,14 +173,17 @@ def check_video_path(path: str | Path) -> Path:
     """The output path as a ``Path``.
 
     Raises:
-        ValueError: it does not end in ``.mp4`` or names a folder.
+        UserError: it does not end in ``.mp4``, names a folder, or cannot be
+            written (a parent is a file, a folder is read-only).
     """
+    from sim.outputs import check_output_file
+
     path = Path(path)
     if path.suffix.lower() != ".mp4":
-        raise ValueError(f"the video must be an .mp4 file, got {str(path)!r}")
+        raise UserError(f"the video must be an .mp4 file, got {str(path)!r}")
     if path.is_dir():
-        raise ValueError(f"{str(path)!r} is a folder, not a video file")
-    return path
+        raise UserError(f"{str(path)!r} is a folder, not a video file")
+    return check_output_file(path, what="video")
 
 
 def run_label(traj: Trajectory) -> str:
@@ -186,6 +202,35 @@ def comparison_runs(runs: dict[str, Trajectory]) -> list[tuple[str, Trajectory]]
     return [(VARIANT_LABELS.get(name, name), runs[name]) for name in ordered]
 
 
+def load_trajectory(path: str | Path) -> Trajectory:
+    """A saved trajectory, checked for what rendering reads.
+
+    Raises:
+        UserError: not a saved trajectory, ``meta_json`` not a JSON object, or
+            a recorded array whose length differs from ``t`` (file and field named).
+    """
+    name = repr(str(path))
+    try:
+        traj = Trajectory.load(path)
+    except ValueError as exc:
+        text = str(exc)
+        if "pickle" in text:  # numpy's advice to unpickle an untrusted file: never repeat it
+            text = f"{name} is not a saved trajectory (not an .npz archive of arrays)"
+        raise UserError(text) from None
+    if not isinstance(traj.meta, dict):
+        kind = type(traj.meta).__name__
+        raise UserError(f"{name}: meta_json must be a JSON object, got a {kind}")
+    n = len(traj.t)
+    for field in (f.name for f in dataclasses.fields(traj)):
+        array = getattr(traj, field)
+        if not isinstance(array, np.ndarray):
+            continue
+        if array.ndim == 0 or array.shape[0] != n:
+            got = "a scalar" if array.ndim == 0 else f"{array.shape[0]} samples"
+            raise UserError(f"{name}: field {field!r} has {got}, but t has {n}")
+    return traj
+
+
 def load_runs(source: str | Path) -> list[tuple[str, Trajectory]]:
     """The runs to render from a path given on the command line.
 
@@ -198,18 +243,18 @@ def load_runs(source: str | Path) -> list[tuple[str, Trajectory]]:
         ``(label, trajectory)`` per panel.
 
     Raises:
-        ValueError: the path is none of these, or its content is invalid.
+        UserError: the path is none of these, or its content is invalid.
     """
     path = Path(source)
     if path.is_dir():
         found = {n: path / f"{n}.npz" for n in VARIANT_LABELS if (path / f"{n}.npz").is_file()}
         if not found:
             names = ", ".join(f"{n}.npz" for n in VARIANT_LABELS)
-            raise ValueError(f"folder {str(path)!r} holds none of {names}")
-        return comparison_runs({n: Trajectory.load(p) for n, p in found.items()})
+            raise UserError(f"folder {str(path)!r} holds none of {names}")
+        return comparison_runs({n: load_trajectory(p) for n, p in found.items()})
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        traj = Trajectory.load(path)
+        traj = load_trajectory(path)
         return [(run_label(traj), traj)]
     if suffix == ".toml":
         from sim.scenario import Scenario, simulate
@@ -217,8 +262,8 @@ def load_runs(source: str | Path) -> list[tuple[str, Trajectory]]:
         traj = simulate(Scenario.from_toml(path))
         return [(run_label(traj), traj)]
     if not path.exists():
-        raise ValueError(f"{str(path)!r} not found")
-    raise ValueError(
+        raise UserError(f"{str(path)!r} not found")
+    raise UserError(
         f"cannot render {str(path)!r}: give a trajectory (.npz), a scenario (.toml) "
         "or a folder written by 'suspension reproduce'"
     )
@@ -395,7 +440,10 @@ def render_video(
         every = max(len(times) // 20, 1)
         mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".mp4")
+        remove_stale_temporaries(path)
+        fd, tmp_name = tempfile.mkstemp(
+            dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp.mp4"
+        )
         os.close(fd)
         tmp = Path(tmp_name)
         render_s = 0.0
@@ -418,7 +466,9 @@ def render_video(
                         progress.advance(f"frame {k + 1}", count=k + 1 - progress.done)
             loop_s = time.perf_counter() - loop_start  # includes the encoder finishing
             tmp.chmod(FILE_MODE)  # mkstemp made it private; a video is for sharing
+            fsync_file(tmp)  # the encoder (ffmpeg) closed it; its data must be on disk first
             os.replace(tmp, path)
+            fsync_directory(path.parent)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise

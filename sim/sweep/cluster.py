@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from models.errors import UserError
+from sim.resources import available_memory, cores
 from sim.sweep.case import CaseFn, failed_row
 from sim.sweep.grid import Case
 
@@ -32,22 +33,7 @@ class SchedulerLost(OSError):
 
 def default_workers() -> int:
     """One worker per core this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def available_memory() -> int | None:
-    """Memory available for new processes, bytes (Linux ``MemAvailable``; ``None``: unknown)."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
+    return cores()
 
 
 def max_workers() -> int:
@@ -259,7 +245,6 @@ def _row_of(future: Any, case: Case) -> dict[str, Any]:
 
 __all__ = [
     "SchedulerLost",
-    "available_memory",
     "check_workers",
     "dask_client",
     "dask_rows",
