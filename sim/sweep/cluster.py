@@ -67,8 +67,9 @@ def check_workers(workers: int | None) -> None:
 
 def _quiet_distributed() -> None:
     """Client-side distributed logs (reconnect attempts, a lost scheduler) off the terminal."""
-    for name in ("distributed", "tornado"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    for name in ("distributed", "distributed.client", "tornado", *names):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,138 @@
+"""Atomic outputs: strict JSON, temporaries cleaned on SIGTERM and on the next run, fsync."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sim.outputs as outputs
+from models.errors import UserError
+from sim.outputs import (
+    check_output_file,
+    check_output_folder,
+    json_text,
+    remove_stale_temporaries,
+    write_json,
+    write_text,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _strict_loads(text: str):
+    """json.loads that refuses NaN/Infinity tokens, as RFC 8259 parsers do."""
+
+    def refuse(token: str):
+        raise ValueError(f"not JSON: {token}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_outputs_are_strict_with_null_for_nan_and_infinity(tmp_path) -> None:
+    data = {"a": math.nan, "b": [math.inf, -math.inf, 1.5], "c": {"FL": np.float64("nan")}}
+    path = write_json(tmp_path / "m.json", data)
+    assert _strict_loads(path.read_text()) == {"a": None, "b": [None, None, 1.5], "c": {"FL": None}}
+    assert _strict_loads(json_text({"x": 2.0})) == {"x": 2.0}
+
+
+def test_stale_temporaries_of_dead_processes_are_removed_on_the_next_write(tmp_path) -> None:
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead_pid = int(dead.stdout)
+    stale = tmp_path / f".metrics.json.{dead_pid}.abc123.tmp"
+    live = tmp_path / f".metrics.json.{os.getpid()}.xyz.tmp"  # ours, in use
+    foreign = tmp_path / ".metrics.json.tmp"  # not our naming: never touched
+    other = tmp_path / f".other.json.{dead_pid}.abc.tmp"  # another file's
+    for p in (stale, live, foreign, other):
+        p.write_text("partial")
+    write_text(tmp_path / "metrics.json", "{}\n")
+    assert not stale.exists()
+    assert live.exists() and foreign.exists() and other.exists()
+    assert remove_stale_temporaries(tmp_path / "other.json") == [other]
+
+
+def test_write_atomic_fsyncs_the_folder_after_the_rename(tmp_path, monkeypatch) -> None:
+    calls: list[tuple[str, object]] = []
+    real_replace, real_fsync_dir = os.replace, outputs.fsync_directory
+    monkeypatch.setattr(
+        outputs.os, "replace", lambda a, b: (calls.append(("replace", b)), real_replace(a, b))[1]
+    )
+    monkeypatch.setattr(
+        outputs,
+        "fsync_directory",
+        lambda d: (calls.append(("fsync_dir", Path(d))), real_fsync_dir(d))[1],
+    )
+    write_text(tmp_path / "x.txt", "hello")
+    assert calls == [("replace", tmp_path / "x.txt"), ("fsync_dir", tmp_path)]
+
+
+_WRITER = """
+import sys, time
+from sim.outputs import terminate_as_exit, write_atomic
+terminate_as_exit()
+def slow(f):
+    f.write(b"x" * 1000)
+    f.flush()
+    print("writing", flush=True)
+    time.sleep(30)
+write_atomic(sys.argv[1], slow, binary=True)
+"""
+
+
+def test_sigterm_removes_the_temporary_file_being_written(tmp_path) -> None:
+    target = tmp_path / "trajectory.npz"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _WRITER, str(target)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    try:
+        assert proc.stdout.readline().strip() == "writing"
+        assert list(tmp_path.glob(".trajectory.npz.*.tmp"))  # the partial file exists
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda d: "", "path is empty"),
+        (lambda d: (d / "f").write_text("x") and d / "f", "exists and is not a folder"),
+        (lambda d: (d / "f").write_text("x") and d / "f" / "sub", "is a file, not a folder"),
+        (
+            lambda d: (d / "o" / "metrics.json").mkdir(parents=True) or d / "o",
+            "'metrics.json' in it is a folder",
+        ),
+    ],
+)
+def test_bad_output_folders_are_refused_in_one_line(tmp_path, make, message) -> None:
+    with pytest.raises(UserError, match=message):
+        check_output_folder(make(tmp_path), files=("metrics.json",))
+
+
+def test_bad_output_files_are_refused(tmp_path) -> None:
+    with pytest.raises(UserError, match="is a folder"):
+        check_output_file(tmp_path)
+    with pytest.raises(UserError, match="path is empty"):
+        check_output_file("")
+    assert check_output_file(tmp_path / "new" / "results.md") == tmp_path / "new" / "results.md"
+    assert not (tmp_path / "new").exists()
