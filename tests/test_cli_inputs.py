@@ -1,0 +1,279 @@
+"""Hostile and careless input to the command line (issue 9): refused early, in one line.
+
+Every refusal here must come before any work (exit 2, one stderr line, nothing
+written); the runs are tiny linear-engine scenarios.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models.errors import UserError
+from sim.scenario import Scenario, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl"}
+SHORT = 'engine = "linear"\nduration = 0.6\nsettle = 0.2\n'
+
+
+@dataclasses.dataclass
+class Result:
+    returncode: int
+    stderr: str
+
+
+@pytest.fixture()
+def run_cli(capsys, monkeypatch):
+    """``suspension ARGS`` in this process (a subprocess costs ~3 s of imports each)."""
+    monkeypatch.chdir(ROOT)
+
+    def run(*args: str) -> Result:
+        from sim.cli import main
+
+        handler = signal.getsignal(signal.SIGTERM)
+        capsys.readouterr()
+        try:
+            code = main(list(args))
+        finally:
+            signal.signal(signal.SIGTERM, handler)
+        return Result(code, capsys.readouterr().err)
+
+    return run
+
+
+def one_line(result: Result, code: int = 2) -> str:
+    assert result.returncode == code, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    return lines[0]
+
+
+@pytest.fixture()
+def scenario(tmp_path) -> Path:
+    path = tmp_path / "s.toml"
+    path.write_text(SHORT)
+    return path
+
+
+# --------------------------------------------------------------------------- item 1
+
+
+def test_a_fine_timestep_gives_the_same_comfort_figure() -> None:
+    """Wk RMS at 0.25 ms and 0.1 ms within 1 % of 1 ms (was 598 and 1.2e47 m/s^2):
+    the dynamics change by O(dt) on a 1.2 Hz body mode, well under 1 %."""
+    wk = {}
+    for dt in (1e-3, 2.5e-4, 1e-4):
+        s = Scenario.from_mapping(
+            {"engine": "linear", "duration": 1.0, "settle": 0.2, "timestep": dt}
+        )
+        from sim.metrics import trajectory_metrics
+
+        wk[dt] = trajectory_metrics(simulate(s), settle=s.settle)["body_acc_wk_rms"]
+    assert wk[2.5e-4] == pytest.approx(wk[1e-3], rel=1e-2)
+    assert wk[1e-4] == pytest.approx(wk[1e-3], rel=1e-2)
+
+
+# --------------------------------------------------------------------------- item 3
+
+
+def test_metrics_json_is_strict_json(run_cli, tmp_path, scenario) -> None:
+    result = run_cli("simulate", str(scenario), "--out", str(tmp_path / "o"))
+    assert result.returncode == 0, result.stderr
+
+    def refuse(token):
+        raise ValueError(token)
+
+    json.loads((tmp_path / "o" / "metrics.json").read_text(), parse_constant=refuse)
+
+
+# --------------------------------------------------------------------------- item 7
+
+
+def test_results_out_an_existing_folder_is_refused_before_the_studies(run_cli, tmp_path) -> None:
+    start = time.monotonic()
+    line = one_line(run_cli("results", "--out", str(tmp_path)))
+    assert "is a folder" in line and time.monotonic() - start < 20  # the studies take minutes
+
+
+def test_sweep_league_md_a_folder_is_refused_before_any_case(run_cli, tmp_path) -> None:
+    sweep = tmp_path / "w.toml"
+    sweep.write_text(
+        '[sweep]\nengine = "linear"\n[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\n'
+    )
+    out = tmp_path / "out"
+    line = one_line(run_cli("sweep", str(sweep), "--out", str(out), "--league-md", str(tmp_path)))
+    assert "--league-md" in line and "is a folder" in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("setup", "fragment"),
+    [
+        (
+            lambda d: (d / "o" / "metrics.json").mkdir(parents=True),
+            "'metrics.json' in it is a folder",
+        ),
+        (lambda d: (d / "o").write_text("x"), "exists and is not a folder"),
+    ],
+)
+def test_simulate_out_that_cannot_hold_the_outputs_is_refused_first(
+    run_cli, tmp_path, scenario, setup, fragment
+) -> None:
+    setup(tmp_path)
+    line = one_line(run_cli("simulate", str(scenario), "--out", str(tmp_path / "o")))
+    assert fragment in line
+    assert not (tmp_path / "o" / "trajectory.npz").exists()
+
+
+def test_an_empty_out_is_refused(run_cli, scenario, tmp_path) -> None:
+    line = one_line(run_cli("simulate", str(scenario), "--out", ""))
+    assert "empty" in line
+    assert not (ROOT / "trajectory.npz").exists()
+
+
+# --------------------------------------------------------------------------- item 10
+
+
+def _npz(path: Path, **override) -> Path:
+    s = Scenario.from_mapping({"engine": "linear", "duration": 0.6, "settle": 0.2})
+    simulate(s).save(path)
+    if override:
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        arrays.update(override)
+        np.savez(path, **arrays)
+    return path
+
+
+def test_render_of_a_text_file_named_npz_never_suggests_allow_pickle(run_cli, tmp_path) -> None:
+    fake = tmp_path / "run.npz"
+    fake.write_text("hello, not an archive\n")
+    line = one_line(run_cli("render", str(fake), "--out", str(tmp_path / "v.mp4")))
+    assert "pickle" not in line and "run.npz" in line
+
+
+def test_render_of_mismatched_arrays_names_the_file_and_field(run_cli, tmp_path) -> None:
+    path = _npz(tmp_path / "run.npz")
+    with np.load(path) as data:
+        force = data["force"][:-5]
+    _npz(path, force=force)
+    line = one_line(run_cli("render", str(path), "--out", str(tmp_path / "v.mp4")))
+    assert "run.npz" in line and "'force'" in line
+
+
+def test_render_of_a_meta_json_list_is_one_line(run_cli, tmp_path) -> None:
+    path = _npz(tmp_path / "run.npz", meta_json=np.array("[1, 2]"))
+    line = one_line(run_cli("render", str(path), "--out", str(tmp_path / "v.mp4")))
+    assert "meta_json must be a JSON object" in line
+
+
+def test_render_height_beyond_the_frame_cap_is_bad_input(run_cli, tmp_path) -> None:
+    path = tmp_path / "run.npz"
+    path.write_bytes(b"")
+    line = one_line(
+        run_cli("render", str(path), "--out", str(tmp_path / "v.mp4"), "--height", "100000")
+    )
+    assert "8192" in line and "EGL" not in line
+
+
+# --------------------------------------------------------------------------- item 11
+
+
+def test_a_passive_run_that_diverges_blames_the_road_not_a_force_source(run_cli, tmp_path) -> None:
+    bump = tmp_path / "bump.toml"
+    bump.write_text(SHORT.replace("0.6", "1.5") + '[road]\ntype = "bump"\nheight = 10.0\n')
+    line = one_line(run_cli("simulate", str(bump), "--out", str(tmp_path / "o")), code=1)
+    assert "diverged" in line and "road input is too large" in line
+    assert "ideal force source" not in line and "gains" not in line
+
+
+# --------------------------------------------------------------------------- item 12
+
+
+def test_reproduce_with_a_duration_too_short_names_the_minimum(run_cli, tmp_path) -> None:
+    line = one_line(run_cli("reproduce", "--duration", "0.002", "--out", str(tmp_path / "r")))
+    assert "at least 1 s" in line
+    assert not (tmp_path / "r").exists()
+
+
+def test_sweep_speed_of_the_wrong_type_names_the_key(run_cli, tmp_path) -> None:
+    sweep = tmp_path / "w.toml"
+    sweep.write_text('[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\nspeed = ["fast"]\n')
+    line = one_line(run_cli("sweep", str(sweep), "--out", str(tmp_path / "o")))
+    assert "[grid] speed" in line and "'fast'" in line and "w.toml" in line
+
+
+# --------------------------------------------------------------------------- item 13
+
+
+def test_too_many_workers_are_refused_naming_the_limit(run_cli, tmp_path) -> None:
+    sweep = tmp_path / "w.toml"
+    sweep.write_text('[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\n')
+    line = one_line(run_cli("sweep", str(sweep), "--out", str(tmp_path / "o"), "--workers", "5000"))
+    assert "at most" in line and "--workers 5000" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_record_that_does_not_fit_in_memory_is_refused_before_running(monkeypatch) -> None:
+    import sim.resources
+    import sim.runner
+
+    monkeypatch.setattr(sim.resources, "available_memory", lambda: 2**20)  # 1 MiB
+    started = []
+    monkeypatch.setattr(sim.runner, "check_timestep", lambda *a: started.append(1))
+    s = Scenario.from_mapping({"engine": "linear", "duration": 5.0, "settle": 0.2})
+    with pytest.raises(UserError, match=r"5,000 steps needs ~.* GiB but 0\.0 GiB"):
+        simulate(s)
+
+
+def test_simulate_draws_progress_on_a_terminal_only(run_cli, tmp_path, scenario) -> None:
+    import pty
+
+    leader, follower = pty.openpty()
+    try:
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "sim.cli",
+                "simulate",
+                str(scenario),
+                "--out",
+                str(tmp_path / "tty"),
+            ],
+            stderr=follower,
+            stdout=subprocess.PIPE,
+            cwd=ROOT,
+            env=ENV,
+            timeout=120,
+        )
+        os.close(follower)
+        follower = -1
+        drawn = b""
+        while True:
+            try:
+                chunk = os.read(leader, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            drawn += chunk
+    finally:
+        if follower >= 0:
+            os.close(follower)
+        os.close(leader)
+    assert proc.returncode == 0
+    assert b"simulate [" in drawn and b"600/600" in drawn
+    piped = run_cli("simulate", str(scenario), "--out", str(tmp_path / "pipe"))
+    assert piped.returncode == 0 and "simulate [" not in piped.stderr  # capsys: not a tty
