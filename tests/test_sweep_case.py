@@ -1,0 +1,54 @@
+"""Sweeps, one case: its row, bit for bit, and a raising case's failed row."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from models.conventions import CORNERS
+from sim.metrics import trajectory_metrics
+from sim.scenario import simulate
+from sim.sweep import (
+    load_sweep,
+    run_case,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "sweeps" / "smoke.toml"
+
+
+# --------------------------------------------------------------------------- one case
+
+
+def _broken(case):
+    """The same case with a skyhook gain far too high for its control rate: a valid
+    scenario whose run diverges, so the case raises inside :func:`run_case`."""
+    scenario = case.scenario.replace(
+        controller="skyhook", controller_options={"c_sky": 5e6}, damper="ideal"
+    )
+    return dataclasses.replace(case, scenario=scenario)
+
+
+def test_a_row_holds_the_inputs_and_every_metric_flattened_bit_for_bit() -> None:
+    case = load_sweep(SMOKE).cases[1]
+    row = run_case(case)
+    direct = trajectory_metrics(simulate(case.scenario), settle=case.scenario.settle)
+    assert row["status"] == "ok" and row["error"] is None and row["wall_s"] > 0
+    assert {k: row[k] for k in case.inputs} == dict(case.inputs)
+    for key, value in direct.items():
+        if isinstance(value, dict):
+            for corner in CORNERS:
+                assert row[f"{key}_{corner}"] == value[corner], (key, corner)
+        else:
+            assert row[key] == value, key
+    # JSON (the row file) round-trips floats exactly
+    assert json.loads(json.dumps(row)) == row
+
+
+def test_a_raising_case_becomes_a_failed_row_with_its_message() -> None:
+    case = load_sweep(SMOKE).cases[0]
+    row = run_case(_broken(case))
+    assert row["status"] == "failed"
+    assert row["error"].startswith("SimulationDiverged: simulation diverged at t =")
+    assert "body_acc_wk_rms" not in row

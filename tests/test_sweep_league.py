@@ -1,0 +1,54 @@
+"""Sweeps, the league: medians of per-road improvements over passive."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from models.conventions import CORNERS
+from sim.sweep import (
+    league_frame,
+)
+
+# --------------------------------------------------------------------------- the league
+
+
+def _league_row(controller, damper, road_class, seed, wk, travel=0.01, tyre=0.1):
+    return {
+        "case_id": f"{controller}{damper}{road_class}{seed}",
+        "controller": controller,
+        "damper": damper,
+        "road_class": road_class,
+        "speed": 20.0,
+        "seed": seed,
+        "engine": "linear",
+        "duration": 1.0,
+        "status": "ok",
+        "body_acc_wk_rms": wk,
+        **{f"susp_travel_peak_{c}": travel * (1 + (c == "RL")) for c in CORNERS},
+        **{f"tyre_load_rel_rms_{c}": tyre * (1 + (c == "FR")) for c in CORNERS},
+    }
+
+
+def test_league_takes_the_median_of_per_road_improvements_over_passive() -> None:
+    passive = [1.0, 2.0, 4.0]
+    fuzzy = [0.9, 1.0, 4.4]  # +10 %, +50 %, -10 % against passive on the same road
+    rows = [_league_row("passive", "none", "C", s, w) for s, w in enumerate(passive)]
+    rows += [_league_row("fuzzy", "mr", "C", s, w, travel=0.02) for s, w in enumerate(fuzzy)]
+    rows.append({**_league_row("fuzzy", "mr", "D", 0, 9.0), "status": "failed"})
+    table = league_frame(rows)
+    assert list(table.index) == [("fuzzy (mr)", "C"), ("passive", "C")]  # ranked, failed dropped
+    fz = table.loc[("fuzzy (mr)", "C")]
+    # median of (10, 50, -10) is 10; the improvement of the medians would be 50
+    assert fz["improvement_pct"] == pytest.approx(10.0, abs=1e-9)
+    assert fz["wk_rms"] == pytest.approx(1.0)
+    assert fz["travel_mm"] == pytest.approx(40.0)  # largest corner (RL: twice), in mm
+    assert fz["tyre_pct"] == pytest.approx(20.0)  # largest corner (FR: twice), in %
+    assert fz["cases"] == 3
+    assert table.loc[("passive", "C"), "improvement_pct"] == 0.0
+
+
+def test_league_without_passive_has_no_improvement() -> None:
+    table = league_frame([_league_row("skyhook", "ideal", "B", 0, 1.0)])
+    assert math.isnan(table.loc[("skyhook (ideal)", "B"), "improvement_pct"])
