@@ -12,10 +12,13 @@ the plant gets only the step index and the force.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import json
 import math
 import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -252,7 +255,12 @@ def control_steps(timestep: float, control_period: float) -> int:
 def _divergence(
     t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
 ) -> str:
-    """Why a state is a runaway, or ``""``."""
+    """Why a state is a runaway, or ``""``, with a likely cause that fits the run.
+
+    ``damper`` is the damper mode, or ``"passive"`` for a passive run (no
+    controller: nothing can feed energy in, so neither a force source nor
+    gains can be to blame).
+    """
     if not (np.isfinite(x).all() and np.isfinite(ext).all()):
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
@@ -267,14 +275,69 @@ def _divergence(
         what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
         return ""
-    cause = (
-        "an ideal force source can feed energy in and self-excite (try damper 'clipped' or "
-        "'mr'), or the controller gains are too high for the control rate"
-        if damper == "ideal"
-        else "the controller gains are too high for the control rate, or the road is far "
-        "outside what the car can take"
-    )
+    if damper == "passive":  # nothing feeds energy in: the input or the integration
+        cause = (
+            "the road input is too large for the model (bump height, road class or speed: "
+            "wheels and body move more than it can represent)"
+            if np.isfinite(x).all() and np.isfinite(ext).all()
+            else "the road input is too large for the model, or the timestep too coarse"
+        )
+    elif damper == "ideal":
+        cause = (
+            "an ideal force source can feed energy in and self-excite (try damper 'clipped' "
+            "or 'mr'), the controller gains are too high for the control rate, or the road "
+            "input is too large for the model"
+        )
+    else:
+        cause = (
+            "the controller gains are too high for the control rate, or the road is far "
+            "outside what the car can take"
+        )
     return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
+
+
+RECORD_BYTES_PER_STEP = 8 * (1 + 3 * 7 + 8 * 4 + 2 * 4) + 3 * 120
+"""Memory a run holds per physics step while it runs, bytes: the trajectory's
+float64 arrays (t; x, xdot, xddot of 7 coordinates; eight corner arrays), the
+two road tables, and the three per-step logs (an ndarray object each, ~120 B)."""
+
+_PROGRESS: contextvars.ContextVar[Callable[[int, int], None] | None] = contextvars.ContextVar(
+    "run_progress", default=None
+)
+
+
+@contextlib.contextmanager
+def reporting_progress(callback: Callable[[int, int], None]) -> Iterator[None]:
+    """Within the block, :func:`run` calls ``callback(step, steps)`` ~200 times per run.
+
+    The callback (a terminal progress bar) is the caller's; the loop only counts.
+    """
+    token = _PROGRESS.set(callback)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
+
+
+def check_record_memory(n: int, *, available: int | None = None) -> None:
+    """Refuse a run whose record would not fit in the memory available now.
+
+    Args:
+        n: physics steps.
+        available: bytes (default :func:`sim.resources.available_memory`).
+
+    Raises:
+        UserError: naming the steps, the memory needed and the memory available.
+    """
+    from sim.resources import available_memory, gib
+
+    available = available_memory() if available is None else available
+    need = n * RECORD_BYTES_PER_STEP
+    if available is not None and need > available:
+        raise UserError(
+            f"the run's record of {n:,} steps needs ~{gib(need)} but {gib(available)} of "
+            "memory is available: shorten the duration or use a coarser timestep"
+        )
 
 
 def _step_loop(
@@ -286,6 +349,7 @@ def _step_loop(
     *,
     every: int,
     damper_mode: str,
+    report: Callable[[int, int], None] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
     """The closed loop over ``n = len(times) - 1`` steps; the only loop that moves time.
 
@@ -297,6 +361,7 @@ def _step_loop(
         times: step boundaries, shape (n + 1,), s.
         every: physics steps per control period.
         damper_mode: for the divergence message.
+        report: called as ``report(step, steps)`` about 200 times (progress).
 
     Returns:
         Per step: the commanded force, the delivered force (4,), N, and the
@@ -307,6 +372,7 @@ def _step_loop(
     """
     n = len(times) - 1
     dt = plant.timestep
+    report_every = max(n // 200, 1)
     # Python lists of per-step arrays: appending is cheaper than a row copy.
     cmd_log: list[np.ndarray] = []
     force_log: list[np.ndarray] = []
@@ -330,6 +396,8 @@ def _step_loop(
                     raise
             force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
             plant.advance(k, force)
+            if report is not None and k % report_every == 0:
+                report(k, n)
             cmd_log.append(u_cmd)
             force_log.append(force)
             current_log.append(current)
@@ -389,7 +457,10 @@ def run(
     n = step_count(duration, dt)
     every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
-    damper_mode = str(getattr(damper, "mode", ""))
+    damper_mode = (
+        "passive" if meta.get("controller") == "passive" else str(getattr(damper, "mode", ""))
+    )
+    check_record_memory(n)
 
     times = np.arange(n + 1) * dt
     samples = RoadSamples.of(road, times)
@@ -400,8 +471,9 @@ def run(
     damper.reset()
     plant.begin_record(n, samples)
     cmd_log, force_log, current_log = _step_loop(
-        plant, controller, damper, q, times, every=every, damper_mode=damper_mode
-    )
+        plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
+        report=_PROGRESS.get(),
+    )  # fmt: skip
 
     rec = plant.recorded()
     forces = np.array(force_log)

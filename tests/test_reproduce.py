@@ -77,10 +77,15 @@ def test_the_papers_trends(reproduced) -> None:
 # road, MuJoCo). Issue 10 requires them unchanged to 1e-9: the restructuring moved
 # code, not arithmetic (measured: bit-identical on the development machine). 1e-9
 # relative leaves room for a different CPU's last-bit rounding over 10,000 steps only.
+# The Wk-weighted column is the one named fix (issue 9): the ISO 2631 Wk filter built in
+# pole-zero form moved it by 7e-5 relative (the old filter was 7.2e-4 off the analogue
+# Wk at 0.5 Hz at 1 kHz; tests/test_metrics.py). Before that fix: 0.7382183445685928,
+# 0.21151593119984397, 0.6542702972577182. Tyre lift-off and the stops (issue 11) are
+# never reached on this road, so they change nothing here.
 PINNED = {
-    "passive": (1.3616801924707986, 0.7382183445685928, 0.0006562060538746954),
-    "fuzzy_ideal": (0.3738044821857515, 0.21151593119984397, 0.0021307831736494176),
-    "fuzzy_mr": (1.1848500985931842, 0.6542702972577182, 0.002665797738443798),
+    "passive": (1.3616801924707986, 0.738272374379036, 0.0006562060538746954),
+    "fuzzy_ideal": (0.3738044821857515, 0.2115294534226891, 0.0021307831736494176),
+    "fuzzy_mr": (1.1848500985931842, 0.6543153338380263, 0.002665797738443798),
 }
 
 
