@@ -7,7 +7,9 @@ module; nothing is typed by hand. Four studies:
 2. the opposite sign convention (``e`` read as compression);
 3. a bump on an otherwise flat road: does the ideal fuzzy controller settle,
    sag or self-excite, and does the MR version?
-4. every controller on an ISO 8608 class C road at 20 m/s.
+4. every controller on an ISO 8608 class C road at 20 m/s, with the damper in
+   parallel with the passive one (the paper's) and replacing it;
+5. where the analytic linear model stops describing the car (:mod:`sim.validity`).
 """
 
 from __future__ import annotations
@@ -124,6 +126,7 @@ class Study:
     flipped: dict[str, Any] = dataclasses.field(default_factory=dict)
     bump: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     iso: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    validity: Any = None
 
 
 def _tail_behaviour(traj: Any, *, after: float) -> dict[str, float]:
@@ -141,6 +144,7 @@ def _tail_behaviour(traj: Any, *, after: float) -> dict[str, float]:
         "sag_mm": float(1e3 * traj.ext[second].mean(axis=0).min()),
         "heave_mm_last": float(1e3 * traj.x[second, 0].mean()),
         "peak_force": float(np.abs(traj.force).max()),
+        "off_road_pct": float(100 * (traj.tyre_force <= 0.0).mean(axis=0).max()),
     }
 
 
@@ -162,10 +166,18 @@ def _iso_scenario(seed: int, duration: float) -> Scenario:
     )  # fmt: skip
 
 
-def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) -> Study:
-    """Every run behind ``docs/results.md`` (about a minute on two cores)."""
+def run_studies(
+    *, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1), validity: bool = True
+) -> Study:
+    """Every run behind ``docs/results.md`` (about three minutes on two cores).
+
+    Args:
+        duration: seconds of the paper-road and ISO runs.
+        iso_seeds: the ISO 8608 road seeds.
+        validity: also run :func:`sim.validity.validity_study` (about 40 s).
+    """
     study = Study()
-    n_iso = len(iso_seeds) * (len(IDEAL_ONLY) + 3 * (len(CONTROLLER_NAMES) - len(IDEAL_ONLY)))
+    n_iso = len(iso_seeds) * (len(IDEAL_ONLY) + 6 * (len(CONTROLLER_NAMES) - len(IDEAL_ONLY)))
     progress = Progress(len(VARIANTS) + 3 + 3 + n_iso + len(MR_ABLATION), "results")
     base = paper_scenario(duration=duration)
     study.vehicle = base.vehicle
@@ -201,11 +213,11 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
     for seed in iso_seeds:
         iso = _iso_scenario(seed, duration)
         for controller in CONTROLLER_NAMES:
-            dampers = ("ideal",) if controller in IDEAL_ONLY else ("ideal", "clipped", "mr")
-            for damper in dampers:
-                traj = simulate(iso.replace(controller=controller, damper=damper))
-                key = f"{controller}/{damper}" if controller not in IDEAL_ONLY else controller
-                study.iso.setdefault(key, {})[seed] = trajectory_metrics(traj, settle=iso.settle)
+            for damper, topology in _iso_actuators(controller):
+                run = iso.replace(controller=controller, damper=damper, topology=topology)
+                key = iso_key(controller, damper, topology)
+                metrics = trajectory_metrics(simulate(run), settle=iso.settle)
+                study.iso.setdefault(key, {})[seed] = metrics
                 progress.advance(f"ISO C seed {seed}: {key}")
     iso0 = _iso_scenario(iso_seeds[0], duration).replace(controller="skyhook", damper="mr")
     for label, changes in MR_ABLATION.items():
@@ -213,13 +225,39 @@ def run_studies(*, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1)) 
         traj = simulate(iso0, damper=MRDamperMode(device))
         study.mr_ablation[label] = trajectory_metrics(traj, settle=iso0.settle)
         progress.advance(f"MR ablation: {label}")
+    if validity:
+        from sim.validity import validity_study
+
+        study.validity = validity_study()
     return study
+
+
+def _iso_actuators(controller: str) -> list[tuple[str, str]]:
+    """(damper mode, topology) of the ISO rows of ``controller``."""
+    if controller in IDEAL_ONLY:
+        return [("ideal", "parallel")]
+    return [(d, t) for t in ("parallel", "replace") for d in ("ideal", "clipped", "mr")]
+
+
+def iso_key(controller: str, damper: str, topology: str) -> str:
+    """Row name of the ISO table: ``passive``, ``skyhook/mr``, ``skyhook/mr/replace``."""
+    if controller in IDEAL_ONLY:
+        return controller
+    return f"{controller}/{damper}" + ("/replace" if topology == "replace" else "")
 
 
 def write_results(path: str | Path = "docs/results.md", **kwargs: Any) -> Path:
     """Run every study and write the document atomically."""
     league = Path(path).parent / "league_iso_roads.md"
     study = run_studies(**kwargs)
+    if study.validity is not None:
+        from sim.validity import validity_figure
+
+        validity_figure(study.validity, Path(path).parent / VALIDITY_FIGURE)
     return write_text(
         path, render_markdown(study, league_path=str(league) if league.exists() else None)
     )
+
+
+VALIDITY_FIGURE = "validity.png"
+"""The validity study's figure, written beside the results document."""

@@ -65,6 +65,9 @@ class Findings:
             ``iso_seed0``, % (empty unless ``mr_worse``).
         clipped_iso_gain: skyhook ``clipped`` Wk gain on that seed, %.
         iso_seed0: the seed of the ablation.
+        parallel_mr: per controller, Wk gain of its ``mr`` row (parallel), %.
+        replace_mr: the same with the MR damper replacing the passive one, %.
+        replace_clipped: the perfect semi-active damper replacing it, %.
     """
 
     paper_gain: dict[str, dict[str, Any]]
@@ -80,6 +83,9 @@ class Findings:
     ablation_gain: dict[str, float]
     clipped_iso_gain: float | None
     iso_seed0: int
+    parallel_mr: dict[str, float]
+    replace_mr: dict[str, float]
+    replace_clipped: dict[str, float]
 
 
 def _gain(baseline: float, value: float) -> float:
@@ -120,6 +126,11 @@ def compute_findings(study: Study) -> Findings:
         ablation_gain=ablation,
         clipped_iso_gain=clipped_iso,
         iso_seed0=seed0,
+        parallel_mr={k.split("/")[0]: g for k, g in gains.items() if k.endswith("/mr")},
+        replace_mr={k.split("/")[0]: g for k, g in gains.items() if k.endswith("/mr/replace")},
+        replace_clipped={
+            k.split("/")[0]: g for k, g in gains.items() if k.endswith("/clipped/replace")
+        },
     )
 
 
@@ -132,6 +143,7 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
         *_bump_section(study),
         *_iso_section(study, found),
         *_league_section(league_path),
+        *_validity_section(study),
     ]
     return "\n".join(lines) + "\n"
 
@@ -273,14 +285,15 @@ def _bump_section(study: Study) -> list[str]:
         "both axles have crossed it.",
         "",
         "| | body acc. RMS 3-5.5 s [m/s²] | 5.5-8 s [m/s²] | extension p-p 5.5-8 s [mm] | "
-        "lowest mean extension 5.5-8 s [mm] | peak force [N] |",
-        "|---|---|---|---|---|---|",
+        "lowest mean extension 5.5-8 s [mm] | peak force [N] | wheel off road [% of run] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name in VARIANTS:
         b = study.bump[name]
         lines.append(
             f"| {name} | {_fmt(b['acc_rms_first_half'])} | {_fmt(b['acc_rms_second_half'])} | "
-            f"{1e3 * b['ext_p2p_last']:.2f} | {b['sag_mm']:.2f} | {b['peak_force']:.0f} |"
+            f"{1e3 * b['ext_p2p_last']:.2f} | {b['sag_mm']:.2f} | {b['peak_force']:.0f} | "
+            f"{b['off_road_pct']:.1f} |"
         )
     return [*lines, "", *(_bump_sentence(name, study.bump) for name in ("fuzzy_ideal", "fuzzy_mr"))]
 
@@ -297,13 +310,14 @@ def _iso_section(study: Study, found: Findings) -> list[str]:
         "Travel and tyre load are the worst corner.",
         "",
         "| controller / damper | Wk RMS [m/s²] | vs passive | travel peak [mm] | "
-        "dyn. tyre load RMS [N] | controllable force RMS [N] |",
-        "|---|---|---|---|---|---|",
+        "dyn. tyre load RMS [N] | controllable force RMS [N] | tyre off road [%] | "
+        "at a stop [%] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for key, m in found.iso_means.items():
         lines.append(
             f"| {key} | {m['wk']:.3f} | {_change(gains[key])} | {m['travel']:.1f} | "
-            f"{m['tyre']:.0f} | {m['force']:.0f} |"
+            f"{m['tyre']:.0f} | {m['force']:.0f} | {m['off_road']:.1f} | {m['stop']:.1f} |"
         )
     best = ", ".join(f"{k} ({_change(gains[k])})" for k in found.ranking[:3])
     lines += [
@@ -312,9 +326,41 @@ def _iso_section(study: Study, found: Findings) -> list[str]:
         "can reach. Skyhook, groundhook, hybrid, ADD and SH-ADD ask only for dissipative",
         "forces by construction, so their `ideal` and `clipped` rows are the same; `clipped`",
         "is what a perfect semi-active damper could do, `mr` is this project's MR damper model.",
+        "Rows ending `/replace` have no passive damper: the controlled damper is the only one",
+        '(docs/paper.md, "Damper topology"; the MR device sized for it). Every row is',
+        "compared with the paper's passive car. The last two columns are the worst corner's",
+        "share of the window with a wheel in the air and with the suspension beyond a stop.",
     ]
     if found.mr_worse:
         lines += _ablation_lines(study, found)
+    lines += _replace_lines(found)
+    return lines
+
+
+def _replace_lines(found: Findings) -> list[str]:
+    """What changes once the MR damper replaces the passive one."""
+    if not found.replace_mr:
+        return []
+    beats = [c for c, g in found.replace_mr.items() if g > 0]
+    parallel = found.parallel_mr
+    verdict = (
+        f"{', '.join(beats)} beat{'s' if len(beats) == 1 else ''} passive through the MR damper"
+        if beats
+        else "no law beats passive through the MR damper"
+    )
+    lines = [
+        "",
+        "**Once the MR damper replaces the passive one**, " + verdict + " "
+        "(Wk RMS against the paper's passive car, mean over seeds):",
+        "",
+        "| controller | MR, parallel | MR, replace | clipped, replace |",
+        "|---|---|---|---|",
+    ]
+    for c, gain in found.replace_mr.items():
+        clipped = found.replace_clipped.get(c, math.nan)
+        lines.append(
+            f"| {c} | {_change(parallel.get(c, math.nan))} | {_change(gain)} | {_change(clipped)} |"
+        )
     return lines
 
 
@@ -359,6 +405,16 @@ def _league_section(league_path: str | None) -> list[str]:
     ]
 
 
+def _validity_section(study: Study) -> list[str]:
+    if study.validity is None:
+        return []
+    from sim.findings import VALIDITY_FIGURE
+    from sim.validity import validity_markdown
+
+    text = validity_markdown(study.validity, figure=VALIDITY_FIGURE)
+    return ["", text.replace("## Where", "## 6. Where", 1).rstrip("\n")]
+
+
 def output_ceiling() -> float:
     """Largest normalised output of the paper's controller (centroid of the clipped PB term)."""
     grid = np.linspace(-1.0, 1.0, 61)
@@ -382,6 +438,8 @@ def _mean_over_seeds(runs: Mapping[int, Mapping[str, Any]]) -> dict[str, float]:
         "travel": float(np.mean([1e3 * _max_corner(v["susp_travel_peak"]) for v in values])),
         "tyre": float(np.mean([_max_corner(v["tyre_load_rms"]) for v in values])),
         "force": float(np.mean([_max_corner(v["force_rms"]) for v in values])),
+        "off_road": float(np.mean([100 * _max_corner(v["tyre_off_road"]) for v in values])),
+        "stop": float(np.mean([100 * _max_corner(v["stop_contact"]) for v in values])),
     }
 
 

@@ -169,16 +169,14 @@ def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -
     Returns:
         The path written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from sim.outputs import save_figure
 
     fitted = predict(params, records)
     levels = sorted({r.level for r in records})
-    fig, axes = plt.subplots(2, len(levels), figsize=(3.2 * len(levels), 6.0), squeeze=False)
+    fig = Figure(figsize=(3.2 * len(levels), 6.0))
+    axes = fig.subplots(2, len(levels), squeeze=False)
     for j, level in enumerate(levels):
         top, bottom = axes[0, j], axes[1, j]
         for r, f in zip(records, fitted, strict=True):
@@ -196,7 +194,6 @@ def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -
     fig.suptitle(title)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
-    plt.close(fig)
     return path
 
 

@@ -181,11 +181,12 @@ def validity_figure(study: ValidityStudy, path: str | Path) -> Path:
     Markers on the MuJoCo curve show where a wheel first lifts (open circle)
     and a stop is first touched (square).
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from sim.outputs import save_figure
 
-    fig, (ax_b, ax_i) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig = Figure(figsize=(11, 4.2))
+    ax_b, ax_i = fig.subplots(1, 2)
     h = [c.amplitude * 100 for c in study.bumps]
     for attr, label in (
         ("nrmse_body_acc", "body acc."),
@@ -231,10 +232,7 @@ def validity_figure(study: ValidityStudy, path: str | Path) -> Path:
     )
     ax_i.legend(fontsize=8)
     fig.tight_layout()
-    try:
-        return save_figure(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path, dpi=110)
 
 
 def validity_markdown(study: ValidityStudy, *, figure: str = "validity.png") -> str:

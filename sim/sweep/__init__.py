@@ -67,11 +67,11 @@ from sim.sweep.cluster import (
     max_workers,
 )
 from sim.sweep.grid import (
-    FIXED_ACTUATOR,
     GRID_KEYS,
     SWEEP_KEYS,
     Case,
     Sweep,
+    actuators,
     case_id,
     case_label,
     load_sweep,
@@ -91,7 +91,6 @@ from sim.sweep.run import SweepInterrupted, SweepReport, run_sweep
 from sim.sweep.store import ResultStore, folder_lock, rows_frame
 
 __all__ = [
-    "FIXED_ACTUATOR",
     "GRID_KEYS",
     "SWEEP_KEYS",
     "Case",
@@ -100,6 +99,7 @@ __all__ = [
     "Sweep",
     "SweepInterrupted",
     "SweepReport",
+    "actuators",
     "case_id",
     "case_label",
     "check_workers",

@@ -19,8 +19,8 @@ from typing import Annotated, Any
 
 import pydantic
 
-from controllers.registry import CONTROLLER_NAMES
-from models.damper import DAMPER_MODES
+from controllers.registry import CONTROLLER_NAMES, ignores_damper
+from models.damper import DAMPER_MODES, TOPOLOGIES
 from models.errors import UserError
 from models.params import VehicleParams
 from models.schema import Schema, read_toml, validate
@@ -37,21 +37,34 @@ SWEEP_KEYS: tuple[str, ...] = (
 )
 """Keys of ``[sweep]``: the settings every case shares (``correlation`` goes to the road)."""
 
-GRID_KEYS: tuple[str, ...] = ("controller", "damper", "road_class", "speed", "seed")
+GRID_KEYS: tuple[str, ...] = ("controller", "damper", "topology", "road_class", "speed", "seed")
 """Keys of ``[grid]``; ``controller`` and ``road_class`` are required."""
 
-GRID_DEFAULTS: dict[str, list[Any]] = {"damper": ["ideal"], "speed": [20.0], "seed": [0]}
-
-FIXED_ACTUATOR: dict[str, tuple[str, str]] = {
-    "passive": ("none", "ideal"),
-    "lqr": ("ideal", "ideal"),
+GRID_DEFAULTS: dict[str, list[Any]] = {
+    "damper": ["ideal"],
+    "topology": ["parallel"],
+    "speed": [20.0],
+    "seed": [0],
 }
-"""Controllers that ignore the damper axis: name -> (damper recorded, damper mode run)."""
+
+
+def actuators(controller: str, dampers: Sequence[str], topologies: Sequence[str]):
+    """The (damper recorded, damper mode run, topology) of each case of ``controller``.
+
+    A controller that ignores the damper axis (its class's ``ignores_damper``:
+    passive, LQR) runs once, as an ideal force on the paper's ``parallel`` car;
+    passive records its damper as ``none`` (it has no controllable force). The
+    others run every damper mode in every topology.
+    """
+    if ignores_damper(controller):
+        return [("none" if controller == "passive" else "ideal", "ideal", "parallel")]
+    return [(d, d, t) for t in topologies for d in dampers]
+
 
 ROAD_DX = 0.05  # m, ISO 8608 profile spacing
 
 ROAD_COLUMNS: tuple[str, ...] = ("road_class", "speed", "seed")
-INPUT_COLUMNS: tuple[str, ...] = ("controller", "damper", *ROAD_COLUMNS)
+INPUT_COLUMNS: tuple[str, ...] = ("controller", "damper", "topology", *ROAD_COLUMNS)
 
 
 # --------------------------------------------------------------------------- the schema
@@ -112,6 +125,7 @@ class GridTable(Schema):
     controller: _axis("controller names", _is_str, CONTROLLER_NAMES)
     road_class: _axis("ISO 8608 classes", _is_str, tuple(ISO8608_CLASSES))
     damper: _axis("damper modes", _is_str, DAMPER_MODES) = GRID_DEFAULTS["damper"]
+    topology: _axis("damper topologies", _is_str, TOPOLOGIES) = GRID_DEFAULTS["topology"]
     speed: _axis("numbers (m/s)", _is_number) = GRID_DEFAULTS["speed"]
     seed: _axis("integers", _is_int) = GRID_DEFAULTS["seed"]
 
@@ -257,9 +271,12 @@ def sweep_from_mapping(data: Mapping[str, Any], *, source: str = "<mapping>") ->
             road_point = dict(zip(road_axes, point, strict=True))
             overrides = vehicle_fixed | {k: road_point.pop(k) for k in vehicle_axes}
             for controller in axes["controller"]:
-                fixed = FIXED_ACTUATOR.get(controller)
-                for recorded, mode in [fixed] if fixed else [(d, d) for d in axes["damper"]]:
-                    case = _make_case(settings, controller, recorded, mode, road_point, overrides)
+                for recorded, mode, topology in actuators(
+                    controller, axes["damper"], axes["topology"]
+                ):
+                    case = _make_case(
+                        settings, controller, (recorded, mode, topology), road_point, overrides
+                    )
                     if case.case_id in seen:
                         raise UserError(f"the grid repeats case {case.label}")
                     seen.add(case.case_id)
@@ -283,8 +300,9 @@ def one_blas_thread():
 def case_label(inputs: Mapping[str, Any]) -> str:
     """Short human-readable name of a grid point, e.g. ``fuzzy/mr C 20m/s s0 m_body=900``."""
     extra = "".join(f" {k}={inputs[k]}" for k in inputs if k not in INPUT_COLUMNS)
+    replace = "+replace" if inputs.get("topology", "parallel") == "replace" else ""
     return (
-        f"{inputs['controller']}/{inputs['damper']} {inputs['road_class']} "
+        f"{inputs['controller']}/{inputs['damper']}{replace} {inputs['road_class']} "
         f"{inputs['speed']:g}m/s s{inputs['seed']}{extra}"
     )
 
@@ -292,16 +310,21 @@ def case_label(inputs: Mapping[str, Any]) -> str:
 def _make_case(
     settings: Mapping[str, Any],
     controller: str,
-    recorded: str,
-    mode: str,
+    actuator: tuple[str, str, str],
     road_point: Mapping[str, Any],
     overrides: Mapping[str, Any],
 ) -> Case:
-    """One validated case (``index`` 0; the caller numbers it)."""
-    raw = {"controller": controller, "damper": recorded, **road_point, **overrides}
+    """One validated case (``index`` 0; the caller numbers it); ``actuator`` is one
+    of :func:`actuators`."""
+    recorded, mode, topology = actuator
+    raw = {
+        "controller": controller, "damper": recorded, "topology": topology, **road_point,
+        **overrides,
+    }  # fmt: skip
     top = {k: v for k, v in settings.items() if k != "correlation"}
     road = {"type": "iso8608", **road_point, "correlation": settings["correlation"], "dx": ROAD_DX}
-    mapping = {**top, "name": "", "controller": controller, "damper": mode, "road": road}
+    damper = {"mode": mode, "topology": topology}
+    mapping = {**top, "name": "", "controller": controller, "damper": damper, "road": road}
     try:
         scenario = Scenario.from_mapping({**mapping, "vehicle": dict(overrides)})
     except ValueError as exc:
@@ -309,6 +332,7 @@ def _make_case(
     inputs = {
         "controller": controller,
         "damper": recorded,
+        "topology": topology,
         **{k: scenario.road[k] for k in ROAD_COLUMNS},
         **{k: getattr(scenario.vehicle, k) for k in overrides},
     }

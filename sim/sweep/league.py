@@ -14,9 +14,16 @@ from sim.sweep.grid import INPUT_COLUMNS, ROAD_COLUMNS
 from sim.sweep.store import rows_frame
 
 
-def variant_label(controller: str, damper: str) -> str:
-    """Row name of the league: ``passive``, ``fuzzy (mr)``, ``lqr (ideal)``."""
-    return controller if damper == "none" else f"{controller} ({damper})"
+def variant_label(controller: str, damper: str, topology: str = "parallel") -> str:
+    """Row name of the league: ``passive``, ``fuzzy (mr)``, ``lqr (ideal)``,
+    ``skyhook (mr, replace)`` (topology ``replace``: the damper is the only one)."""
+    if damper == "none":
+        return controller
+    return (
+        f"{controller} ({damper})"
+        if topology == "parallel"
+        else f"{controller} ({damper}, {topology})"
+    )
 
 
 def scored_cases(rows: Sequence[Mapping[str, Any]] | Any):
@@ -32,7 +39,11 @@ def scored_cases(rows: Sequence[Mapping[str, Any]] | Any):
         variant) / passive`` of ``wk_rms`` against passive on the same road
         case: class, speed, seed and vehicle; NaN where passive is missing),
         ``travel_mm`` (the largest corner's suspension travel peak, mm) and
-        ``tyre_pct`` (the largest corner's dynamic tyre load RMS, % of static).
+        ``tyre_pct`` (the largest corner's dynamic tyre load RMS, % of static),
+        ``off_road_pct`` and ``stop_pct`` (the largest corner's share of the
+        window with the tyre off the road, beyond a stop's free travel, %).
+        The baseline is the passive car of the paper (``parallel``) for every
+        topology.
     """
     import pandas as pd
 
@@ -43,9 +54,15 @@ def scored_cases(rows: Sequence[Mapping[str, Any]] | Any):
     if ok.empty:
         return pd.DataFrame(columns=[*frame.columns, "variant", *_SCORES])
     road_keys = [*ROAD_COLUMNS, *(c for c in frame.columns if c in VehicleParams.field_names())]
+    if "topology" not in ok:  # rows written before the topology axis
+        ok["topology"] = "parallel"
     ok["variant"] = [
-        variant_label(c, d) for c, d in zip(ok["controller"], ok["damper"], strict=True)
+        variant_label(c, d, t)
+        for c, d, t in zip(ok["controller"], ok["damper"], ok["topology"], strict=True)
     ]
+    for score, metric in (("off_road_pct", "tyre_off_road"), ("stop_pct", "stop_contact")):
+        columns = [f"{metric}_{c}" for c in CORNERS]
+        ok[score] = 1e2 * ok[columns].max(axis=1) if set(columns) <= set(ok) else math.nan
     ok["travel_mm"] = 1e3 * ok[[f"susp_travel_peak_{c}" for c in CORNERS]].max(axis=1)
     ok["tyre_pct"] = 1e2 * ok[[f"tyre_load_rel_rms_{c}" for c in CORNERS]].max(axis=1)
     passive = ok.loc[ok["controller"] == "passive", [*road_keys, "body_acc_wk_rms"]]
@@ -55,7 +72,7 @@ def scored_cases(rows: Sequence[Mapping[str, Any]] | Any):
     return ok.drop(columns="_passive")
 
 
-_SCORES = ("wk_rms", "improvement_pct", "travel_mm", "tyre_pct")
+_SCORES = ("wk_rms", "improvement_pct", "travel_mm", "tyre_pct", "off_road_pct", "stop_pct")
 
 
 def league_frame(rows: Sequence[Mapping[str, Any]] | Any):
@@ -147,8 +164,8 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
             f"## Road class {road_class}",
             "",
             "| controller (damper) | Wk RMS [m/s²] | vs passive [%] | susp. travel peak [mm] "
-            "| tyre load RMS [% static] | cases |",
-            "|---|---:|---:|---:|---:|---:|",
+            "| tyre load RMS [% static] | tyre off road [%] | at a stop [%] | cases |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for variant in variants:
             if (variant, road_class) not in table.index:
@@ -157,16 +174,21 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
             lines.append(
                 f"| {variant} | {_fmt(r['wk_rms'], '.3f')} | {_fmt(r['improvement_pct'], '+.1f')} "
                 f"| {_fmt(r['travel_mm'], '.1f')} | {_fmt(r['tyre_pct'], '.1f')} "
+                f"| {_fmt(r['off_road_pct'], '.1f')} | {_fmt(r['stop_pct'], '.1f')} "
                 f"| {int(r['cases'])} |"
             )
     lines += [
         "",
         "Suspension travel: the largest corner's peak extension or compression over the "
         "metric window; tyre load: the largest corner's dynamic tyre load RMS over its "
-        "static load. A controller that wins comfort by using more travel or by unloading "
-        "the tyres shows it here. A tyre load RMS near or above 100 % means a real tyre "
-        "would leave the road part of the time; the model's tyre is a spring that also "
-        "pulls (no lift-off), so such cells are beyond what the model can say.",
+        "static load; tyre off road and at a stop: the largest corner's share of the "
+        "window with its tyre force at zero (a wheel in the air) or its suspension beyond "
+        "a stop's free travel. A controller that wins comfort by using more travel or by "
+        "unloading the tyres shows it here. On engine `linear` those two shares are where "
+        "the analytic model is outside its validity (a tyre that would pull, travel "
+        "through a stop): its cells there describe no real car. `(…, replace)` rows: the "
+        'controlled damper replaces the passive one (docs/paper.md, "Damper topology"); '
+        "every row is compared with the paper's passive car.",
         "",
     ]
     return "\n".join(lines)
@@ -177,11 +199,8 @@ def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title:
 
     Saved atomically to ``path`` (PNG); returns ``path``.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.figure import Figure
 
     from sim.outputs import save_figure
 
@@ -193,9 +212,8 @@ def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title:
         ("travel_mm", "susp. travel peak [mm]", "viridis", ".0f"),
         ("tyre_pct", "tyre load RMS [% static]", "viridis", ".1f"),
     )
-    fig, axes = plt.subplots(
-        1, 3, figsize=(12, 1.2 + 0.38 * max(len(variants), 1)), sharey=True, squeeze=False
-    )
+    fig = Figure(figsize=(12, 1.2 + 0.38 * max(len(variants), 1)))
+    axes = fig.subplots(1, 3, sharey=True, squeeze=False)
     for ax, (column, label, cmap, spec) in zip(axes[0], panels, strict=True):
         grid = np.full((len(variants), len(classes)), np.nan)
         for i, v in enumerate(variants):
@@ -219,10 +237,7 @@ def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title:
         ax.set_title(label, fontsize=10)
     fig.suptitle(f"Controller league: {title} (medians)", fontsize=11)
     fig.tight_layout()
-    try:
-        return save_figure(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path, dpi=110)
 
 
 def write_league(
