@@ -16,3 +16,13 @@ def __getattr__(name: str) -> Any:
 
         return getattr(batch, name)
     raise AttributeError(f"module 'sim' has no attribute {name!r}")
+
+
+def _register_gymnasium_envs() -> None:
+    """``gymnasium.make("MRSuspension-v0")`` after ``import sim`` (:mod:`sim.gym_env`)."""
+    from sim.gym_env import register_envs
+
+    register_envs()
+
+
+_register_gymnasium_envs()

@@ -59,10 +59,11 @@ from controllers.fuzzy import FuzzyController
 from controllers.passive import PassiveController
 from controllers.skyhook import GroundhookController, HybridController, SkyhookController
 from models.conventions import WHEEL_COORDS, Coord
-from models.damper import ClippedDamper, IdealDamper, MRDamperMode
+from models.damper import ClippedDamper, IdealDamper, MRDamperMode, ReplacingDamper
+from models.errors import UserError
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
-from sim.metrics import comfort_band, wk_sos
+from sim.metrics import TrajectoryMetrics, comfort_band, wk_sos
 from sim.runner import (
     _CHECK_EVERY,
     RUNAWAY_ANGLE,
@@ -74,7 +75,7 @@ from sim.runner import (
     control_steps,
     step_count,
 )
-from sim.scenario import Scenario
+from sim.scenario import ENGINES, Scenario
 
 CHUNK_STEPS = 250
 """Steps a metrics-only batch holds at a time (about 64 kB per car on MuJoCo)."""
@@ -258,7 +259,26 @@ class _PerCarDamper:
         return force, current
 
 
+class _StackedReplacing:
+    """Topology ``replace`` for G cars: :class:`ReplacingDamper`'s demand on (G, 4), then
+    the stacked inner mode (the same elementwise arithmetic as each car's own)."""
+
+    def __init__(self, dampers: Sequence[ReplacingDamper], inner: Any) -> None:
+        self.inner = inner
+        self.c_passive = np.stack([d.c_passive for d in dampers])
+        self.adds_to_passive = dampers[0].adds_to_passive
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, Any]:
+        demand = u - self.c_passive * v if self.adds_to_passive else u
+        return self.inner.deliver(demand, v, dt)
+
+
 def _damper_key(damper: Any) -> tuple:
+    if type(damper) is ReplacingDamper:
+        return ("replace", damper.adds_to_passive, *_damper_key(damper.inner))
     if type(damper) in (IdealDamper, ClippedDamper):
         return (type(damper),)
     if type(damper) is MRDamperMode:
@@ -270,6 +290,9 @@ def _stacked_damper(dampers: Sequence[Any], *, exact: bool) -> Any:
     kind = type(dampers[0])
     if len({type(d) for d in dampers}) > 1:
         return _PerCarDamper(dampers)
+    if kind is ReplacingDamper:
+        inner = _stacked_damper([d.inner for d in dampers], exact=exact)
+        return _StackedReplacing(dampers, inner)
     if kind in (IdealDamper, ClippedDamper):
         return _StackedElementwise(dampers[0])
     if kind is MRDamperMode:
@@ -301,15 +324,15 @@ class _MujocoBatch:
     so its record is the single run's.
     """
 
-    def __init__(self, vehicles: Sequence[VehicleParams], timestep: float) -> None:
+    def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
         from sim.mujoco_engine import MujocoCar
 
-        templates: dict[VehicleParams, MujocoCar] = {}
-        for v in vehicles:
-            if v not in templates:
-                templates[v] = MujocoCar(v, timestep=timestep)
-        self.cars = [templates[v] for v in vehicles]
-        self.n = len(vehicles)
+        templates: dict[tuple[VehicleParams, bool], MujocoCar] = {}
+        for v, passive in plants:
+            if (v, passive) not in templates:
+                templates[v, passive] = MujocoCar(v, timestep=timestep, passive_damping=passive)
+        self.cars = [templates[key] for key in plants]
+        self.n = len(plants)
         self.datas = [mujoco.MjData(car.model) for car in self.cars]
         car = self.cars[0]
         self.nq, self.nv = car.model.nq, car.model.nv
@@ -347,9 +370,14 @@ class _MujocoBatch:
             self.rows.append(rows)
             car._obs_map.dot(rows[0], out=self.obs[i])
             base = None if car._flat_base else car._road_base
+            # The tyre damping (c_tyre > 0 only): MujocoCar.advance's control, per car.
+            tyre = None
+            if car._c_tyre:
+                tyre = (car, d.ctrl[car._tyre_damper_slice], d.qpos[car._wheel_slice],
+                        d.qvel[car._wheel_dof_slice])  # fmt: skip
             self._hot.append(
                 (car.model, d, d.ctrl[car._actuator_slice], d.mocap_pos[:, 2], car._road_slice,
-                 base, d.qacc, car._obs_map, rows, self.obs[i])
+                 base, d.qacc, car._obs_map, rows, self.obs[i], tyre)
             )  # fmt: skip
 
     def restart(self) -> None:
@@ -362,11 +390,14 @@ class _MujocoBatch:
         nqv = self.nq + self.nv
         alive = self.alive
         step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, self._pos_vel
-        for i, (m, d, ctrl, mz, road, base, qacc, omap, rows, obs) in enumerate(self._hot):
+        for i, (m, d, ctrl, mz, road, base, qacc, omap, rows, obs, tyre) in enumerate(self._hot):
             if not alive[i]:
                 continue
             ctrl[:] = force[i]
             mz[road] = mid[i] if base is None else mid[i] + base
+            if tyre is not None:
+                car, tyre_ctrl, wheel, wheel_vel = tyre
+                tyre_ctrl[:] = car.tyre_damping(wheel, wheel_vel, start[i], mid[i], end[i])
             step(m, d)
             row = rows[j + 1]
             get_state(m, d, row[:nqv], spec)  # qpos, qvel: one call instead of two copies
@@ -401,14 +432,17 @@ class _MujocoBatch:
 class _LinearBatch:
     """N linear cars in one state array (N, 14): one matrix product per distinct vehicle."""
 
-    def __init__(self, vehicles: Sequence[VehicleParams], timestep: float) -> None:
+    def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
         from sim.linear_engine import LinearCar
 
-        self.n = len(vehicles)
+        self.n = len(plants)
         self.groups = []
-        self.t_mats = []
-        for idx in _groups(vehicles, lambda v: (v,)):
-            car = LinearCar(vehicles[idx[0]], timestep=timestep)
+        self.cars: list[Any] = [None] * self.n
+        for idx in _groups(plants, lambda key: key):
+            vehicle, passive = plants[idx[0]]
+            car = LinearCar(vehicle, timestep=timestep, passive_damping=passive)
+            for i in idx:
+                self.cars[i] = car
             t, tb = car.linear.T, body_corner_matrix(car.params)
             obs_map = np.zeros((_N_OBS, 21))  # from [s (14), x'' (7)]
             obs_map[_OBS["ext"], :7] = t
@@ -419,11 +453,7 @@ class _LinearBatch:
             obs_map[_OBS["x"], :7] = np.eye(7)
             obs_map[_OBS["xdot"], 7:14] = np.eye(7)
             self.groups.append((_index(idx, self.n), car._step_map.T.copy(), obs_map.T.copy()))
-        self.t_of = [None] * self.n
-        for idx, _, _ in self.groups:
-            t = FullCarLinear(vehicles[np.arange(self.n)[idx][0]]).T
-            for i in np.arange(self.n)[idx]:
-                self.t_of[i] = t
+        self.t_of = [car.linear.T for car in self.cars]
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
@@ -475,12 +505,13 @@ class _LinearBatch:
         return {"x": x, "xdot": xdot, "xddot": r[1:, 14:], "ext": x @ t.T, "ext_rate": xdot @ t.T}
 
 
-def _make_plant(engine: str, vehicles: Sequence[VehicleParams], timestep: float) -> Any:
+def _make_plant(engine: str, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> Any:
+    """The batch plant of ``engine`` for (vehicle, passive damping kept) per car."""
     if engine == "mujoco":
-        return _MujocoBatch(vehicles, timestep)
+        return _MujocoBatch(plants, timestep)
     if engine == "linear":
-        return _LinearBatch(vehicles, timestep)
-    raise ValueError(f"unknown engine {engine!r} for a batch (valid: mujoco, linear)")
+        return _LinearBatch(plants, timestep)
+    raise UserError(f"unknown engine {engine!r} for a batch (valid: {', '.join(ENGINES)})")
 
 
 # --------------------------------------------------------------------------- metrics
@@ -499,13 +530,14 @@ class _RunningMetrics:
         self.fs, self.settle = fs, settle
         self.sos = wk_sos(fs)
         self.zi = np.zeros((self.sos.shape[0], n, 2))
-        self.k_tyre = np.array([v.k_tyre for v in vehicles])[:, None]
         self.static = np.array([FullCarLinear(v).static_loads()[1] for v in vehicles])
+        self.bump = np.array([v.bump_travel for v in vehicles])[:, None, None]
+        self.rebound = np.array([v.rebound_travel for v in vehicles])[:, None, None]
         self.count = np.zeros(n)
         self.sums = {
             k: np.zeros((n, 4) if k.endswith("_4") else n)
-            for k in ("acc2", "wk2", "wk4", "pitch2", "roll2",
-                      "ext2_4", "tyre2_4", "load2_4", "force2_4", "power_4")
+            for k in ("acc2", "wk2", "wk4", "pitch2", "roll2", "ext2_4", "tyre2_4", "load2_4",
+                      "force2_4", "power_4", "off_4", "stop_4")
         }  # fmt: skip
         self.peaks = {"acc": np.zeros(n), "ext_4": np.zeros((n, 4))}
 
@@ -523,7 +555,11 @@ class _RunningMetrics:
         s["wk4"] += (w * wk**4).sum(axis=1)
         s["pitch2"] += (w * sig["pitch"] ** 2).sum(axis=1)
         s["roll2"] += (w * sig["roll"] ** 2).sum(axis=1)
-        load = self.k_tyre[:, :, None] * sig["tyre"]
+        # The dynamic tyre load is the recorded total tyre force less the static
+        # load (sim.metrics.trajectory_metrics), and the validity shares count it.
+        load = sig["tyre_force"] - self.static[:, None, :]
+        s["off_4"] += (w4 * (sig["tyre_force"] <= 0.0)).sum(axis=1)
+        s["stop_4"] += (w4 * ((sig["ext"] < -self.bump) | (sig["ext"] > self.rebound))).sum(axis=1)
         s["ext2_4"] += (w4 * sig["ext"] ** 2).sum(axis=1)
         s["tyre2_4"] += (w4 * sig["tyre"] ** 2).sum(axis=1)
         s["load2_4"] += (w4 * load**2).sum(axis=1)
@@ -532,34 +568,40 @@ class _RunningMetrics:
         self.peaks["acc"] = np.maximum(self.peaks["acc"], (w * np.abs(sig["acc"])).max(axis=1))
         self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], (w4 * np.abs(sig["ext"])).max(axis=1))
 
-    def result(self, i: int) -> dict[str, Any]:
+    def result(self, i: int, t_end: float) -> TrajectoryMetrics:
         from models.conventions import CORNERS
 
         c, s = self.count[i], self.sums
         if c < 2:
-            raise ValueError(f"metric window t >= {self.settle[i]} s holds no samples")
+            raise UserError(
+                f"metric window t >= {self.settle[i]} s holds no samples (run ends at {t_end})"
+            )
 
         def corners(values: np.ndarray) -> dict[str, float]:
             return {k: float(v) for k, v in zip(CORNERS, values, strict=True)}
 
         wk_rms = math.sqrt(s["wk2"][i] / c)
         load_rms = np.sqrt(s["load2_4"][i] / c)
-        return {
-            "body_acc_rms": math.sqrt(s["acc2"][i] / c),
-            "body_acc_wk_rms": wk_rms,
-            "body_acc_vdv": float((s["wk4"][i] / self.fs) ** 0.25),
-            "comfort": comfort_band(wk_rms),
-            "body_acc_peak": float(self.peaks["acc"][i]),
-            "pitch_acc_rms": math.sqrt(s["pitch2"][i] / c),
-            "roll_acc_rms": math.sqrt(s["roll2"][i] / c),
-            "susp_defl_rms": corners(np.sqrt(s["ext2_4"][i] / c)),
-            "susp_travel_peak": corners(self.peaks["ext_4"][i]),
-            "tyre_defl_rms": corners(np.sqrt(s["tyre2_4"][i] / c)),
-            "tyre_load_rms": corners(load_rms),
-            "tyre_load_rel_rms": corners(load_rms / self.static[i]),
-            "force_rms": corners(np.sqrt(s["force2_4"][i] / c)),
-            "damper_power_mean": corners(s["power_4"][i] / c),
-        }
+        off, stop = s["off_4"][i] / c, s["stop_4"][i] / c
+        return TrajectoryMetrics(
+            body_acc_rms=math.sqrt(s["acc2"][i] / c),
+            body_acc_wk_rms=wk_rms,
+            body_acc_vdv=float((s["wk4"][i] / self.fs) ** 0.25),
+            comfort=comfort_band(wk_rms),
+            body_acc_peak=float(self.peaks["acc"][i]),
+            pitch_acc_rms=math.sqrt(s["pitch2"][i] / c),
+            roll_acc_rms=math.sqrt(s["roll2"][i] / c),
+            susp_defl_rms=corners(np.sqrt(s["ext2_4"][i] / c)),
+            susp_travel_peak=corners(self.peaks["ext_4"][i]),
+            tyre_defl_rms=corners(np.sqrt(s["tyre2_4"][i] / c)),
+            tyre_load_rms=corners(load_rms),
+            tyre_load_rel_rms=corners(load_rms / self.static[i]),
+            force_rms=corners(np.sqrt(s["force2_4"][i] / c)),
+            damper_power_mean=corners(s["power_4"][i] / c),
+            tyre_off_road=corners(off),
+            stop_contact=corners(stop),
+            outside_linear_validity=bool(off.any() or stop.any()),
+        )
 
 
 # --------------------------------------------------------------------------- the loop
@@ -597,8 +639,6 @@ def _run(
     dampers: Sequence[Any] | None = None,
 ) -> list[Any]:
     """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car."""
-    from models.damper import make_damper
-
     first = scenarios[0]
     dt = first.timestep
     n = step_count(first.duration, dt)
@@ -607,9 +647,13 @@ def _run(
     for v in set(vehicles):
         check_timestep(v, dt)
     count = len(scenarios)
-    plant = _make_plant(engine, vehicles, dt)
+    plant = _make_plant(engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt)
     controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
-    dampers = [make_damper(s.damper) for s in scenarios] if dampers is None else dampers
+    if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
+        dampers = [
+            s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
+            for s, c in zip(scenarios, controllers, strict=True)
+        ]
     ctl_groups = []
     for idx in _groups(controllers, _controller_key):
         group = [controllers[i] for i in idx]
@@ -621,7 +665,10 @@ def _run(
         (_index(idx, count), _stacked_damper([dampers[i] for i in idx], exact=plant.exact))
         for idx in _groups(dampers, _damper_key)
     ]
-    modes = [str(getattr(d, "mode", "")) for d in dampers]
+    modes = [  # the divergence message's cause, as the single runner words it
+        "passive" if s.controller == "passive" else str(getattr(d, "mode", ""))
+        for s, d in zip(scenarios, dampers, strict=True)
+    ]
     made: dict[tuple, Any] = {}  # cars on the same road share one road object
     roads = []
     for s in scenarios:
@@ -671,8 +718,8 @@ def _run(
                 bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
                 if bad.any() or bad_mid.any():
                     at = np.argmax(bad) if bad.any() else np.argmax(bad_mid)
-                    kill(i, ValueError(f"road height is not finite (NaN or infinite) at "
-                                       f"t = {times[lo + at]:.3f} s"))  # fmt: skip
+                    kill(i, UserError(f"road height is not finite (NaN or infinite) at "
+                                      f"t = {times[lo + at]:.3f} s"))  # fmt: skip
             obs = plant.obs
             for k in range(lo, hi):
                 j = k - lo
@@ -731,7 +778,14 @@ def _run(
                     "ext_rate": r["ext_rate"],
                     "tyre": q[:m].transpose(1, 0, 2) - r["x"][:, :, WHEEL_COORDS],
                     "force": logs[1, :m].transpose(1, 0, 2),
-                }
+                    "tyre_force": np.stack([
+                        plant.cars[i].element_forces(
+                            r["x"][i], r["xdot"][i], r["ext"][i], q[:m, i],
+                            (q[1 : m + 1, i] - q[:m, i]) / dt,
+                        )[0]
+                        for i in range(count)
+                    ]),
+                }  # fmt: skip
                 if not alive.all():  # a failed car's numbers are not summed into anything
                     for value in sig.values():
                         value[~alive] = 0.0
@@ -752,7 +806,7 @@ def _run(
                 results.append(SimulationDiverged(final))
                 continue
             try:
-                results.append(acc.result(i))
+                results.append(acc.result(i, float(times[n - 1])))
             except ValueError as exc:
                 results.append(exc)
             continue
@@ -766,6 +820,10 @@ def _run(
             continue
         meta = s.describe() | {"engine": engine}
         meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+        q_i = roads_full[:, i]
+        tyre_forces, stop_forces = plant.cars[i].element_forces(
+            rec["x"], rec["xdot"], rec["ext"], q_i[:-1], np.diff(q_i, axis=0) / dt
+        )
         results.append(
             Trajectory(
                 t=times[:-1],
@@ -780,9 +838,30 @@ def _run(
                 current=np.ascontiguousarray(logs[2, :, i]),
                 params=s.vehicle,
                 meta=meta,
+                road_speed=getattr(roads[i], "speed", None),
+                tyre_force=tyre_forces,
+                stop_force=stop_forces,
             )
         )
     return results
+
+
+BATCH_ENGINES = ("mujoco", "linear")
+"""Engines with a lockstep batch plant; any other (``lumped``) runs car by car."""
+
+
+def _single(scenario: Scenario, engine: str, *, metrics: bool, settle: float | None) -> Any:
+    """One car through :func:`sim.scenario.simulate` (and its metrics), or its exception."""
+    from sim.metrics import trajectory_metrics
+    from sim.scenario import simulate
+
+    try:
+        traj = simulate(scenario, engine)
+        if not metrics:
+            return traj
+        return trajectory_metrics(traj, settle=scenario.settle if settle is None else settle)
+    except Exception as exc:  # a failed car is a result, the others run on
+        return exc
 
 
 def _dispatch(
@@ -794,6 +873,15 @@ def _dispatch(
         group = [scenarios[i] for i in idx]
         eng = group[0].engine if engine is None else engine
         group_settle = None if settle is None else [settle[i] for i in idx]
+        if eng not in BATCH_ENGINES:  # lumped: car by car through its own plant
+            out = [
+                _single(s, eng, metrics=metrics,
+                        settle=None if group_settle is None else group_settle[k])
+                for k, s in enumerate(group)
+            ]  # fmt: skip
+            for i, r in zip(idx, out, strict=True):
+                results[i] = r
+            continue
         try:
             out = _run(group, eng, metrics=metrics, settle=group_settle)
         except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own

@@ -1,20 +1,24 @@
 """The ``suspension`` command line.
 
-Every user error (bad file, unknown key, invalid value) becomes one line on
-stderr naming the problem and exit status 2; a failure while running (a
-diverging simulation, a missing render driver) exits 1; ``reproduce`` exits 3
-when everything but the video was written; Ctrl-C exits 130. No traceback
-reaches the user.
+Every user error (:class:`models.errors.UserError`: bad file, unknown key,
+invalid value) becomes one line on stderr naming the problem and exit status
+2; a failure while running (a diverging simulation, a missing render driver)
+exits 1 with one line; ``reproduce`` exits 3 when everything but the video was
+written; Ctrl-C exits 130. Any other exception is a bug: its traceback is
+printed and the exit status is 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.runner import SimulationDiverged
@@ -62,14 +66,31 @@ def _positive_float(text: str) -> float:
     return value
 
 
+REPRODUCE_FILES = (
+    "metrics.json",
+    "metrics.md",
+    "fig6_suspension_deflection.png",
+    "fig7_tyre_deflection.png",
+    "fig8_body_acceleration.png",
+)
+"""Files ``reproduce`` writes into its ``--out`` folder, besides a trajectory per variant."""
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     """Figures, metrics and trajectories, then the video unless ``--no-video``.
 
     Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
     rendered (no OpenGL driver); every other output is written by then.
     """
-    from sim.reproduce import reproduce, summary
+    from sim.outputs import check_output_folder, terminate_as_exit
+    from sim.render import VIDEO_NAME
+    from sim.reproduce import VARIANTS, check_duration, reproduce, summary
 
+    terminate_as_exit()
+    check_duration(args.duration)
+    runs = tuple(f"{name}.npz" for name in VARIANTS)
+    video = () if args.no_video else (VIDEO_NAME,)
+    check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
     doc, runs = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
     print(summary(doc))
     print(
@@ -93,6 +114,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_render(args: argparse.Namespace) -> int:
     """A video of a saved run, a ``reproduce`` folder or a scenario; exit 1 without a GL driver."""
+    from sim.outputs import terminate_as_exit
     from sim.render import (
         RenderUnavailable,
         VideoOptions,
@@ -100,6 +122,8 @@ def _cmd_render(args: argparse.Namespace) -> int:
         load_runs,
         render_video,
     )
+
+    terminate_as_exit()
 
     options = VideoOptions(
         width=args.width,
@@ -119,39 +143,110 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    """The interactive viewer on a saved run or a scenario; exit 1 without a display."""
+    from sim.render import RenderUnavailable, load_runs
+    from sim.render.viewer import NoDisplay, check_display, view
+
+    try:
+        check_display()  # before a scenario is simulated
+        runs = load_runs(args.source)
+        if len(runs) > 1:
+            raise ValueError(f"{args.source!r} holds {len(runs)} runs: view one of its .npz files")
+        stats = view(
+            runs[0][1],
+            speed=args.speed,
+            frames=args.frames,
+            screenshot=args.screenshot,
+            camera=args.camera,
+        )
+    except (NoDisplay, RenderUnavailable) as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    shot = f"; wrote {stats.screenshot}" if stats.screenshot else ""
+    print(f"viewed {stats.frames} frames (last: frame {stats.last_frame}){shot}")
+    return 0
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from sim.metrics import trajectory_metrics
-    from sim.outputs import write_json
+    from sim.metrics import trajectory_metrics, validity_warning
+    from sim.outputs import check_output_folder, terminate_as_exit, write_json
     from sim.plots import overview_figure
     from sim.scenario import Scenario, simulate
 
+    terminate_as_exit()
+    out = check_output_folder(args.out, files=SIMULATE_FILES)
     scenario = Scenario.from_toml(args.scenario)  # validated before anything is written
     if args.engine is not None:
         scenario = scenario.replace(engine=args.engine)
-    traj = simulate(scenario)
+    with _run_progress("simulate"):
+        traj = simulate(scenario)
     metrics = trajectory_metrics(traj, settle=scenario.settle)
-    out = Path(args.out)
     traj.save(out / "trajectory.npz")
-    write_json(out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics})
+    write_json(
+        out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
+    )
     overview_figure(traj, out / "overview.png")
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
         f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}); wrote {out}/"
     )
+    warning = validity_warning(traj, metrics)
+    if warning:
+        print(f"suspension: {warning}", file=sys.stderr)
     return 0
+
+
+SIMULATE_FILES = ("trajectory.npz", "metrics.json", "overview.png")
+"""What ``simulate`` writes into its ``--out`` folder."""
+
+
+@contextlib.contextmanager
+def _run_progress(title: str) -> Iterator[None]:
+    """A progress bar of the run's steps on a terminal (nothing elsewhere)."""
+    from sim.progress import Progress
+    from sim.runner import reporting_progress
+
+    if not sys.stderr.isatty():
+        yield
+        return
+    bar: list[Progress] = []
+
+    def report(k: int, n: int) -> None:
+        if not bar:
+            bar.append(Progress(n, title))
+        bar[0].advance(f"step {k:,}", count=k - bar[0].done)
+
+    with reporting_progress(report):
+        yield
+    if bar:
+        bar[0].advance("done", count=bar[0].total - bar[0].done)
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
     from sim.findings import write_results
+    from sim.outputs import check_output_file, terminate_as_exit
 
+    terminate_as_exit()
+    check_output_file(args.out, what="results file")
     path = write_results(args.out)
     print(f"wrote {path}")
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from sim.sweep import SweepInterrupted, load_sweep, run_sweep
+SWEEP_FILES = ("results.parquet", "league.md", "league.png")
+"""The files ``sweep`` writes into its ``--out`` folder (beside ``cases/``)."""
 
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from sim.outputs import check_output_file, check_output_folder, terminate_as_exit
+    from sim.sweep import SchedulerLost, SweepInterrupted, check_workers, load_sweep, run_sweep
+
+    terminate_as_exit()
+    check_workers(args.workers)
+    check_output_folder(args.out, files=SWEEP_FILES)
+    if args.league_md is not None:
+        check_output_file(args.league_md, what="--league-md file")
     sweep = load_sweep(args.sweep)  # every case is validated before any runs
     try:
         report = run_sweep(
@@ -166,6 +261,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     except SweepInterrupted as exc:
         print(f"suspension: {exc}", file=sys.stderr)
         return 130
+    except SchedulerLost as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     print(report.summary())
     if report.failed:
         print(
@@ -174,6 +272,69 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILURE
+    return 0
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        return [float(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from None
+
+
+def _cmd_fit_damper(args: argparse.Namespace) -> int:
+    """Fit a device model to rig CSV; write the device file and loop plots."""
+    from sim.fit_damper import fit_damper
+
+    summary = fit_damper(
+        args.data, model=args.model, out=args.out, validate=args.validate, lag=args.lag
+    )
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    line = (
+        f"{summary['model']}: RMS error {summary['fit_rms_n']:.3g} N "
+        f"({100 * summary['fit_rms_rel']:.2f} % of the RMS force) on {summary['samples']} samples"
+    )
+    if summary["validate_rms_rel"] is not None:
+        line += (
+            f"; on {args.validate}: {summary['validate_rms_n']:.3g} N "
+            f"({100 * summary['validate_rms_rel']:.2f} %)"
+        )
+    print(f"{line}; fit {summary['fit_seconds']:.1f} s; wrote {args.out} and "
+          f"{', '.join(summary['plots'])}")  # fmt: skip
+    return 0
+
+
+def _cmd_rig(args: argparse.Namespace) -> int:
+    """A synthetic test rig: CSV of sinusoidal tests of a device model."""
+    from models.device import load_device
+    from models.mr_damper import MRDamperParams, SpencerParams
+    from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
+
+    if args.device is not None:
+        device = load_device(args.device)
+        params, input_name = device.params, device.input
+    elif args.model == "bouc-wen":
+        params, input_name = SpencerParams.published(), "voltage"
+    else:
+        params, input_name = MRDamperParams(), "current"
+    records, _ = rig_records(
+        params,
+        frequencies=args.frequencies or DEFAULT_FREQUENCIES,
+        amplitudes=args.amplitudes or DEFAULT_AMPLITUDES,
+        levels=args.levels,
+        cycles=args.cycles,
+        sample_rate=args.rate,
+        noise=args.noise,
+        displacement_noise=args.displacement_noise,
+        seed=args.seed,
+    )
+    write_csv(args.out, records, level_name=input_name, velocity=not args.no_velocity)
+    samples = sum(len(r.t) for r in records)
+    print(f"wrote {args.out}: {len(records)} records, {samples} samples")
     return 0
 
 
@@ -226,10 +387,25 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--quiet", action="store_true", help="no progress bar")
     ren.set_defaults(func=_cmd_render)
 
+    viewer = sub.add_parser(
+        "view",
+        help="replay a saved run (.npz) or a scenario in the interactive MuJoCo viewer",
+        description="The MuJoCo viewer (GLFW: needs a display) replaying a run in the render "
+        "scene; space pauses, backspace restarts. Exit status 1: no display.",
+    )
+    viewer.add_argument("source", metavar="RESULT_OR_SCENARIO", help=".npz or .toml")
+    viewer.add_argument("--speed", type=_positive_float, default=1.0, help="(default 1: real time)")
+    viewer.add_argument("--frames", type=int, metavar="N", help="play N frames (30 fps) and exit")
+    viewer.add_argument("--screenshot", metavar="FILE.png", help="write the last frame shown")
+    viewer.add_argument("--camera", choices=NAMES.cameras, default="chase", help="(default chase)")
+    viewer.set_defaults(func=_cmd_view)
+
     simulate = sub.add_parser("simulate", help="run one scenario file")
     simulate.add_argument("scenario", metavar="SCENARIO.toml")
     simulate.add_argument("--out", required=True, help="output folder")
-    simulate.add_argument("--engine", choices=("mujoco", "linear"), help="override the engine")
+    simulate.add_argument(
+        "--engine", choices=("mujoco", "linear", "lumped"), help="override the engine"
+    )
     simulate.set_defaults(func=_cmd_simulate)
 
     results = sub.add_parser("results", help="regenerate docs/results.md from fresh runs")
@@ -247,6 +423,47 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--league-md", metavar="PATH", help="also write the league table here")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=_cmd_sweep)
+
+    fitd = sub.add_parser(
+        "fit-damper",
+        help="fit the MR damper model to test-rig force data (docs/dampers.md)",
+        description="Least-squares fit of a device model to CSV columns time, displacement, "
+        "force, current or voltage (velocity, record optional). Writes DEVICE.toml and "
+        "<stem>_fit.png (and <stem>_validate.png) beside it. Bad data: one line, exit 2.",
+    )
+    fitd.add_argument("data", metavar="DATA.csv")
+    fitd.add_argument("--model", choices=("algebraic", "bouc-wen"), required=True)
+    fitd.add_argument("--out", required=True, metavar="DEVICE.toml")
+    fitd.add_argument("--validate", metavar="OTHER.csv", help="measure the fit on other data")
+    fitd.add_argument(
+        "--lag",
+        type=float,
+        help="user-set dynamics constant-input data cannot identify: coil lag tau in s "
+        "(algebraic, default 0.015) or voltage filter eta in 1/s (bouc-wen, default 190)",
+    )
+    fitd.add_argument("--json", action="store_true", help="print the errors as one JSON line")
+    fitd.set_defaults(func=_cmd_fit_damper)
+
+    rig = sub.add_parser(
+        "rig", help="synthetic damper test-rig CSV from a device model (for fit-damper)"
+    )
+    rig.add_argument("--model", choices=("algebraic", "bouc-wen"), default="algebraic",
+                     help="the project's device (default algebraic: MRDamperParams(); "
+                     "bouc-wen: Spencer et al.'s published parameters)")  # fmt: skip
+    rig.add_argument("--device", metavar="DEVICE.toml", help="a device file instead of --model")
+    rig.add_argument("--out", required=True, metavar="DATA.csv")
+    rig.add_argument("--frequencies", type=_float_list, metavar="F1,F2", help="Hz (2,3.5,5)")
+    rig.add_argument("--amplitudes", type=_float_list, metavar="A1,A2", help="m (0.005,0.01)")
+    rig.add_argument("--levels", type=_float_list, metavar="L1,L2",
+                     help="currents A (0,0.5,1,1.5,2) or voltages V (0,0.75,1.5,2.25)")  # fmt: skip
+    rig.add_argument("--cycles", type=_positive_float, default=2.0, help="per record (2)")
+    rig.add_argument("--rate", type=_positive_float, default=2000.0, help="samples/s (2000)")
+    rig.add_argument("--noise", type=float, default=0.0,
+                     help="force noise, fraction of each record's RMS force (0)")  # fmt: skip
+    rig.add_argument("--displacement-noise", type=float, default=0.0, help="m (0)")
+    rig.add_argument("--seed", type=int, default=0, help="noise seed (0)")
+    rig.add_argument("--no-velocity", action="store_true", help="leave out the velocity column")
+    rig.set_defaults(func=_cmd_rig)
     return parser
 
 
@@ -254,6 +471,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``suspension`` console script; returns the exit status."""
     from sim.render.gl import select_backend
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["view"]:
+        os.environ["MUJOCO_GL"] = "glfw"  # the interactive viewer needs a window, not EGL
     select_backend()  # MUJOCO_GL (default egl) before anything imports mujoco
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -262,7 +482,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulationDiverged as exc:
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    except (ValueError, OSError) as exc:
+    except UserError as exc:  # bad input: one line, exit 2
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

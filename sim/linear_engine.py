@@ -12,9 +12,11 @@ import numpy as np
 import scipy.linalg
 
 from controllers.base import Observation
-from models.conventions import WHEEL_COORDS
+from models.conventions import N_COORDS, STATE_POSITIONS, STATE_RATES, WHEEL_COORDS
+from models.elements import linear_tyre_force
 from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
+from sim.road import RoadSamples
 
 
 def discretise(
@@ -45,26 +47,37 @@ def discretise(
 class LinearCar:
     """The analytic model stepped exactly, with :class:`MujocoCar`'s accessors.
 
+    Every nonlinear element of the vehicle (tyre lift-off, travel stops, tyre
+    damping) is ignored: this is exactly the paper's model.
+
     Args:
         params: the vehicle.
         timestep: s.
+        passive_damping: keep the passive damper ``c_s`` (topology
+            ``parallel``); ``False`` removes it (``replace``).
     """
 
-    def __init__(self, params: VehicleParams, *, timestep: float = 0.001) -> None:
+    def __init__(
+        self, params: VehicleParams, *, timestep: float = 0.001, passive_damping: bool = True
+    ) -> None:
         self.params = params
-        self.linear = FullCarLinear(params)
+        self.passive_damping = passive_damping
+        self.linear = FullCarLinear(
+            params if passive_damping else params.replace(c_front=0.0, c_rear=0.0)
+        )
+        self._static_tyre = self.linear.static_loads()[1]
         self._dt = float(timestep)
         a, bu, bq = self.linear.state_space
         phi, g0, g1 = discretise(a, np.hstack((bu, bq)), self._dt)
         gu = g0[:, :4]  # the force is held: only G0 applies to it
         gq0, gq1 = g0[:, 4:], g1[:, 4:]
         advance = np.hstack((phi, gu, gq0 - gq1, gq1))  # (14, 26): s_k+1 from [s; U; Q; Q+]
-        rates_now = np.zeros((7, advance.shape[1]))
-        rates_now[:, 7:14] = np.eye(7)
+        rates_now = np.zeros((N_COORDS, advance.shape[1]))
+        rates_now[:, STATE_RATES] = np.eye(N_COORDS)
         # The step-average acceleration (X'_k+1 - X'_k) / dt: what MuJoCo's RK4
         # leaves in qacc, so both plants record the same quantity (centred at
         # t_k + dt / 2), exact for this discretisation.
-        self._step_map = np.vstack((advance, (advance[7:] - rates_now) / self._dt))
+        self._step_map = np.vstack((advance, (advance[STATE_RATES] - rates_now) / self._dt))
         self._tb = body_corner_matrix(params)
         self.reset()
 
@@ -98,32 +111,30 @@ class LinearCar:
         self._s = out[:14]
         self._acc = out[14:]
 
-    def begin_record(self, n: int) -> None:
-        """Allocate a record of ``n`` steps, starting from the state now."""
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps, starting from the state now, over ``road``
+        (this plant reads its step ends)."""
+        self._road_ends = road.ends
         self._rec_s = np.empty((n + 1, 14))
         self._rec_acc = np.empty((n, 7))
         self._rec_s[0] = self._s
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None:
-        """Step ``k`` of a recorded run: force held, road linear from ``start`` to ``end``.
+    def advance(self, k: int, force: np.ndarray) -> None:
+        """Step ``k`` of a recorded run: force held, road linear between the step's ends.
 
         Args:
             k: step index (``begin_record`` allocated room for it).
             force: damper forces, (4,), N.
-            start, mid, end: road heights at the step's start, middle, end, (4,), m;
-                ``mid`` is unused (the first-order hold is exact for it).
         """
         self._force = force
-        self._road, self._road_next = start, end
+        self._road, self._road_next = self._road_ends[k], self._road_ends[k + 1]
         self.step()
         self._rec_s[k + 1] = self._s
         self._rec_acc[k] = self._acc
 
     def recorded(self) -> dict[str, np.ndarray]:
         """The record: ``x``, ``xdot``, ``xddot`` (n, 7), ``ext``, ``ext_rate`` (n, 4)."""
-        x, xdot = self._rec_s[:-1, :7], self._rec_s[:-1, 7:]
+        x, xdot = self._rec_s[:-1, STATE_POSITIONS], self._rec_s[:-1, STATE_RATES]
         t = self.linear.T
         return {
             "x": x,
@@ -133,17 +144,35 @@ class LinearCar:
             "ext_rate": xdot @ t.T,
         }
 
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The linear model's tyre forces ``F0 + k_t delta`` (may be negative) and no stops.
+
+        Args:
+            x, xdot: coordinates and rates, (N, 7).
+            ext: suspension extensions, (N, 4), m.
+            road: road heights, (N, 4), m.
+            road_rate: their rates, (N, 4), m/s (unused: the linear tyre is undamped).
+
+        Returns:
+            ``(tyre_force, stop_force)``, each (N, 4), N; the stop force is zero.
+        """
+        defl = road - x[:, WHEEL_COORDS]
+        return linear_tyre_force(defl, self._static_tyre, self.params), np.zeros_like(ext)
+
     def diverged(self) -> str:
         """Always ``""``: the exact discretisation has no instability of its own."""
         return ""
 
     def coords(self) -> np.ndarray:
         """X now, shape (7,)."""
-        return self._s[:7].copy()
+        return self._s[STATE_POSITIONS].copy()
 
     def coord_rates(self) -> np.ndarray:
         """X' now, shape (7,)."""
-        return self._s[7:].copy()
+        return self._s[STATE_RATES].copy()
 
     def coord_accels(self) -> np.ndarray:
         """X'' averaged over the last step, shape (7,)."""
@@ -151,11 +180,11 @@ class LinearCar:
 
     def extension(self) -> np.ndarray:
         """``T X``, shape (4,), m."""
-        return self.linear.T @ self._s[:7]
+        return self.linear.T @ self._s[STATE_POSITIONS]
 
     def extension_rate(self) -> np.ndarray:
         """``T X'``, shape (4,), m/s."""
-        return self.linear.T @ self._s[7:]
+        return self.linear.T @ self._s[STATE_RATES]
 
     def observe(self, t: float, road: np.ndarray) -> Observation:
         """What a controller sees now, as :meth:`MujocoCar.observe`.
@@ -164,7 +193,7 @@ class LinearCar:
             t: time, s.
             road: road heights under the wheels, (4,), m.
         """
-        x, xdot = self._s[:7].copy(), self._s[7:].copy()
+        x, xdot = self._s[STATE_POSITIONS].copy(), self._s[STATE_RATES].copy()
         tb = self._tb
         return Observation(
             t=t,

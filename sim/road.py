@@ -2,7 +2,7 @@
 
 A road is a profile per track (left, right) along the distance travelled;
 at forward speed ``v`` the front wheels cross a point at time ``s / v`` and
-the rear wheels ``(a + b) / v`` later (see docs: paper errata, item 6). Every
+the rear wheels ``(a + b) / v`` later (``docs/paper.md``, erratum 6). Every
 road answers :meth:`Road.heights`: road heights under the wheels at given
 times, shape (N, 4), corner order FL RL FR RR.
 """
@@ -10,12 +10,15 @@ times, shape (N, 4), corner order FL RL FR RR.
 from __future__ import annotations
 
 import dataclasses
-from typing import Protocol
+from typing import Annotated, Any, Literal, Protocol
 
 import numpy as np
+import pydantic
 
 from models.conventions import IS_FRONT, IS_LEFT
+from models.errors import UserError
 from models.params import VehicleParams
+from models.schema import Schema, number
 
 ISO8608_CLASSES: dict[str, float] = {
     "A": 16e-6,
@@ -39,7 +42,11 @@ ISO8608_BAND = (0.011, 2.83)
 
 
 class Road(Protocol):
-    """Anything that gives road heights under the four wheels."""
+    """Anything that gives road heights under the four wheels.
+
+    The project's roads also carry ``speed`` (m/s), the forward speed the
+    trajectory records for rendering; a road without it renders refused.
+    """
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights at times ``t`` (N,), s -> shape (N, 4), m, corner order."""
@@ -52,6 +59,125 @@ def wheel_delays(params: VehicleParams, speed: float) -> np.ndarray:
 
 def _per_wheel_times(t: np.ndarray, delays: np.ndarray) -> np.ndarray:
     return np.atleast_1d(np.asarray(t, dtype=float))[:, None] - delays[None, :]
+
+
+class SineRoadSpec(Schema):
+    """A scenario's ``[road] type = "sine"``: the paper's road (:class:`SineRoad`)."""
+
+    schema_name = "road"
+    type: Literal["sine"] = "sine"
+    amplitude: float = number(0.02, unit="m", ge=0.0)
+    omega: float = number(13.0, unit="rad/s", gt=0.0)
+    speed: float = number(20.0, unit="m/s", gt=0.0)
+    antisymmetric: bool = pydantic.Field(False, strict=True)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params`` (``duration`` unused: the sine never ends)."""
+        return SineRoad(params, self.amplitude, self.omega, self.speed, self.antisymmetric)
+
+
+class BumpRoadSpec(Schema):
+    """``[road] type = "bump"``: one cosine bump (:class:`BumpRoad`)."""
+
+    schema_name = "road"
+    type: Literal["bump"] = "bump"
+    height: float = number(0.05, unit="m", gt=0.0)
+    length: float = number(0.5, unit="m", gt=0.0)
+    speed: float = number(10.0, unit="m/s", gt=0.0)
+    start: float = number(0.5, unit="s", ge=0.0)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params``."""
+        return BumpRoad(params, self.height, self.length, self.speed, self.start)
+
+
+class PotholeRoadSpec(Schema):
+    """``[road] type = "pothole"``: a bump of height ``-depth``."""
+
+    schema_name = "road"
+    type: Literal["pothole"] = "pothole"
+    depth: float = number(0.05, unit="m", gt=0.0)
+    length: float = number(0.5, unit="m", gt=0.0)
+    speed: float = number(10.0, unit="m/s", gt=0.0)
+    start: float = number(0.5, unit="s", ge=0.0)
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """The road for ``params``."""
+        return BumpRoad(params, -self.depth, self.length, self.speed, self.start)
+
+
+def _class_name(value: Any) -> Any:
+    if isinstance(value, str) and value not in ISO8608_CLASSES:
+        raise ValueError(f"must be one of {', '.join(ISO8608_CLASSES)}")
+    return value
+
+
+class ISO8608RoadSpec(Schema):
+    """``[road] type = "iso8608"``: a random road of an ISO 8608 class (:func:`iso8608_road`)."""
+
+    schema_name = "road"
+    type: Literal["iso8608"] = "iso8608"
+    road_class: Annotated[
+        str, pydantic.Field(strict=True), pydantic.AfterValidator(_class_name)
+    ] = "C"
+    speed: float = number(20.0, unit="m/s", gt=0.0)
+    seed: int = pydantic.Field(0, strict=True, ge=0)
+    correlation: float = number(0.0, unit="-", ge=0.0, le=1.0)
+    dx: float = number(0.05, unit="m", gt=0.0, lt=0.5 / ISO8608_BAND[1])
+
+    def build(self, params: VehicleParams, *, duration: float) -> Road:
+        """A profile long enough for ``duration`` at the spec's speed."""
+        return iso8608_road(
+            params, self.road_class, speed=self.speed, duration=duration, seed=self.seed,
+            dx=self.dx, correlation=self.correlation,
+        )  # fmt: skip
+
+
+RoadSpec = Annotated[
+    SineRoadSpec | BumpRoadSpec | PotholeRoadSpec | ISO8608RoadSpec,
+    pydantic.Field(discriminator="type"),
+]
+"""A scenario's ``[road]`` table: a union tagged by ``type``."""
+ROAD_TYPES: tuple[str, ...] = ("sine", "bump", "pothole", "iso8608")
+
+_ROAD_ADAPTER = pydantic.TypeAdapter(RoadSpec)
+
+
+def road_spec(
+    data: Any, *, source: str
+) -> SineRoadSpec | BumpRoadSpec | PotholeRoadSpec | ISO8608RoadSpec:
+    """Validate a ``[road]`` table (``type`` defaults to ``"sine"``) into its spec.
+
+    Raises:
+        UserError: one line naming ``source``, the key and the problem.
+    """
+    from models.schema import one_line, validate_with
+
+    if isinstance(data, Schema):
+        return data
+    if not isinstance(data, dict) and not hasattr(data, "keys"):
+        raise UserError(f"{source}: [road]: must be a table, got {data!r}")
+    data = dict(data)
+    data.setdefault("type", "sine")
+    if data["type"] not in ROAD_TYPES:
+        raise UserError(
+            f"{source}: [road] type: must be one of {', '.join(ROAD_TYPES)}, got {data['type']!r}"
+        )
+    try:
+        return validate_with(_ROAD_ADAPTER, data)
+    except pydantic.ValidationError as exc:
+        line = one_line(exc, source=source, prefix=("road",))
+        # the tag is part of pydantic's path ("[road.sine] amplitude"): drop it
+        raise UserError(
+            line.replace(f"[road.{data['type']}] ", "[road] ").replace(
+                f"[road.{data['type']}.", "[road."
+            )
+        ) from None
+
+
+def _default(spec: type[Schema], name: str) -> Any:
+    """A road field's default, read from its spec: defaults are written once."""
+    return spec.model_fields[name].default
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,10 +196,10 @@ class SineRoad:
     """
 
     params: VehicleParams
-    amplitude: float = 0.02
-    omega: float = 13.0
-    speed: float = 20.0
-    antisymmetric: bool = False
+    amplitude: float = _default(SineRoadSpec, "amplitude")
+    omega: float = _default(SineRoadSpec, "omega")
+    speed: float = _default(SineRoadSpec, "speed")
+    antisymmetric: bool = _default(SineRoadSpec, "antisymmetric")
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights (N, 4), m; zero before the profile reaches a wheel."""
@@ -100,10 +226,10 @@ class BumpRoad:
     """
 
     params: VehicleParams
-    height: float = 0.05
-    length: float = 0.5
-    speed: float = 10.0
-    start: float = 0.5
+    height: float = _default(BumpRoadSpec, "height")
+    length: float = _default(BumpRoadSpec, "length")
+    speed: float = _default(BumpRoadSpec, "speed")
+    start: float = _default(BumpRoadSpec, "start")
 
     def heights(self, t: np.ndarray) -> np.ndarray:
         """Road heights (N, 4), m."""
@@ -156,7 +282,7 @@ def iso8608_psd(n: np.ndarray, road_class: str) -> np.ndarray:
     try:
         level = ISO8608_CLASSES[road_class]
     except KeyError:
-        raise ValueError(
+        raise UserError(
             f"unknown ISO 8608 road class {road_class!r} (known: {', '.join(ISO8608_CLASSES)})"
         ) from None
     return level * (np.asarray(n, dtype=float) / ISO8608_N0) ** (-ISO8608_WAVINESS)
@@ -192,9 +318,9 @@ def iso8608_profile(
             spacing whose Nyquist frequency is inside the band.
     """
     if not (length > 0 and dx > 0):
-        raise ValueError(f"road length and dx must be positive, got {length} and {dx}")
+        raise UserError(f"road length and dx must be positive, got {length} and {dx}")
     if 0.5 / dx <= band[1]:
-        raise ValueError(
+        raise UserError(
             f"road spacing dx = {dx} m is too coarse for the band up to {band[1]} cycles/m: "
             f"use dx < {0.5 / band[1]:.4f} m"
         )
@@ -217,8 +343,8 @@ def iso8608_road(
     speed: float,
     duration: float,
     seed: int,
-    dx: float = 0.05,
-    correlation: float = 0.0,
+    dx: float = _default(ISO8608RoadSpec, "dx"),
+    correlation: float = _default(ISO8608RoadSpec, "correlation"),
 ) -> ProfileRoad:
     """A random ISO 8608 road long enough for ``duration`` at ``speed``.
 
@@ -236,7 +362,7 @@ def iso8608_road(
         ValueError: a correlation outside [0, 1], or as :func:`iso8608_profile`.
     """
     if not 0.0 <= correlation <= 1.0:
-        raise ValueError(f"road correlation must be in [0, 1], got {correlation}")
+        raise UserError(f"road correlation must be in [0, 1], got {correlation}")
     rng = np.random.default_rng(seed)
     length = speed * duration + params.wheelbase + 10.0
     left = iso8608_profile(road_class, length, dx, rng)
@@ -245,3 +371,35 @@ def iso8608_road(
     # Fade in over the first 5 m so the car starts on level ground at rest.
     ramp = np.clip(np.arange(left.size) * dx / 5.0, 0.0, 1.0)
     return ProfileRoad(params, left * ramp, right * ramp, dx, speed)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RoadSamples:
+    """A road sampled once for a run of ``n`` steps of ``dt``: what the plants read.
+
+    Attributes:
+        ends: heights at the step boundaries ``k dt``, shape (n + 1, 4), m
+            (the linear plant integrates a road linear between them).
+        mid: heights at the step midpoints ``(k + 1/2) dt``, shape (n, 4), m
+            (the MuJoCo plant holds the road at them over a step).
+    """
+
+    ends: np.ndarray
+    mid: np.ndarray
+
+    @classmethod
+    def of(cls, road: Road, times: np.ndarray) -> RoadSamples:
+        """Sample ``road`` at ``times`` (shape (n + 1,), uniform) and at the midpoints.
+
+        Raises:
+            UserError: a height that is NaN or infinite (the time is named).
+        """
+        dt = float(times[1] - times[0])
+        ends = road.heights(times)
+        mid = road.heights(times[:-1] + dt / 2)
+        for heights in (ends, mid):
+            bad = ~np.isfinite(heights).all(axis=1)
+            if bad.any():
+                t_bad = times[int(np.argmax(bad))]
+                raise UserError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+        return cls(ends, mid)

@@ -3,17 +3,22 @@
 The loop holds the controller's command for a control period (zero-order
 hold at the control rate), passes it through the damper model every physics
 step, and advances the plant. It records; it does not print, plot or render.
-Each step the plant gets the road at the step's start, midpoint and end: the
-MuJoCo plant holds the road over a step, so it takes the midpoint (second
-order); the linear plant integrates a road linear over the step exactly.
+The road is sampled once (:class:`sim.road.RoadSamples`: the step ends and
+midpoints) and handed to the plant before the loop: the MuJoCo plant holds
+the road over a step, so it reads the midpoint (second order); the linear
+plant integrates a road linear over the step exactly from the ends. Each step
+the plant gets only the step index and the force.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import json
 import math
 import zipfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -23,9 +28,11 @@ from threadpoolctl import threadpool_limits
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
+from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
+from sim.road import RoadSamples
 
 MAX_STEPS = 10_000_000
 """Most steps one run may take (the record holds ~600 bytes a step: 6 GB)."""
@@ -55,17 +62,22 @@ class Plant(Protocol):
 
     def reset(self) -> None: ...
 
-    def advance(
-        self, k: int, force: np.ndarray, start: np.ndarray, mid: np.ndarray, end: np.ndarray
-    ) -> None: ...
+    def advance(self, k: int, force: np.ndarray) -> None:
+        """Step ``k``: ``force`` (4,), N held over the step; the road from ``begin_record``."""
 
     def observe(self, t: float, road: np.ndarray) -> Observation: ...
 
-    def begin_record(self, n: int) -> None: ...
+    def begin_record(self, n: int, road: RoadSamples) -> None:
+        """Allocate a record of ``n`` steps over the sampled road (each plant reads its part)."""
 
     def recorded(self) -> dict[str, np.ndarray]: ...
 
     def diverged(self) -> str: ...
+
+    def element_forces(
+        self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
+        road_rate: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]: ...  # fmt: skip
 
 
 _ARRAYS = (
@@ -79,6 +91,8 @@ _ARRAYS = (
     "force_cmd",
     "force",
     "current",
+    "tyre_force",
+    "stop_force",
 )
 
 
@@ -101,6 +115,15 @@ class Trajectory:
         current: MR coil currents, shape (N, 4), A (NaN outside ``mr`` mode).
         params: the vehicle.
         meta: engine, controller, damper mode, timestep, control period, road.
+        road_speed: the forward speed over the road, m/s (None for a road
+            that has none); the renderer reads it, never ``meta``.
+        tyre_force: total vertical tyre force, static load included, shape
+            (N, 4), N: never negative on the ``mujoco`` and ``lumped`` engines
+            (lift-off); on ``linear`` it is ``F0 + k_t delta`` and may be
+            negative (a tyre pulling: outside the model's validity). NaN when
+            loaded from a file written before it was recorded.
+        stop_force: force of the bump and rebound stops, shape (N, 4), N
+            (positive pushes the body up; zero on ``linear``).
     """
 
     t: np.ndarray
@@ -115,8 +138,14 @@ class Trajectory:
     current: np.ndarray
     params: VehicleParams
     meta: dict[str, Any]
+    road_speed: float | None = None
+    tyre_force: np.ndarray | None = None
+    stop_force: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        for name in ("tyre_force", "stop_force"):
+            if getattr(self, name) is None:  # an older file, or a hand-made trajectory
+                object.__setattr__(self, name, np.full(self.ext.shape, np.nan))
         for name in _ARRAYS:
             getattr(self, name).setflags(write=False)  # frozen all the way down
 
@@ -138,8 +167,9 @@ class Trajectory:
     def save(self, path: str | Path) -> Path:
         """Write to ``path`` (``.npz``) atomically: a temporary file, then a rename."""
         arrays = {name: getattr(self, name) for name in _ARRAYS}
-        arrays["params_json"] = np.array(json.dumps(dataclasses.asdict(self.params)))
+        arrays["params_json"] = np.array(json.dumps(self.params.model_dump()))
         arrays["meta_json"] = np.array(json.dumps(self.meta))
+        arrays["road_speed"] = np.array(np.nan if self.road_speed is None else self.road_speed)
         return write_atomic(path, lambda f: np.savez_compressed(f, **arrays), binary=True)
 
     @classmethod
@@ -147,33 +177,44 @@ class Trajectory:
         """Read a trajectory written by :meth:`save`.
 
         Raises:
-            ValueError: the file is missing or is not a saved trajectory.
+            UserError: the file is missing or is not a saved trajectory.
         """
         try:
             with np.load(path, allow_pickle=False) as data:
-                arrays = {name: data[name] for name in _ARRAYS}
+                arrays = {name: data[name] for name in _ARRAYS if name in data}
                 params = VehicleParams(**json.loads(str(data["params_json"])))
                 meta = json.loads(str(data["meta_json"]))
+                speed = float(data["road_speed"]) if "road_speed" in data else _meta_speed(meta)
         except FileNotFoundError:
-            raise ValueError(f"trajectory file {str(path)!r} not found") from None
+            raise UserError(f"trajectory file {str(path)!r} not found") from None
         except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
-            raise ValueError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
-        return cls(**arrays, params=params, meta=meta)
+            raise UserError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
+        return cls(
+            **arrays, params=params, meta=meta, road_speed=None if math.isnan(speed) else speed
+        )
+
+
+def _meta_speed(meta: Any) -> float:
+    """The road speed of a file written before ``road_speed`` was stored (NaN if none)."""
+    road = meta.get("road") if isinstance(meta, dict) else None
+    speed = road.get("speed") if isinstance(road, dict) else None
+    ok = isinstance(speed, (int, float)) and not isinstance(speed, bool) and speed > 0
+    return float(speed) if ok else math.nan
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
     """Refuse a timestep too coarse for the fastest mode (the wheel hop).
 
     Raises:
-        ValueError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
+        UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
             the fastest mode, or a non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
-        raise ValueError(f"timestep must be a positive number of seconds, got {timestep}")
+        raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
     fastest = max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
     limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
     if timestep > limit * (1 + 1e-9):
-        raise ValueError(
+        raise UserError(
             f"timestep {timestep:g} s is too coarse for the {fastest.label} mode at "
             f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
             f"({STEPS_PER_PERIOD} steps per period)"
@@ -184,13 +225,13 @@ def step_count(duration: float, timestep: float) -> int:
     """Physics steps in ``duration``.
 
     Raises:
-        ValueError: fewer than two steps, or more than :data:`MAX_STEPS`.
+        UserError: fewer than two steps, or more than :data:`MAX_STEPS`.
     """
     n = round(duration / timestep)
     if n < 2:
-        raise ValueError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
+        raise UserError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
     if n > MAX_STEPS:
-        raise ValueError(
+        raise UserError(
             f"duration {duration:g} s would take {n:,} steps of {timestep:g} s; the limit is "
             f"{MAX_STEPS:,} (split the run, or use a coarser timestep)"
         )
@@ -201,11 +242,11 @@ def control_steps(timestep: float, control_period: float) -> int:
     """Physics steps per control period.
 
     Raises:
-        ValueError: the period is not a whole multiple of the timestep (to 1e-9).
+        UserError: the period is not a whole multiple of the timestep (to 1e-9).
     """
     every = round(control_period / timestep)
     if every < 1 or abs(every * timestep - control_period) > 1e-9 * control_period:
-        raise ValueError(
+        raise UserError(
             f"control period {control_period:g} s must be a multiple of the timestep {timestep:g} s"
         )
     return every
@@ -214,7 +255,12 @@ def control_steps(timestep: float, control_period: float) -> int:
 def _divergence(
     t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
 ) -> str:
-    """Why a state is a runaway, or ``""``."""
+    """Why a state is a runaway, or ``""``, with a likely cause that fits the run.
+
+    ``damper`` is the damper mode, or ``"passive"`` for a passive run (no
+    controller: nothing can feed energy in, so neither a force source nor
+    gains can be to blame).
+    """
     if not (np.isfinite(x).all() and np.isfinite(ext).all()):
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
@@ -229,14 +275,149 @@ def _divergence(
         what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
         return ""
-    cause = (
-        "an ideal force source can feed energy in and self-excite (try damper 'clipped' or "
-        "'mr'), or the controller gains are too high for the control rate"
-        if damper == "ideal"
-        else "the controller gains are too high for the control rate, or the road is far "
-        "outside what the car can take"
-    )
+    if damper == "passive":  # nothing feeds energy in: the input or the integration
+        cause = (
+            "the road input is too large for the model (bump height, road class or speed: "
+            "wheels and body move more than it can represent)"
+            if np.isfinite(x).all() and np.isfinite(ext).all()
+            else "the road input is too large for the model, or the timestep too coarse"
+        )
+    elif damper == "ideal":
+        cause = (
+            "an ideal force source can feed energy in and self-excite (try damper 'clipped' "
+            "or 'mr'), the controller gains are too high for the control rate, or the road "
+            "input is too large for the model"
+        )
+    else:
+        cause = (
+            "the controller gains are too high for the control rate, or the road is far "
+            "outside what the car can take"
+        )
     return f"simulation diverged at t = {t:.3f} s: {what}; likely cause: {cause}"
+
+
+RECORD_BYTES_PER_STEP = 8 * (1 + 3 * 7 + 8 * 4 + 2 * 4) + 3 * 120
+"""Memory a run holds per physics step while it runs, bytes: the trajectory's
+float64 arrays (t; x, xdot, xddot of 7 coordinates; eight corner arrays), the
+two road tables, and the three per-step logs (an ndarray object each, ~120 B)."""
+
+_PROGRESS: contextvars.ContextVar[Callable[[int, int], None] | None] = contextvars.ContextVar(
+    "run_progress", default=None
+)
+
+
+@contextlib.contextmanager
+def reporting_progress(callback: Callable[[int, int], None]) -> Iterator[None]:
+    """Within the block, :func:`run` calls ``callback(step, steps)`` ~200 times per run.
+
+    The callback (a terminal progress bar) is the caller's; the loop only counts.
+    """
+    token = _PROGRESS.set(callback)
+    try:
+        yield
+    finally:
+        _PROGRESS.reset(token)
+
+
+def check_record_memory(n: int, *, available: int | None = None) -> None:
+    """Refuse a run whose record would not fit in the memory available now.
+
+    Args:
+        n: physics steps.
+        available: bytes (default :func:`sim.resources.available_memory`).
+
+    Raises:
+        UserError: naming the steps, the memory needed and the memory available.
+    """
+    from sim.resources import available_memory, gib
+
+    available = available_memory() if available is None else available
+    need = n * RECORD_BYTES_PER_STEP
+    if available is not None and need > available:
+        raise UserError(
+            f"the run's record of {n:,} steps needs ~{gib(need)} but {gib(available)} of "
+            "memory is available: shorten the duration or use a coarser timestep"
+        )
+
+
+def _step_loop(
+    plant: Plant,
+    controller: Controller,
+    damper: Damper,
+    q: np.ndarray,
+    times: np.ndarray,
+    *,
+    every: int,
+    damper_mode: str,
+    report: Callable[[int, int], None] | None = None,
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
+    """The closed loop over ``n = len(times) - 1`` steps; the only loop that moves time.
+
+    Args:
+        plant: reset, with its record begun.
+        controller: reset.
+        damper: reset.
+        q: road heights at the step boundaries, shape (n + 1, 4), m.
+        times: step boundaries, shape (n + 1,), s.
+        every: physics steps per control period.
+        damper_mode: for the divergence message.
+        report: called as ``report(step, steps)`` about 200 times (progress).
+
+    Returns:
+        Per step: the commanded force, the delivered force (4,), N, and the
+        coil current (4,), A, or None.
+
+    Raises:
+        SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
+    """
+    n = len(times) - 1
+    dt = plant.timestep
+    report_every = max(n // 200, 1)
+    # Python lists of per-step arrays: appending is cheaper than a row copy.
+    cmd_log: list[np.ndarray] = []
+    force_log: list[np.ndarray] = []
+    current_log: list[np.ndarray | None] = []
+
+    # The step loop's matrix products are tiny: BLAS threads only spin against
+    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
+    with threadpool_limits(limits=1, user_api="blas"):
+        u_cmd = np.zeros(4)
+        t_list = times.tolist()
+        for k in range(n):
+            obs = plant.observe(t_list[k], q[k])
+            if k % every == 0:
+                try:
+                    u_cmd = controller.command(obs)
+                except ValueError:  # a controller refusing NaN input: the run diverged
+                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
+                                          u_cmd, damper_mode)  # fmt: skip
+                    if problem:
+                        raise SimulationDiverged(problem) from None
+                    raise
+            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
+            plant.advance(k, force)
+            if report is not None and k % report_every == 0:
+                report(k, n)
+            cmd_log.append(u_cmd)
+            force_log.append(force)
+            current_log.append(current)
+            # Cheap test first (NaN fails every comparison); the full diagnosis
+            # only when it trips.
+            if k % _CHECK_EVERY == 0 and not (
+                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
+                and np.abs(obs.x).max() < RUNAWAY_ANGLE
+                and np.abs(force).max() < math.inf
+                and not plant.diverged()
+            ):
+                problem = _divergence(
+                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
+                ) or (
+                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
+                    "likely cause: timestep too coarse or forces too large"
+                )
+                raise SimulationDiverged(problem)
+
+    return cmd_log, force_log, current_log
 
 
 def run(
@@ -265,73 +446,34 @@ def run(
         The :class:`Trajectory`, ``round(duration / timestep)`` samples.
 
     Raises:
-        ValueError: a bad duration, timestep or control period.
+        UserError: a bad duration, timestep or control period.
         SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
     """
     params = plant.params
     dt = plant.timestep
     check_timestep(params, dt)
     if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration}")
+        raise UserError(f"duration must be a positive number of seconds, got {duration}")
     n = step_count(duration, dt)
     every = control_steps(dt, dt if control_period is None else control_period)
     meta = dict(meta or {})
-    damper_mode = str(meta.get("damper", ""))
+    damper_mode = (
+        "passive" if meta.get("controller") == "passive" else str(getattr(damper, "mode", ""))
+    )
+    check_record_memory(n)
 
     times = np.arange(n + 1) * dt
-    q = road.heights(times)
-    q_mid = road.heights(times[:-1] + dt / 2)
-    for heights in (q, q_mid):
-        bad = ~np.isfinite(heights).all(axis=1)
-        if bad.any():
-            t_bad = times[int(np.argmax(bad))]
-            raise ValueError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
-
-    # Python lists of per-step arrays: appending is cheaper than a row copy.
-    cmd_log: list[np.ndarray] = []
-    force_log: list[np.ndarray] = []
-    current_log: list[np.ndarray | None] = []
+    samples = RoadSamples.of(road, times)
+    q = samples.ends
 
     plant.reset()
     controller.reset()
     damper.reset()
-    plant.begin_record(n)
-    # The step loop's matrix products are tiny: BLAS threads only spin against
-    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
-    with threadpool_limits(limits=1, user_api="blas"):
-        u_cmd = np.zeros(4)
-        t_list = times.tolist()
-        for k in range(n):
-            obs = plant.observe(t_list[k], q[k])
-            if k % every == 0:
-                try:
-                    u_cmd = controller.command(obs)
-                except ValueError:  # a controller refusing NaN input: the run diverged
-                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
-                                          u_cmd, damper_mode)  # fmt: skip
-                    if problem:
-                        raise SimulationDiverged(problem) from None
-                    raise
-            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force, q[k], q_mid[k], q[k + 1])
-            cmd_log.append(u_cmd)
-            force_log.append(force)
-            current_log.append(current)
-            # Cheap test first (NaN fails every comparison); the full diagnosis
-            # only when it trips.
-            if k % _CHECK_EVERY == 0 and not (
-                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-                and np.abs(obs.x).max() < RUNAWAY_ANGLE
-                and np.abs(force).max() < math.inf
-                and not plant.diverged()
-            ):
-                problem = _divergence(
-                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
-                ) or (
-                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
-                    "likely cause: timestep too coarse or forces too large"
-                )
-                raise SimulationDiverged(problem)
+    plant.begin_record(n, samples)
+    cmd_log, force_log, current_log = _step_loop(
+        plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
+        report=_PROGRESS.get(),
+    )  # fmt: skip
 
     rec = plant.recorded()
     forces = np.array(force_log)
@@ -349,6 +491,9 @@ def run(
     if final:
         raise SimulationDiverged(final)
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    tyre_forces, stop_forces = plant.element_forces(
+        rec["x"], rec["xdot"], rec["ext"], q[:-1], np.diff(q, axis=0) / dt
+    )
     return Trajectory(
         t=times[:-1],
         x=rec["x"],
@@ -362,4 +507,7 @@ def run(
         current=currents,
         params=params,
         meta=meta,
+        road_speed=getattr(road, "speed", None),
+        tyre_force=tyre_forces,
+        stop_force=stop_forces,
     )

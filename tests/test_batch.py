@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -12,16 +10,18 @@ from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
 from sim.batch import StackedMR, batch_metrics, lockstep_groups, simulate_batch
-from sim.metrics import trajectory_metrics
+from sim.metrics import TrajectoryMetrics, trajectory_metrics
 from sim.runner import SimulationDiverged
 from sim.scenario import Scenario, simulate
 
-FIELDS = ("t", "x", "xdot", "xddot", "ext", "ext_rate", "road", "force_cmd", "force", "current")
+FIELDS = ("t", "x", "xdot", "xddot", "ext", "ext_rate", "road", "force_cmd", "force", "current",
+          "tyre_force", "stop_force")  # fmt: skip
 
 
 def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
-    """Scenarios differing in road, vehicle, controller, options and damper mode."""
-    heavy = dataclasses.replace(VehicleParams.paper(), m_body=1.3 * VehicleParams.paper().m_body)
+    """Scenarios differing in road, vehicle, controller, options, damper mode and topology,
+    with wheels lifting off and stops hit (a 10 cm pothole, ISO D at 30 m/s)."""
+    heavy = VehicleParams.paper().replace(m_body=1.3 * VehicleParams.paper().m_body)
     iso = {
         "type": "iso8608",
         "road_class": "C",
@@ -31,6 +31,8 @@ def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
         "correlation": 0.0,
     }
     bump = {"type": "bump", "height": 0.04, "length": 0.5, "speed": 10.0, "start": 0.1}
+    pothole = {"type": "pothole", "depth": 0.10, "length": 0.5, "speed": 10.0, "start": 0.1}
+    rough = iso | {"road_class": "D", "speed": 30.0}
     base = Scenario(engine=engine, duration=duration, settle=0.2)
     return [
         base.replace(name="fuzzy-mr", controller="fuzzy", damper="mr"),
@@ -62,18 +64,31 @@ def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
         base.replace(name="lqr", controller="lqr", damper="ideal", road=iso),
         base.replace(name="passive-heavy", controller="passive", vehicle=heavy, road=bump),
         base.replace(name="ground-mr", controller="groundhook", damper="mr"),
-    ]
+        base.replace(name="fuzzy-mr-replace", controller="fuzzy", damper="mr",
+                     topology="replace", road=rough),
+        base.replace(name="sky-clip-replace", controller="skyhook", damper="clipped",
+                     topology="replace", road=pothole),
+        base.replace(name="passive-replace-pothole", controller="passive", damper="mr",
+                     topology="replace", road=pothole),
+        base.replace(name="fuzzy-ideal-rough", controller="fuzzy", road=rough),
+    ]  # fmt: skip
 
 
 def test_mujoco_batch_equals_single_runs_bit_for_bit():
     scenarios = _mixed("mujoco")
     batch = simulate_batch(scenarios)
+    # The mixed batch does leave the linear model's validity: wheels in the air
+    # (the pothole, ISO D at 30 m/s) and the travel stops hit (ISO D).
+    assert any((traj.tyre_force == 0.0).any() for traj in batch)
+    assert any((traj.stop_force != 0.0).any() for traj in batch)
+    assert sum(s.topology == "replace" for s in scenarios) >= 3
     for s, traj in zip(scenarios, batch, strict=True):
         single = simulate(s)
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
         assert traj.meta == single.meta
+        assert traj.road_speed == single.road_speed
 
 
 def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
@@ -101,15 +116,19 @@ def test_linear_batch_equals_single_runs_to_1e12():
     assert max(worst.values()) <= 1e-12, worst
 
 
-@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+@pytest.mark.parametrize("engine", ["linear", "mujoco", "lumped"])
 def test_metrics_only_equals_trajectory_metrics(engine):
     # Running sums in windows against whole-record numpy reductions: the same
-    # numbers summed in another order, 1e-15 relative; 1e-12 leaves room.
-    scenarios = _mixed(engine, duration=1.3)[:6]
+    # numbers summed in another order, 1e-15 relative; 1e-12 leaves room. The
+    # validity shares are counts over the same samples: equal exactly. The
+    # last four cases leave the linear model's validity (lift-off, stops).
+    mixed = _mixed(engine, duration=1.3)
+    scenarios = mixed[:4] + mixed[-4:]
     rows = batch_metrics(scenarios)
     for s, row in zip(scenarios, rows, strict=True):
         ref = trajectory_metrics(simulate(s), settle=s.settle)
-        assert row.keys() == ref.keys()
+        assert isinstance(row, TrajectoryMetrics)
+        assert list(row.keys()) == list(ref.keys())
         for key, value in ref.items():
             if isinstance(value, dict):
                 for corner, v in value.items():
@@ -118,6 +137,20 @@ def test_metrics_only_equals_trajectory_metrics(engine):
                 assert row[key] == pytest.approx(value, rel=1e-12), key
             else:
                 assert row[key] == value
+        assert row.tyre_off_road == ref.tyre_off_road
+        assert row.stop_contact == ref.stop_contact
+    assert any(row.outside_linear_validity for row in rows[-4:])
+
+
+def test_lumped_batch_equals_single_runs():
+    # The lumped engine runs car by car through its own plant inside the batch:
+    # the same code as the single run, so equal bit for bit.
+    scenarios = _mixed("lumped", duration=0.5)[-4:]
+    for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
+        single = simulate(s)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(traj, name), getattr(single, name))
+        assert traj.meta == single.meta
 
 
 def test_stacked_fuzzy_equals_scalar_path():
