@@ -6,6 +6,8 @@ import dataclasses
 import json
 from pathlib import Path
 
+import pytest
+
 from models.conventions import CORNERS
 from sim.metrics import trajectory_metrics
 from sim.scenario import simulate
@@ -13,6 +15,7 @@ from sim.sweep import (
     load_sweep,
     run_case,
 )
+from sim.sweep.case import run_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sweeps" / "smoke.toml"
@@ -52,3 +55,25 @@ def test_a_raising_case_becomes_a_failed_row_with_its_message() -> None:
     assert row["status"] == "failed"
     assert row["error"].startswith("SimulationDiverged: simulation diverged at t =")
     assert "body_acc_wk_rms" not in row
+
+
+def test_a_batch_of_cases_gives_each_case_its_own_row() -> None:
+    # run_cases (one batch_metrics call) against run_case (one simulate each):
+    # the same inputs and status, the same error line for a diverging case, and
+    # metrics equal to 1e-12 relative (running sums in another order, ~1e-15).
+    cases = list(load_sweep(SMOKE).cases[:4])
+    cases[2] = _broken(cases[2])
+    rows = run_cases(cases)
+    assert [r["case_id"] for r in rows] == [c.case_id for c in cases]
+    for case, row in zip(cases, rows, strict=True):
+        ref = run_case(case)
+        assert row.keys() == ref.keys()
+        assert row["status"] == ref["status"] and row["error"] == ref["error"]
+        for key, value in ref.items():
+            if key in ("wall_s", "worker"):
+                continue
+            if isinstance(value, float):
+                assert row[key] == pytest.approx(value, rel=1e-12, abs=1e-300), key
+            else:
+                assert row[key] == value, key
+    assert rows[2]["status"] == "failed" and rows[0]["status"] == "ok"

@@ -6,13 +6,21 @@ import math
 import os
 import socket
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from models.conventions import CORNERS
 from sim.sweep.grid import Case, one_blas_thread
 
 CaseFn = Callable[[Case], dict[str, Any]]
+
+BATCH_CASES = 4
+"""Cases one sweep task runs together through :func:`sim.batch.batch_metrics`.
+
+A constant, not a share of the pending cases: the same cases then form the
+same batches in-process and on any number of workers (MuJoCo metrics equal
+the single run's bit for bit anyway; linear ones to rounding, 1e-15). Four
+keeps 44 cases in 11 tasks, enough to balance two workers."""
 
 ROW_STATUSES: tuple[str, ...] = ("ok", "failed")
 
@@ -101,10 +109,49 @@ def run_case(case: Case) -> dict[str, Any]:
             traj = simulate(case.scenario)
             metrics = trajectory_metrics(traj, settle=case.scenario.settle)
     except Exception as exc:  # a raising case is a result, not a crash of the sweep
-        message = " ".join(str(exc).split()) or "(no message)"
-        error = f"{type(exc).__name__}: {message}"
-        return failed_row(case, error, wall_s=_since(start), worker=_worker_name())
+        return failed_row(case, _error(exc), wall_s=_since(start), worker=_worker_name())
     return _row(case, "ok", None, _since(start), _worker_name()) | flatten_metrics(metrics)
+
+
+def run_cases(cases: Sequence[Case], case_fn: CaseFn | None = None) -> list[dict[str, Any]]:
+    """Rows of several cases: one :func:`sim.batch.batch_metrics` call (metrics only).
+
+    Each row is :func:`run_case`'s for that case (the same metrics, to
+    1e-12 relative; bit for bit on MuJoCo, tested); ``wall_s`` is the batch's
+    time shared equally among its cases. A case that fails is a failed row,
+    the others run on.
+
+    Args:
+        cases: what to run (cases of another timestep or duration run as
+            another lockstep group inside the batch).
+        case_fn: ``None`` (or :func:`run_case`): the batch; any other function
+            is called case by case (a sweep's custom ``case_fn``).
+    """
+    if case_fn is not None and case_fn is not run_case:
+        return [case_fn(case) for case in cases]
+    from sim.batch import batch_metrics
+
+    start = time.perf_counter()
+    try:
+        with one_blas_thread():
+            results = batch_metrics([case.scenario for case in cases])
+    except Exception as exc:  # a batch that cannot start at all: each case on its own
+        del exc
+        return [run_case(case) for case in cases]
+    wall_s = _since(start) / max(len(cases), 1)
+    worker = _worker_name()
+    return [
+        failed_row(case, _error(r), wall_s=wall_s, worker=worker)
+        if isinstance(r, Exception)
+        else _row(case, "ok", None, wall_s, worker) | flatten_metrics(r)
+        for case, r in zip(cases, results, strict=True)
+    ]
+
+
+def _error(exc: BaseException) -> str:
+    """``"ExceptionType: message"`` on one line."""
+    message = " ".join(str(exc).split()) or "(no message)"
+    return f"{type(exc).__name__}: {message}"
 
 
 def _since(start: float) -> float:

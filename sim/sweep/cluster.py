@@ -17,7 +17,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.resources import available_memory, cores
-from sim.sweep.case import CaseFn, failed_row
+from sim.sweep.case import CaseFn, failed_row, run_cases
 from sim.sweep.grid import Case
 
 WORKER_MIB = 220
@@ -188,6 +188,7 @@ def dask_rows(
     cases: Sequence[Case],
     case_fn: CaseFn,
     *,
+    batch: int = 1,
     stop: Callable[[], bool] = lambda: False,
     poll_s: float = 0.05,
 ) -> Iterator[dict[str, Any]]:
@@ -197,6 +198,10 @@ def dask_rows(
         client: the Dask client.
         cases: what to compute.
         case_fn: computes one row (picklable).
+        batch: cases per task; above 1 each task is
+            :func:`sim.sweep.case.run_cases` of ``batch`` consecutive cases (one
+            :func:`sim.batch.batch_metrics` call for :func:`run_case`), and its
+            rows arrive together.
         stop: polled every ``poll_s`` while waiting; true raises
             ``KeyboardInterrupt`` (an interrupt that a signal handler recorded).
         poll_s: s.
@@ -209,10 +214,19 @@ def dask_rows(
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]  # a rerun in the same client never meets an old key
-    futures = {
-        client.submit(case_fn, case, key=f"case-{case.case_id}-{token}", retries=0): case
-        for case in cases
-    }
+    if batch > 1:
+        chunks = [list(cases[i : i + batch]) for i in range(0, len(cases), batch)]
+        futures = {
+            client.submit(
+                run_cases, chunk, case_fn, key=f"cases-{chunk[0].case_id}-{token}", retries=0
+            ): chunk
+            for chunk in chunks
+        }
+    else:
+        futures = {
+            client.submit(case_fn, case, key=f"case-{case.case_id}-{token}", retries=0): case
+            for case in cases
+        }
     try:
         pending = as_completed(futures)
         while futures:
@@ -222,26 +236,30 @@ def dask_rows(
                 time.sleep(poll_s)
                 continue
             for future in pending.next_batch(block=False):
-                yield _row_of(future, futures.pop(future))
+                yield from _rows_of(future, futures.pop(future))
     finally:
         if futures:
             with contextlib.suppress(Exception):  # the scheduler may be gone
                 client.cancel(list(futures))
 
 
-def _row_of(future: Any, case: Case) -> dict[str, Any]:
+def _rows_of(future: Any, task: Case | list[Case]) -> list[dict[str, Any]]:
+    """The rows of one task (a case, or a batch of cases)."""
+    cases = task if isinstance(task, list) else [task]
     try:
-        row = future.result()
-    except Exception as exc:  # e.g. KilledWorker: the case killed every worker it met
+        out = future.result()
+        rows = out if isinstance(task, list) else [out]
+    except Exception as exc:  # e.g. KilledWorker: the task killed every worker it met
         if _cancelled(exc) or future.status == "cancelled":
             raise SchedulerLost("the Dask scheduler went away (cases were cancelled)") from None
-        row = failed_row(case, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+        error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        rows = [failed_row(case, error) for case in cases]
     except BaseException as exc:
         if _cancelled(exc):
             raise SchedulerLost("the Dask scheduler went away (cases were cancelled)") from None
         raise
     future.release()
-    return row
+    return rows
 
 
 __all__ = [

@@ -11,7 +11,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from sim.sweep.case import CaseFn, run_case
+from models.errors import UserError
+from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
 from sim.sweep.league import write_league
@@ -97,9 +98,13 @@ class InterruptGuard:
             signal.signal(signal.SIGINT, previous)
 
 
-def _serial_rows(cases: Sequence[Case], case_fn: CaseFn) -> Iterator[dict[str, Any]]:
-    for case in cases:
-        yield case_fn(case)
+def _serial_rows(cases: Sequence[Case], case_fn: CaseFn, batch: int) -> Iterator[dict[str, Any]]:
+    if batch <= 1:
+        for case in cases:
+            yield case_fn(case)
+        return
+    for i in range(0, len(cases), batch):
+        yield from run_cases(cases[i : i + batch], case_fn)
 
 
 def run_sweep(
@@ -111,6 +116,7 @@ def run_sweep(
     client: Any = None,
     force: bool = False,
     case_fn: CaseFn = run_case,
+    batch: int | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
     show_progress: bool = True,
     table_interval_s: float = 1.0,
@@ -128,6 +134,11 @@ def run_sweep(
         client: an existing ``distributed.Client`` instead (for tests and notebooks).
         force: recompute cases already ``ok``.
         case_fn: computes one row (a picklable top-level function; default :func:`run_case`).
+        batch: cases per task (in-process: per call): default
+            :data:`~sim.sweep.case.BATCH_CASES` for :func:`run_case`, whose
+            tasks then run their cases through one :func:`sim.batch.batch_metrics`
+            call, and 1 for any other ``case_fn``. An interrupt keeps every
+            finished task's rows; a task in flight is run again on resume.
         on_row: called with each new row after it is stored.
         show_progress: draw a progress bar on stderr.
         table_interval_s: rewrite ``results.parquet`` at most this often while
@@ -144,6 +155,10 @@ def run_sweep(
         OSError: an unreachable scheduler.
     """
     check_workers(workers)
+    if batch is None:
+        batch = BATCH_CASES if case_fn is run_case else 1
+    if batch < 1:
+        raise UserError(f"batch must be at least 1 case, got {batch}")
     prepare_writer()
     with folder_lock(out_dir):
         return _run_locked(
@@ -154,6 +169,7 @@ def run_sweep(
             client=client,
             force=force,
             case_fn=case_fn,
+            batch=batch,
             on_row=on_row,
             show_progress=show_progress,
             table_interval_s=table_interval_s,
@@ -175,14 +191,16 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
         n_workers = 0
         guard.deferred = not in_process
         if not pending or in_process:
-            source = _serial_rows(pending, kw["case_fn"])
+            source = _serial_rows(pending, kw["case_fn"], kw["batch"])
         else:
             if client is None:
                 client = stack.enter_context(
                     dask_client(workers=kw["workers"], scheduler=kw["scheduler"])
                 )
             n_workers = len(client.scheduler_info(n_workers=-1)["workers"])
-            source = dask_rows(client, pending, kw["case_fn"], stop=lambda: guard.hit > 0)
+            source = dask_rows(
+                client, pending, kw["case_fn"], batch=kw["batch"], stop=lambda: guard.hit > 0
+            )
         startup_s = time.perf_counter() - start
         ran = _consume(sweep, store, rows, pending, source, guard, kw)
         wall_s = time.perf_counter() - start - startup_s
