@@ -9,7 +9,8 @@ thread), so car-steps per second are per core.
 
 Figures (one JSON line):
 
-* ``car_steps_per_s_per_core``: per engine, for N = 1, 64, 1024;
+* ``car_steps_per_s_per_core``: per engine, for N = 1, 64, 1024 (``lumped``
+  runs car by car inside the batch: its rate does not grow with N);
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
 * ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (best
   of two, the set-up of its ``MjData`` taken out) over a bare loop of
@@ -62,6 +63,7 @@ blind to the other processes of a shared machine, which wall time is not."""
 DURATIONS = {
     "linear": {1: 1.0, 64: 1.0, 1024: 0.5},
     "mujoco": {1: 0.5, 64: 0.3, 1024: 0.1},
+    "lumped": {1: 0.3, 64: 0.05, 1024: 0.02},  # car by car inside the batch (sim.batch)
 }
 
 

@@ -4,9 +4,12 @@ Both runs go through :func:`sim.sweep.run_sweep` (row files, the parquet
 table and the league included), into separate temporary folders, in the same
 process, one after the other:
 
-* ``serial``: ``workers=0``, a plain loop over :func:`sim.sweep.run_case`
-  in this process (its imports warmed first, which favours the serial run);
-* ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each.
+* ``serial``: ``workers=0``, in this process, the cases in batches of
+  :data:`sim.sweep.case.BATCH_CASES` through :func:`sim.sweep.case.run_cases`
+  (one :func:`sim.batch.batch_metrics` call each; its imports warmed first,
+  which favours the serial run);
+* ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each,
+  each Dask task one such batch (the same batches as the serial run).
   ``startup_s`` is starting the cluster (its workers forked from this
   process, see :func:`sim.sweep.dask_client`) and a warm-up call on each;
   ``speedup`` is end to end (``serial_s / (startup_s + parallel_s)``),
@@ -34,7 +37,8 @@ import time
 
 import pandas as pd
 
-from sim.sweep import dask_client, run_case, run_sweep, sweep_from_mapping
+from sim.sweep import dask_client, run_sweep, sweep_from_mapping
+from sim.sweep.case import run_cases
 
 WORKERS = 2
 SWEEP = {
@@ -103,7 +107,7 @@ def main() -> dict[str, float | int | bool]:
     """Run the benchmark; return (and print) the result."""
     sweep = sweep_from_mapping(SWEEP, source="bench_sweep")
     _warm()
-    run_case(sweep.cases[0])  # the serial process pays no first-call cost either
+    run_cases(sweep.cases[:1])  # the serial process pays no first-call cost either
     ceiling_before = cpu_ceiling()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -2,30 +2,38 @@
 
 :func:`simulate_batch` returns one :class:`sim.runner.Trajectory` per scenario,
 equal to :func:`sim.scenario.simulate` of that scenario alone: bit for bit on
-MuJoCo, to rounding (<= 1e-12 relative) on the linear plant (tested).
+MuJoCo, to rounding (<= 1e-12 relative) on the linear plant (tested), the
+tyre and stop forces included (each plant's ``element_forces``, as the runner
+records them). The ``lumped`` engine runs car by car inside the batch, through
+its own single plant: equal by construction, not faster.
 :func:`batch_metrics` runs the same loop but keeps only a short window of
 steps at a time and reduces it into running sums: about 0.2 MB a car whatever
 the duration (plus about 0.5 MB for each MuJoCo ``MjData``), against 5 MB a car
 for 10 s of full trajectories (``benchmarks/bench_batch.py``); it returns what
-:func:`sim.metrics.trajectory_metrics` would (to 1e-12, tested).
+:func:`sim.metrics.trajectory_metrics` would, the same typed
+:class:`sim.metrics.TrajectoryMetrics` (to 1e-12, tested; the validity shares
+``tyre_off_road`` and ``stop_contact`` are counts of the same samples: equal).
 
 How a batch is grouped:
 
 * **Lockstep**: cars advance together when they share the timestep, the
   step count and the control period; a call with several of these runs
   one lockstep loop per group (:func:`lockstep_groups`).
-* **Plant**: per car on MuJoCo (one ``MjModel`` per distinct vehicle, one
-  ``MjData`` per car); stacked on the linear plant (one (21, 26) step matrix
-  per distinct vehicle, all its cars in one matrix product).
+* **Plant**: per car on MuJoCo (one ``MjModel`` per distinct vehicle and
+  topology, one ``MjData`` per car); stacked on the linear plant (one (21, 26)
+  step matrix per distinct vehicle and topology, all its cars in one product).
 * **Controller**: by class and the options that select code (e.g. the
   skyhook ``variant``); the numeric options (gains, scale factors) are
   stacked to (G, 4) or (G, 1) and the controller's own ``command`` runs on
   the stacked observation (numpy broadcasting: :data:`STACKED_OPTIONS`). A
   controller without a stacked form (``lqr``, or any other object) runs car
   by car, which is exact for every controller.
-* **Damper**: by mode; ``ideal`` and ``clipped`` are elementwise, ``mr`` has
-  a stacked form here (:class:`StackedMR`) with the scalar path's arithmetic;
-  any other damper object runs car by car.
+* **Damper**: by mode and topology; ``ideal`` and ``clipped`` are
+  elementwise, ``mr`` has a stacked form here (:class:`StackedMR`) with the
+  scalar path's arithmetic; topology ``replace``
+  (:class:`models.damper.ReplacingDamper`) stacks its demand ``u - c_s d'``
+  in front of the stacked inner mode, grouped also by ``adds_to_passive``;
+  any other damper object (a Bouc-Wen device file) runs car by car.
 
 Why MuJoCo steps in a Python loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves
@@ -35,10 +43,12 @@ only to rounding, so a rollout batch cannot equal the single run bit for bit.
 The loop costs ``benchmarks/bench_batch.py``'s ``mujoco_batch_ratio`` over a
 bare ``mj_step`` loop; rollout's figures are in that benchmark too.
 
-A lumped engine (``sim/lumped_engine.py``) joins by adding a plant class with
-the four methods of :class:`_LinearBatch` (``reset``, ``advance``,
-``warnings``, ``recorded``) and a line in :func:`_make_plant`: its nonlinear
-elements are elementwise on (N, 4) arrays, like the dampers here.
+The lumped engine (``sim/lumped_engine.py``) could join stacked by a plant
+class with the methods of :class:`_LinearBatch` (``reset``, ``advance``,
+``warnings``, ``signals``, ``recorded``, ``cars``) and a line in
+:func:`_make_plant`: its nonlinear elements are elementwise on (N, 4) arrays;
+its RK4 stages would then be (N, 14) products, equal to the single run's only
+to rounding. Until then it runs car by car (:data:`BATCH_ENGINES`).
 """
 
 from __future__ import annotations
@@ -850,13 +860,35 @@ BATCH_ENGINES = ("mujoco", "linear")
 """Engines with a lockstep batch plant; any other (``lumped``) runs car by car."""
 
 
-def _single(scenario: Scenario, engine: str, *, metrics: bool, settle: float | None) -> Any:
-    """One car through :func:`sim.scenario.simulate` (and its metrics), or its exception."""
+def _single(
+    scenario: Scenario, engine: str, *, metrics: bool, settle: float | None, plants: dict
+) -> Any:
+    """One car as :func:`sim.scenario.simulate` runs it (and its metrics), or its exception.
+
+    The plant is shared by the cars of one vehicle, topology and timestep
+    (``plants``, a cache): :func:`sim.runner.run` resets it and begins a new
+    record, so each run is the single run's; building a plant (a matrix
+    exponential) costs more than a short run.
+    """
     from sim.metrics import trajectory_metrics
-    from sim.scenario import simulate
+    from sim.runner import run
+    from sim.scenario import make_plant
 
     try:
-        traj = simulate(scenario, engine)
+        key = (engine, scenario.vehicle, scenario.topology, scenario.timestep)
+        if key not in plants:
+            plants[key] = make_plant(scenario, engine)
+        controller = scenario.make_controller()
+        damper = scenario.make_damper(adds_to_passive=getattr(controller, "adds_to_passive", False))
+        traj = run(
+            plants[key],
+            controller,
+            damper,
+            scenario.make_road(),
+            duration=scenario.duration,
+            control_period=1.0 / scenario.control_rate,
+            meta=scenario.describe() | {"engine": engine},
+        )
         if not metrics:
             return traj
         return trajectory_metrics(traj, settle=scenario.settle if settle is None else settle)
@@ -869,13 +901,14 @@ def _dispatch(
 ) -> list[Any]:
     scenarios = list(scenarios)
     results: list[Any] = [None] * len(scenarios)
+    plants: dict[tuple, Any] = {}  # the single plants of the car-by-car engines
     for idx in lockstep_groups(scenarios, engine):
         group = [scenarios[i] for i in idx]
         eng = group[0].engine if engine is None else engine
         group_settle = None if settle is None else [settle[i] for i in idx]
         if eng not in BATCH_ENGINES:  # lumped: car by car through its own plant
             out = [
-                _single(s, eng, metrics=metrics,
+                _single(s, eng, metrics=metrics, plants=plants,
                         settle=None if group_settle is None else group_settle[k])
                 for k, s in enumerate(group)
             ]  # fmt: skip
@@ -907,7 +940,8 @@ def simulate_batch(
     Args:
         scenarios: what to run; they may differ in road, vehicle, controller,
             options and damper mode (see the module docstring for the grouping).
-        engine: ``"mujoco"`` or ``"linear"`` for all; default each scenario's.
+        engine: ``"mujoco"``, ``"linear"`` or ``"lumped"`` (car by car) for all;
+            default each scenario's.
         errors: ``"raise"`` (the first failed car's error, its scenario named)
             or ``"return"`` (the exception object in that car's place).
 
@@ -928,24 +962,29 @@ def batch_metrics(
     *,
     engine: str | None = None,
     settle: Sequence[float] | float | None = None,
-) -> list[dict[str, Any] | Exception]:
+) -> list[TrajectoryMetrics | Exception]:
     """Metrics only of N scenarios in lockstep, without holding their trajectories.
 
     Keeps :data:`CHUNK_STEPS` steps of each car at a time and reduces them
     into running sums: what a sweep or a tuning study needs. Each car's
-    mapping equals :func:`sim.metrics.trajectory_metrics` of its single run
-    to about 1e-15 relative (summation order; tested at 1e-12).
+    :class:`~sim.metrics.TrajectoryMetrics` (the same type, names and order)
+    equals :func:`sim.metrics.trajectory_metrics` of its single run to about
+    1e-15 relative (summation order; tested at 1e-12), its validity shares
+    exactly.
 
     Args:
         scenarios: what to run.
-        engine: ``"mujoco"`` or ``"linear"`` for all; default each scenario's.
+        engine: ``"mujoco"``, ``"linear"`` or ``"lumped"`` (car by car) for all;
+            default each scenario's.
         settle: start of each metric window, s (one number for all, or one
             per scenario); default each scenario's ``settle``.
 
     Returns:
-        Per scenario, in order, the metrics mapping, or the exception its car
-        ended with (:class:`sim.runner.SimulationDiverged`, ``ValueError``): a
-        failed car is a result, the others run on.
+        Per scenario, in order, its :class:`~sim.metrics.TrajectoryMetrics`
+        (``.as_dict()`` for JSON, ``.flat()`` for a table row), or the exception
+        its car ended with (:class:`sim.runner.SimulationDiverged`,
+        :class:`models.errors.UserError`): a failed car is a result, the others
+        run on.
     """
     if settle is not None and np.ndim(settle) == 0:
         settle = [float(settle)] * len(scenarios)
@@ -959,5 +998,5 @@ def _raise_first(scenarios: Sequence[Scenario], results: list[Any]) -> list[Any]
     return results
 
 
-__all__ = ["CHUNK_STEPS", "STACKED_OPTIONS", "StackedMR", "batch_metrics", "lockstep_groups",
-           "simulate_batch"]  # fmt: skip
+__all__ = ["BATCH_ENGINES", "CHUNK_STEPS", "STACKED_OPTIONS", "StackedMR", "batch_metrics",
+           "lockstep_groups", "simulate_batch"]  # fmt: skip
