@@ -98,6 +98,20 @@ class InterruptGuard:
             signal.signal(signal.SIGINT, previous)
 
 
+def batch_order(cases: Sequence[Case]) -> list[Case]:
+    """``cases`` in the order a sweep batches them: those that can share a lockstep
+    group and one stacked controller and damper call (engine, timestep, duration,
+    control rate, controller, damper, topology) next to each other, grid order
+    within; a pure function of the cases, so a batch does not depend on where it runs."""
+
+    def key(case: Case) -> tuple:
+        s = case.scenario
+        return (s.engine, s.timestep, s.duration, s.control_rate, s.controller, s.damper,
+                s.topology, case.index)  # fmt: skip
+
+    return sorted(cases, key=key)
+
+
 def _serial_rows(cases: Sequence[Case], case_fn: CaseFn, batch: int) -> Iterator[dict[str, Any]]:
     if batch <= 1:
         for case in cases:
@@ -181,6 +195,8 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
     ids = [case.case_id for case in sweep.cases]
     rows = {} if kw["force"] else store.load(ids)
     pending = [case for case in sweep.cases if rows.get(case.case_id, {}).get("status") != "ok"]
+    if kw["batch"] > 1:
+        pending = batch_order(pending)
     if rows:
         store.write_table([rows[cid] for cid in ids if cid in rows])
     start = time.perf_counter()
