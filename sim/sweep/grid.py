@@ -34,8 +34,10 @@ SWEEP_KEYS: tuple[str, ...] = (
     "control_rate",
     "settle",
     "correlation",
+    "device",
 )
-"""Keys of ``[sweep]``: the settings every case shares (``correlation`` goes to the road)."""
+"""Keys of ``[sweep]``: the settings every case shares (``correlation`` goes to the road,
+``device``, an MR device file, to every ``mr`` case's damper)."""
 
 GRID_KEYS: tuple[str, ...] = ("controller", "damper", "topology", "road_class", "speed", "seed")
 """Keys of ``[grid]``; ``controller`` and ``road_class`` are required."""
@@ -116,6 +118,7 @@ class SweepSettings(Schema):
     control_rate: float | None = None
     settle: float | None = None
     correlation: float | None = None
+    device: str | None = None
 
 
 class GridTable(Schema):
@@ -212,7 +215,7 @@ def case_id(scenario: Scenario) -> str:
 def _settings(table: SweepSettings) -> dict[str, Any]:
     """The ``[sweep]`` table, checked by a probe scenario, with defaults filled in."""
     given = table.model_dump(exclude_none=True)
-    top = {k: v for k, v in given.items() if k != "correlation"}
+    top = {k: v for k, v in given.items() if k not in ("correlation", "device")}
     road: dict[str, Any] = {"type": "iso8608"}
     if "correlation" in given:
         road["correlation"] = given["correlation"]
@@ -227,7 +230,21 @@ def _settings(table: SweepSettings) -> dict[str, Any]:
         "control_rate": probe.control_rate,
         "settle": probe.settle,
         "correlation": probe.road["correlation"],
+        "device": _device(given.get("device")),
     }
+
+
+def _device(path: str | None) -> str | None:
+    """The ``[sweep] device`` file, loaded once to refuse a bad one before any case."""
+    if path is None:
+        return None
+    from models.device import load_device
+
+    try:
+        load_device(path)
+    except UserError as exc:
+        raise UserError(f"[sweep] device: {exc}") from None
+    return path
 
 
 def _parse(data: Mapping[str, Any], source: str) -> SweepFile:
@@ -321,9 +338,11 @@ def _make_case(
         "controller": controller, "damper": recorded, "topology": topology, **road_point,
         **overrides,
     }  # fmt: skip
-    top = {k: v for k, v in settings.items() if k != "correlation"}
+    top = {k: v for k, v in settings.items() if k not in ("correlation", "device")}
     road = {"type": "iso8608", **road_point, "correlation": settings["correlation"], "dx": ROAD_DX}
     damper = {"mode": mode, "topology": topology}
+    if mode == "mr" and settings["device"] is not None:
+        damper["device"] = settings["device"]
     mapping = {**top, "name": "", "controller": controller, "damper": damper, "road": road}
     try:
         scenario = Scenario.from_mapping({**mapping, "vehicle": dict(overrides)})
@@ -348,6 +367,12 @@ def load_sweep(path: str | Path) -> Sweep:
     """
     data = read_toml(path, kind="sweep")
     source = f"sweep file {str(path)!r}"
+    settings = data.get("sweep")
+    if isinstance(settings, dict) and isinstance(settings.get("device"), str):
+        device = Path(settings["device"]).expanduser()  # relative to the sweep file
+        data["sweep"] = settings | {
+            "device": str(device if device.is_absolute() else Path(path).parent / device)
+        }
     try:
         sweep = sweep_from_mapping(data, source=source)
     except UserError as exc:
