@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from models.conventions import WHEEL_COORDS
 from models.params import VehicleParams
 
 STOP_STAGES = 4
@@ -86,6 +87,32 @@ def tyre_force(
     spring = static_load + params.k_tyre * np.asarray(defl, dtype=float)
     total = spring + params.c_tyre * np.asarray(defl_rate, dtype=float)
     return np.where(spring > 0.0, np.maximum(total, 0.0), 0.0)
+
+
+def recorded_element_forces(
+    x: np.ndarray,
+    xdot: np.ndarray,
+    ext: np.ndarray,
+    road: np.ndarray,
+    road_rate: np.ndarray,
+    static_load: np.ndarray,
+    params: VehicleParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Total tyre forces (lift-off) and stop forces of a nonlinear plant's record.
+
+    Args:
+        x, xdot: coordinates and rates, shape (N, 7).
+        ext: suspension extensions, shape (N, 4), m.
+        road, road_rate: road heights and rates under the wheels, shape (N, 4).
+        static_load: static tyre loads, shape (4,), N.
+        params: the vehicle.
+
+    Returns:
+        ``(tyre_force, stop_force)``, each shape (N, 4), N.
+    """
+    defl = road - x[:, WHEEL_COORDS]
+    rate = road_rate - xdot[:, WHEEL_COORDS]
+    return tyre_force(defl, rate, static_load, params), stop_force(ext, params)
 
 
 def linear_tyre_force(

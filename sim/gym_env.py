@@ -71,13 +71,12 @@ from models.mr_damper import MRDamperParams
 from models.schema import Schema, read_toml, validate
 from sim.road import RoadSamples, iso8608_road
 from sim.runner import (
-    _CHECK_EVERY,
-    RUNAWAY_ANGLE,
-    RUNAWAY_EXTENSION,
+    CHECK_EVERY,
     Plant,
     Trajectory,
     _divergence,
     control_steps,
+    runaway,
     step_count,
 )
 from sim.scenario import Scenario, make_plant
@@ -464,16 +463,10 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         for _ in range(self.every):
             force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
             # The runner's divergence test, at its cadence, on the same values.
-            if k % _CHECK_EVERY == 0 and not (
-                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-                and np.abs(obs.x).max() < RUNAWAY_ANGLE
-                and np.abs(force).max() < math.inf
-                and not plant.diverged()
-            ):
-                problem = _divergence(
-                    t[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
-                ) or (f"simulation diverged at t = {t[k]:.3f} s: {plant.diverged()}")
-                break
+            if k % CHECK_EVERY == 0:
+                problem = runaway(plant, obs, force, q[k], t[k], damper_mode)
+                if problem:
+                    break
             plant_step(plant, k, force)
             self._cmd_log.append(u_cmd)
             self._force_log.append(force)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from models.conventions import WHEEL_COORDS
-from models.elements import held_tyre_damping, stop_force, tyre_force
+from models.elements import held_tyre_damping, recorded_element_forces, stop_force
 from models.params import VehicleParams
 from sim.linear_engine import LinearCar
 from sim.road import RoadSamples
@@ -115,11 +115,8 @@ class LumpedCar(LinearCar):
         road_rate: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Total tyre forces (lift-off) and stop forces of a record, each (N, 4), N."""
-        defl = road - x[:, WHEEL_COORDS]
-        rate = road_rate - xdot[:, WHEEL_COORDS]
-        return (
-            tyre_force(defl, rate, self._static_tyre, self.params),
-            stop_force(ext, self.params),
+        return recorded_element_forces(
+            x, xdot, ext, road, road_rate, self._static_tyre, self.params
         )
 
     def diverged(self) -> str:

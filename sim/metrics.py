@@ -276,13 +276,19 @@ class TrajectoryMetrics(Mapping[str, Any]):
 
     def flat(self) -> dict[str, Any]:
         """One table row: a per-corner metric becomes ``<name>_<corner>`` columns, corner order."""
-        row: dict[str, Any] = {}
-        for key, value in self.items():
-            if isinstance(value, Mapping):
-                row.update({f"{key}_{corner}": value[corner] for corner in CORNERS})
-            else:
-                row[key] = value
-        return row
+        return flat_row(self)
+
+
+def flat_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Metrics as one flat row: ``{"susp_defl_rms": {"FL": x, ...}}`` gives the
+    ``susp_defl_rms_FL`` column = x, corners in :data:`models.conventions.CORNERS` order."""
+    row: dict[str, Any] = {}
+    for key, value in metrics.items():
+        if isinstance(value, Mapping):
+            row.update({f"{key}_{corner}": value[corner] for corner in CORNERS})
+        else:
+            row[key] = value
+    return row
 
 
 def trajectory_metrics(traj: Any, *, settle: float = 0.0) -> TrajectoryMetrics:

@@ -13,7 +13,7 @@ import scipy.linalg
 
 from controllers.base import Observation, observation_from_packed
 from models.conventions import WHEEL_COORDS, Coord, FreeQpos
-from models.elements import held_tyre_damping, stop_force, tyre_force
+from models.elements import held_tyre_damping, recorded_element_forces
 from models.linear import (
     FullCarLinear,
     Mode,
@@ -227,11 +227,8 @@ class MujocoCar:
         road_rate: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """Total tyre forces (lift-off) and stop forces of a record, each (N, 4), N."""
-        defl = road - x[:, WHEEL_COORDS]
-        rate = road_rate - xdot[:, WHEEL_COORDS]
-        return (
-            tyre_force(defl, rate, self._static_tyre, self.params),
-            stop_force(ext, self.params),
+        return recorded_element_forces(
+            x, xdot, ext, road, road_rate, self._static_tyre, self.params
         )
 
     def recorded(self) -> dict[str, np.ndarray]:

@@ -45,7 +45,7 @@ RUNAWAY_EXTENSION = 0.5
 RUNAWAY_ANGLE = 0.5
 """Roll or pitch beyond which a run is diverging, rad (also heave or a wheel, m)."""
 ANGLES = slice(Coord.ROLL, Coord.PITCH + 1)
-_CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
+CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
 
 
 class SimulationDiverged(RuntimeError):
@@ -340,6 +340,28 @@ def check_record_memory(n: int, *, available: int | None = None) -> None:
         )
 
 
+def runaway(
+    plant: Plant, obs: Observation, force: np.ndarray, road: np.ndarray, t: float, damper_mode: str
+) -> str:
+    """Whether the state before a step is a runaway, and why (``""`` when it is not).
+
+    The cheap test first (NaN fails every comparison); the full diagnosis
+    (:func:`_divergence`) only when it trips. The runner calls it every
+    :data:`CHECK_EVERY` steps; the environments at the same cadence.
+    """
+    if (
+        np.abs(obs.ext).max() < RUNAWAY_EXTENSION
+        and np.abs(obs.x).max() < RUNAWAY_ANGLE
+        and np.abs(force).max() < math.inf
+        and not plant.diverged()
+    ):
+        return ""
+    return _divergence(t, obs.x, obs.ext, road - obs.x[WHEEL_COORDS], force, damper_mode) or (
+        f"simulation diverged at t = {t:.3f} s: {plant.diverged()}; "
+        "likely cause: timestep too coarse or forces too large"
+    )
+
+
 def _step_loop(
     plant: Plant,
     controller: Controller,
@@ -401,21 +423,10 @@ def _step_loop(
             cmd_log.append(u_cmd)
             force_log.append(force)
             current_log.append(current)
-            # Cheap test first (NaN fails every comparison); the full diagnosis
-            # only when it trips.
-            if k % _CHECK_EVERY == 0 and not (
-                np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-                and np.abs(obs.x).max() < RUNAWAY_ANGLE
-                and np.abs(force).max() < math.inf
-                and not plant.diverged()
-            ):
-                problem = _divergence(
-                    times[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS], force, damper_mode
-                ) or (
-                    f"simulation diverged at t = {times[k]:.3f} s: {plant.diverged()}; "
-                    "likely cause: timestep too coarse or forces too large"
-                )
-                raise SimulationDiverged(problem)
+            if k % CHECK_EVERY == 0:
+                problem = runaway(plant, obs, force, q[k], t_list[k], damper_mode)
+                if problem:
+                    raise SimulationDiverged(problem)
 
     return cmd_log, force_log, current_log
 

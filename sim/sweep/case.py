@@ -9,7 +9,6 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from models.conventions import CORNERS
 from sim.sweep.grid import Case, one_blas_thread
 
 CaseFn = Callable[[Case], dict[str, Any]]
@@ -18,18 +17,10 @@ ROW_STATUSES: tuple[str, ...] = ("ok", "failed")
 
 
 def flatten_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
-    """Metrics as one flat row: per-corner dicts become ``<metric>_<corner>`` columns.
+    """Metrics as one flat row (:func:`sim.metrics.flat_row`): ``susp_defl_rms_FL``, ..."""
+    from sim.metrics import flat_row
 
-    ``{"susp_defl_rms": {"FL": x, ...}}`` gives ``susp_defl_rms_FL`` = x, corners
-    in :data:`models.conventions.CORNERS` order.
-    """
-    flat: dict[str, Any] = {}
-    for key, value in metrics.items():
-        if isinstance(value, Mapping):
-            flat.update({f"{key}_{corner}": value[corner] for corner in CORNERS})
-        else:
-            flat[key] = value
-    return flat
+    return flat_row(metrics)
 
 
 def _worker_name() -> str:
