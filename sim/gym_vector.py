@@ -12,7 +12,7 @@ returns its first observation with reward 0).
 
 The stepping sits behind one small seam, :class:`BatchPlant` (``reset``,
 ``step``, ``observe``, ``diverged`` over arrays of N cars), chosen by
-:func:`make_batch_plant`; the batch engine (issue 12) replaces it there. Today:
+:func:`make_batch_plant`; the batch engine (sim/batch.py) replaces it there. Today:
 
 * ``linear``: :class:`LinearBatch`, the linear plant's exact step as one
   stacked matrix product over the N cars (the same matrix as
@@ -193,7 +193,7 @@ class LinearBatch:
 
 
 def make_batch_plant(scenario: Scenario, engine: str, n: int) -> BatchPlant:
-    """The fastest batch of ``n`` cars available for ``engine`` (the seam of issue 12)."""
+    """The fastest batch of ``n`` cars available for ``engine`` (the seam the batch engine fills)."""
     if engine == "linear":
         return LinearBatch(scenario.vehicle, timestep=scenario.timestep, n=n)
     return PlantLoop([make_plant(scenario, engine) for _ in range(n)])
