@@ -8,7 +8,7 @@ from typing import Any
 from controllers.add import ADDController, SHADDController
 from controllers.base import Controller
 from controllers.fuzzy import FuzzyController
-from controllers.lqr import LQRController
+from controllers.lqr import LQRController, LQRWeights
 from controllers.passive import PassiveController
 from controllers.skyhook import GroundhookController, HybridController, SkyhookController
 from models.params import VehicleParams
@@ -21,6 +21,13 @@ def _fuzzy(params: VehicleParams, **options: Any) -> FuzzyController:
     return FuzzyController.paper(**options)
 
 
+def _lqr(params: VehicleParams, *, weights: Any = None) -> LQRController:
+    # A scenario or tuned file writes the weights as a table: {travel_ref = 0.05, ...}.
+    if isinstance(weights, dict):
+        weights = LQRWeights(**weights)
+    return LQRController(params, weights=weights)
+
+
 _FACTORIES: dict[str, Callable[..., Controller]] = {
     "passive": lambda params, **options: PassiveController(**options),
     "fuzzy": _fuzzy,
@@ -29,7 +36,7 @@ _FACTORIES: dict[str, Callable[..., Controller]] = {
     "hybrid": HybridController,
     "add": ADDController,
     "sh_add": SHADDController,
-    "lqr": LQRController,
+    "lqr": _lqr,
 }
 
 CONTROLLER_NAMES: tuple[str, ...] = tuple(_FACTORIES)
