@@ -177,6 +177,27 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from sim.tune import TuneInterrupted, load_tune, run_tune
+
+    tune = load_tune(args.tune)  # the whole file is checked before anything runs
+    try:
+        report = run_tune(
+            tune,
+            args.out,
+            trials=args.trials,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            show_progress=not args.quiet,
+        )
+    except TuneInterrupted as exc:
+        print(f"suspension: {exc}", file=sys.stderr)
+        return 130
+    print(report.summary())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``suspension`` and its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -247,6 +268,19 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--league-md", metavar="PATH", help="also write the league table here")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
     sweep.set_defaults(func=_cmd_sweep)
+
+    tune = sub.add_parser("tune", help="tune controllers on Optuna and Dask: fronts and picks")
+    tune.add_argument("tune", metavar="TUNE.toml")
+    tune.add_argument("--out", required=True, help="study folder (a rerun continues the study)")
+    tune.add_argument("--trials", type=int, help="trials per controller (default the file's)")
+    where = tune.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
+    )
+    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+    tune.add_argument("--force", action="store_true", help="delete the folder's study first")
+    tune.add_argument("--quiet", action="store_true", help="no progress bar")
+    tune.set_defaults(func=_cmd_tune)
     return parser
 
 

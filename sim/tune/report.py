@@ -214,6 +214,7 @@ def write_outputs(
     references: Mapping[tuple[Any, ...], Mapping[str, Any]],
     runner: Any,
     cache: Any,
+    interrupt: Any = None,
 ) -> dict[str, int | None]:
     """Picks, their evaluations on both road sets, and every output file.
 
@@ -245,7 +246,7 @@ def write_outputs(
         write_text(tuned_dir / f"{name}.toml", tuned_toml(table, comment=comment))
         for split, roads in (("train", tune.train), ("holdout", tune.holdout)):
             tasks.append(make_task(("tuned", name, split), tune.settings, table, roads))
-    evaluations = dict(references) | evaluate_cached(runner, cache, tasks)
+    evaluations = dict(references) | evaluate_cached(runner, cache, tasks, interrupt=interrupt)
     summary = summarise(tune, evaluations, picks)
     write_text(out_dir / "tuning.md", tuning_markdown(tune, summary, picks, tables, frame))
     pareto_figure(frame, summary, out_dir / "pareto.png", title=tune.source)

@@ -245,11 +245,10 @@ def tune_from_mapping(data: Mapping[str, Any], *, source: str = "tune") -> Tune:
         except ValueError as exc:
             raise UserError(f"{source}: [space.{name}]: {exc}") from None
     tune = Tune(source, model.tune, model.train.roads(), model.holdout.roads(), spaces)
-    for section, roads in (("train", tune.train), ("holdout", tune.holdout)):
-        try:
-            road_scenario(tune.settings, {"name": "passive"}, roads[0])
-        except ValueError as exc:
-            raise UserError(f"{source}: [{section}]/[tune]: {' '.join(str(exc).split())}") from None
+    try:  # the settings every run shares, as a scenario checks them
+        road_scenario(tune.settings, {"name": "passive"}, tune.train[0])
+    except ValueError as exc:
+        raise UserError(f"{source}: [tune] {' '.join(str(exc).split())}") from None
     return tune
 
 

@@ -36,6 +36,8 @@ import hashlib
 import json
 import logging
 import shutil
+import signal
+import threading
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -166,6 +168,32 @@ def _folder_lock(out_dir: Path) -> Iterator[None]:
         yield
 
 
+def recover_journal(out_dir: Path) -> None:
+    """Undo what a killed run can leave in the journal; only under the folder lock.
+
+    Optuna's journal lock is a symlink its holder removes: a process killed
+    while holding it leaves it behind, and the next run would wait 30 s before
+    breaking it. The folder lock (``fcntl``, released by the kernel when its
+    holder dies) says no other tune uses this folder, so a journal lock found
+    now is stale and is removed. A last line cut short by the kill (no line
+    end) is cut off: that record's tell did not complete, so its trial stays
+    ``RUNNING`` and is evaluated again.
+    """
+    from optuna.storages.journal._file import LOCK_FILE_SUFFIX, RENAME_FILE_SUFFIX
+
+    journal = out_dir / JOURNAL
+    for suffix in (LOCK_FILE_SUFFIX, RENAME_FILE_SUFFIX):
+        for stale in out_dir.glob(f"{JOURNAL}{suffix}*"):
+            stale.unlink(missing_ok=True)
+    try:
+        data = journal.read_bytes()
+    except FileNotFoundError:
+        return
+    if data and not data.endswith(b"\n"):
+        with open(journal, "r+b") as handle:
+            handle.truncate(data.rfind(b"\n") + 1)
+
+
 def _clear(out_dir: Path) -> None:
     for name in (
         JOURNAL,
@@ -179,6 +207,42 @@ def _clear(out_dir: Path) -> None:
         (out_dir / name).unlink(missing_ok=True)
     for name in (EVALUATIONS, "tuned"):
         shutil.rmtree(out_dir / name, ignore_errors=True)
+
+
+class _Interrupt:
+    """Ctrl-C deferred to a safe point: between two results, never inside a journal write.
+
+    The first SIGINT sets :attr:`requested`; :meth:`check` then raises
+    ``KeyboardInterrupt`` where the loop calls it (after the result in hand is
+    told, so a tell is never cut in half and the journal's file lock is never
+    left held). A second SIGINT interrupts at once. Outside the main thread
+    (no signal handlers there) Ctrl-C keeps Python's default behaviour.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a Ctrl-C came."""
+        if self.requested:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[_Interrupt]:
+        """Install the handler for the duration of the block (main thread only)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
 
 
 class EvaluationCache:
@@ -213,9 +277,17 @@ class EvaluationCache:
 
 
 def evaluate_cached(
-    runner: Runner, cache: EvaluationCache, tasks: Sequence[EvalTask], progress: Any = None
+    runner: Runner,
+    cache: EvaluationCache,
+    tasks: Sequence[EvalTask],
+    progress: Any = None,
+    interrupt: _Interrupt | None = None,
 ) -> dict[tuple[Any, ...], dict[str, Any]]:
-    """Results of ``tasks`` by key, from the cache or run (and stored)."""
+    """Results of ``tasks`` by key, from the cache or run (and stored).
+
+    Raises:
+        KeyboardInterrupt: ``interrupt`` was requested (after the result in hand is stored).
+    """
     results: dict[tuple[Any, ...], dict[str, Any]] = {}
     todo = []
     for task in tasks:
@@ -234,6 +306,8 @@ def evaluate_cached(
             results[key] = result
             if progress is not None:
                 progress.advance(f"{key[0]} {key[1]} {key[2]}: {result['state']}")
+            if interrupt is not None:
+                interrupt.check()
     finally:
         source.close()
     return results
@@ -330,9 +404,10 @@ def run_tune(
         raise UserError(f"--trials must be at least 1, got {target}")
     out = Path(out_dir)
     start = time.perf_counter()
-    with _folder_lock(out), contextlib.ExitStack() as stack:
+    with _folder_lock(out), _Interrupt().installed() as interrupt, contextlib.ExitStack() as stack:
         if force:
             _clear(out)
+        recover_journal(out)
         storage = journal_storage(out)
         controllers = tune.settings.controllers
         for name in controllers:
@@ -349,12 +424,13 @@ def run_tune(
             refs = reference_tasks(tune)
             pending = sum(max(target - _finished(optuna, storage, tune, c), 0) for c in controllers)
             progress = Progress(len(refs) + pending, "tune", enabled=show_progress)
-            references = evaluate_cached(runner, cache, refs, progress)
+            references = evaluate_cached(runner, cache, refs, progress, interrupt)
             passive = references[("default", "passive", "train")]
             if passive["state"] != "complete":
                 raise UserError(f"passive failed on the training roads: {passive['error']}")
             run_start = time.perf_counter()
             while True:
+                interrupt.check()
                 batch: dict[tuple[str, int], tuple[Any, Any, EvalTask]] = {}
                 for name in controllers:
                     for study, trial in _next_batch(optuna, storage, tune, name, target):
@@ -371,11 +447,12 @@ def run_tune(
                         told += 1
                         progress.advance(f"{name} #{number}: {state}")
                         if stop_after is not None and told >= stop_after:
-                            raise KeyboardInterrupt
+                            interrupt.requested = True
+                        interrupt.check()
                 finally:
                     source.close()
             wall_s = time.perf_counter() - run_start
-            picks = write_outputs(tune, out, storage, references, runner, cache)
+            picks = write_outputs(tune, out, storage, references, runner, cache, interrupt)
         except KeyboardInterrupt:
             frame = write_trials(tune, out, storage)
             done = int((frame["state"] != "running").sum()) if len(frame) else 0
