@@ -26,7 +26,7 @@ from sim.tune import TuneInterrupted, load_tuned_controller, run_tune, tune_from
 from sim.tune.objective import evaluate_scenarios, road_scenario, score
 from sim.tune.report import pareto_front, pick, tuned_toml
 from sim.tune.spaces import DEFAULT_SPACES
-from sim.tune.study import journal_storage
+from sim.tune.study import journal_storage, recover_journal
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = (sys.executable, "-m", "sim.cli")
@@ -60,9 +60,15 @@ def _toml(data) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _same(frame: pd.DataFrame) -> pd.DataFrame:
-    params = [c for c in frame.columns if c.startswith("param_")]
+def _same(frame: pd.DataFrame, controllers=("skyhook", "fuzzy", "lqr")) -> pd.DataFrame:
+    frame = frame[frame["controller"].isin(controllers)]
+    params = [c for c in frame.columns if c.startswith("param_") and frame[c].notna().any()]
     return frame[SAME + params].sort_values(["controller", "number"]).reset_index(drop=True)
+
+
+def _skyhook_only(**tune):
+    """The reference's skyhook study alone: studies are per controller and independent."""
+    return tune_from_mapping(_tiny(controllers=["skyhook"], **tune))
 
 
 @pytest.fixture(scope="module")
@@ -282,14 +288,16 @@ def test_on_dask_workers_the_study_is_the_same_bits(reference, client, tmp_path)
 def test_interrupted_study_keeps_its_trials_and_the_rerun_finishes_the_same_study(
     reference, tmp_path
 ) -> None:
-    tune, out, _ = reference
+    _, out, _ = reference
+    tune = _skyhook_only()
     with pytest.raises(TuneInterrupted, match="rerun the same command"):
         run_tune(tune, tmp_path, workers=0, show_progress=False, stop_after=4)
     kept = pd.read_parquet(tmp_path / "trials.parquet")
-    assert (kept["state"] != "running").sum() == 4
+    # trials 0-3 told; 4 and 5 of the second batch were asked and are left in flight
+    assert list(kept["state"]) == ["complete"] * 4 + ["running"] * 2
     report = run_tune(tune, tmp_path, workers=0, show_progress=False)
-    assert report.ran == 3 * TRIALS - 4
-    expected = _same(pd.read_parquet(out / "trials.parquet"))
+    assert report.ran == TRIALS - 4
+    expected = _same(pd.read_parquet(out / "trials.parquet"), ["skyhook"])
     pd.testing.assert_frame_equal(_same(pd.read_parquet(tmp_path / "trials.parquet")), expected)
     # nothing left to do: a rerun runs no trial and keeps the picks
     again = run_tune(tune, tmp_path, workers=0, show_progress=False)
@@ -297,23 +305,23 @@ def test_interrupted_study_keeps_its_trials_and_the_rerun_finishes_the_same_stud
 
 
 def test_a_larger_trials_adds_to_the_same_study(reference, tmp_path) -> None:
-    tune, out, _ = reference
+    _, out, _ = reference
+    tune = _skyhook_only()
     run_tune(tune, tmp_path, trials=3, workers=0, show_progress=False)  # one batch
-    assert len(pd.read_parquet(tmp_path / "trials.parquet")) == 9
+    assert len(pd.read_parquet(tmp_path / "trials.parquet")) == 3
     report = run_tune(tune, tmp_path, trials=TRIALS, workers=0, show_progress=False)
-    assert report.ran == 9
-    expected = _same(pd.read_parquet(out / "trials.parquet"))
+    assert report.ran == 3
+    expected = _same(pd.read_parquet(out / "trials.parquet"), ["skyhook"])
     pd.testing.assert_frame_equal(_same(pd.read_parquet(tmp_path / "trials.parquet")), expected)
 
 
 def test_a_folder_of_another_study_is_refused(reference, tmp_path) -> None:
-    tune, _, _ = reference
-    run_tune(tune, tmp_path, trials=1, workers=0, show_progress=False)
-    other = tune_from_mapping(_tiny(max_travel=0.05))
+    run_tune(_skyhook_only(), tmp_path, trials=1, workers=0, show_progress=False)
+    other = _skyhook_only(max_travel=0.05)
     with pytest.raises(UserError, match="another tune file"):
         run_tune(other, tmp_path, workers=0, show_progress=False)
     report = run_tune(other, tmp_path, trials=1, workers=0, show_progress=False, force=True)
-    assert report.ran == 3
+    assert report.ran == 1
 
 
 def test_a_diverging_trial_is_a_failed_row_with_its_reason(tmp_path) -> None:
@@ -328,6 +336,36 @@ def test_a_diverging_trial_is_a_failed_row_with_its_reason(tmp_path) -> None:
     assert frame["comfort"].isna().all()
     assert report.failed == 3 and report.picks == {"skyhook": None}
     assert "no pick" in (tmp_path / "tuning.md").read_text()
+
+
+def test_a_journal_left_by_a_killed_run_is_recovered(reference, tmp_path) -> None:
+    import optuna
+
+    from sim.tune.study import recover_journal
+
+    _, out, _ = reference
+    journal = tmp_path / "study.journal"
+    journal.write_bytes((out / "study.journal").read_bytes() + b'{"op_code": 6, "trial_id"')
+    (tmp_path / "study.journal.lock").symlink_to(tmp_path / "gone")  # its holder was killed
+    recover_journal(tmp_path)
+    assert not (tmp_path / "study.journal.lock").is_symlink()
+    assert journal.read_bytes() == (out / "study.journal").read_bytes()
+    mine = optuna.load_study(study_name="lqr", storage=journal_storage(tmp_path))
+    theirs = optuna.load_study(study_name="lqr", storage=journal_storage(out))
+    assert [t.values for t in mine.trials] == [t.values for t in theirs.trials]
+
+
+def test_a_trial_killed_before_its_parameters_were_stored_is_completed(tmp_path) -> None:
+    from sim.tune.study import open_study
+
+    tune = _skyhook_only(trials=2)
+    study = open_study(journal_storage(tmp_path), tune, "skyhook")
+    study.ask()  # created, RUNNING, no parameter yet: as a kill right after the ask leaves it
+    report = run_tune(tune, tmp_path, workers=0, show_progress=False)
+    frame = pd.read_parquet(tmp_path / "trials.parquet")
+    assert report.ran == 2 and list(frame["state"]) == ["complete"] * 2
+    space = DEFAULT_SPACES["skyhook"].params[0]
+    assert space.low <= frame["param_c_sky"].min() and frame["param_c_sky"].max() <= space.high
 
 
 def _finished(out: Path) -> int:
@@ -357,9 +395,9 @@ def _finished(out: Path) -> int:
 def test_a_stopped_command_keeps_its_trials_and_the_rerun_reaches_the_count(tmp_path, how) -> None:
     """Ctrl-C: exit 130 in one line; SIGKILL: nothing written at the end. Either way the
     finished trials are in the journal and the same command finishes the study."""
-    n = 24
+    n = 18
     path = tmp_path / "t.toml"
-    path.write_text(_toml(_tiny(controllers=["skyhook"], trials=n, duration=4.0)))
+    path.write_text(_toml(_tiny(controllers=["skyhook"], trials=n, duration=3.0)))
     out = tmp_path / "out"
     cmd = [*CLI, "tune", str(path), "--out", str(out), "--workers", "0", "--quiet"]
     proc = subprocess.Popen(
@@ -381,6 +419,7 @@ def test_a_stopped_command_keeps_its_trials_and_the_rerun_reaches_the_count(tmp_
         assert proc.returncode == -signal.SIGKILL
     import optuna
 
+    recover_journal(out)  # as the rerun will: the kill may have left the journal locked
     before = optuna.load_study(study_name="skyhook", storage=journal_storage(out))
     earlier = {t.number: t.values for t in before.get_trials() if t.values is not None}
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)

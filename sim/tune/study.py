@@ -475,6 +475,28 @@ def run_tune(
     )
 
 
+def _with_params(study: Any, tune: Tune, controller: str, trial: Any) -> Any:
+    """A trial left in flight, with every parameter (a kill can fall between its creation
+    and its last parameter: the missing ones are drawn now, by a sampler seeded from the
+    trial number, so this one trial is not the one an uninterrupted run would have had)."""
+    import optuna
+
+    space = tune.spaces[controller]
+    missing = [p for p in space.params if p.name not in trial.params]
+    if not missing:
+        return trial
+    seeded = open_study(
+        study._storage,
+        tune,
+        controller,
+        sampler=make_sampler(batch_seed(tune.settings.seed, controller, trial.number)),
+    )
+    handle = optuna.trial.Trial(seeded, trial._trial_id)
+    for p in missing:
+        handle.suggest_float(p.name, p.low, p.high, log=p.log)
+    return seeded._storage.get_trial(trial._trial_id)
+
+
 def _finished(optuna: Any, storage: Any, tune: Tune, controller: str) -> int:
     study = open_study(storage, tune, controller)
     states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
@@ -496,7 +518,7 @@ def _next_batch(
     trials = study.get_trials(deepcopy=False)
     running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING]
     if running:
-        return [(study, t) for t in running]
+        return [(study, _with_params(study, tune, controller, t)) for t in running]
     n = len(trials)
     if n >= target:
         return []
