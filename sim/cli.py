@@ -195,6 +195,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         print(f"suspension: {exc}", file=sys.stderr)
         return 130
     print(report.summary())
+    if args.tuning_md or args.league_md:
+        from sim.tune.docs import write_docs
+
+        for path in write_docs(args.out, tuning_md=args.tuning_md, league_md=args.league_md):
+            print(f"wrote {path}")
     return 0
 
 
@@ -279,6 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
     tune.add_argument("--force", action="store_true", help="delete the folder's study first")
+    tune.add_argument("--tuning-md", metavar="PATH", help="splice tuning.md into this document")
+    tune.add_argument("--league-md", metavar="PATH", help="also write the tuned league here")
     tune.add_argument("--quiet", action="store_true", help="no progress bar")
     tune.set_defaults(func=_cmd_tune)
     return parser

@@ -430,3 +430,18 @@ def test_a_stopped_command_keeps_its_trials_and_the_rerun_reaches_the_count(tmp_
     for number, values in earlier.items():  # kept, not recomputed differently
         assert [by_number.loc[number, "comfort"], by_number.loc[number, "road_holding"]] == values
     assert math.isfinite(by_number["comfort"].min())
+
+
+def test_docs_splice_replaces_only_the_generated_section() -> None:
+    from sim.tune.docs import BEGIN, END, splice
+
+    document = f"# Method\n\ntext\n\n{BEGIN}\n\nold\n\n{END}\n\nafter\n"
+    out = splice(document, "# Tuned controllers\n\nnew table\n")
+    assert (
+        out
+        == f"# Method\n\ntext\n\n{BEGIN}\n\n## Tuned controllers\n\nnew table\n\n{END}\n\nafter\n"
+    )
+    assert splice(out, "# T\n\nnewer\n").count(BEGIN) == 1
+    assert splice("# Doc\n", "x").endswith(f"{BEGIN}\n\nx\n\n{END}\n")
+    with pytest.raises(ValueError, match="markers are broken"):
+        splice(f"{END}\n{BEGIN}\n", "x")
