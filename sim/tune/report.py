@@ -72,7 +72,8 @@ def trials_frame(tune: Tune, storage: Any):
                 for k in ATTRS
             }
             row["feasible"] = bool(row["state"] == "complete" and row["constraint"] <= 0.0)
-            row["options"] = json.dumps(space.table(t.params)) if t.params else None
+            whole = set(t.params) == set(space.names)  # a kill can leave a trial's params partial
+            row["options"] = json.dumps(space.table(t.params)) if whole else None
             rows.append(row)
     columns = ["controller", "number", "state"]
     frame = pd.DataFrame.from_records(rows)
@@ -330,7 +331,7 @@ def tuning_markdown(
         f"# Tuned controllers: `{tune.source}`",
         "",
         f"Engine {s.engine}, damper {s.damper} (lqr: an ideal actuator), {s.duration:g} s per road "
-        f"(metrics over t >= {s.settle:g} s); {s.trials} trials per controller asked, "
+        f"(metrics over t >= {s.settle:g} s); {len(frame)} trials in all, "
         f"multi-objective TPE (seed {s.seed}, batches of {s.batch}). "
         f"Training roads ({len(tune.train)}): {train}.",
         f"Holdout roads ({len(tune.holdout)}), never seen by the optimiser: {holdout}.",
