@@ -25,7 +25,7 @@ from sim.sweep import dask_client, scored_cases
 from sim.tune import TuneInterrupted, load_tuned_controller, run_tune, tune_from_mapping
 from sim.tune.objective import evaluate_scenarios, road_scenario, score
 from sim.tune.report import pareto_front, pick, tuned_toml
-from sim.tune.spaces import DEFAULT_SPACES
+from sim.tune.spaces import DEFAULT_SPACES, default_point
 from sim.tune.study import journal_storage, recover_journal
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -225,7 +225,14 @@ def test_a_tiny_study_writes_every_output(reference) -> None:
         frame.columns
     )
     for name in tune.settings.controllers:
-        assert list(frame.loc[frame["controller"] == name, "number"]) == list(range(TRIALS))
+        mine = frame[frame["controller"] == name]
+        assert list(mine["number"]) == list(range(TRIALS))
+        first = {
+            k.removeprefix("param_"): v for k, v in mine.iloc[0].items() if k.startswith("param_")
+        }
+        default = default_point(name)
+        assert {k: first[k] for k in default} == default  # trial 0: the default gains
+    assert default_point("fuzzy")["kec_rear"] == 1.0  # the paper's rear domain (erratum 7)
     assert (out / "pareto.png").stat().st_size > 10_000
     text = (out / "tuning.md").read_text()
     assert "| skyhook |" in text and "holdout" in text

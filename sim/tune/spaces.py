@@ -100,6 +100,10 @@ class Space:
         """The scenario ``[controller]`` table of a point: ``{"name": ..., **options}``."""
         return {"name": self.controller, **self.options(point)}
 
+    def contains(self, point: Mapping[str, float]) -> bool:
+        """Every parameter of the space is in ``point`` and within its range."""
+        return all(p.name in point and p.low <= point[p.name] <= p.high for p in self.params)
+
     def with_ranges(self, ranges: Mapping[str, Mapping[str, Any]]) -> Space:
         """A copy with some parameters' ranges replaced.
 
@@ -170,6 +174,45 @@ DEFAULT_SPACES: dict[str, Space] = {
 TUNABLE: tuple[str, ...] = tuple(DEFAULT_SPACES)
 
 
+def default_point(controller: str, params: Any = None) -> dict[str, float]:
+    """The controller's default gains as a point of its default space.
+
+    Exact for ``fuzzy`` (the paper's domains) and ``lqr`` (:class:`LQRWeights`);
+    for the one-gain laws the mean of the four corners' sized defaults (front
+    and rear differ by the sprung-mass share). Each study's first trial is
+    this point, so a pick is never worse on the training roads than (nearly)
+    the defaults it replaces.
+
+    Args:
+        controller: a tunable controller.
+        params: the vehicle (default the paper's).
+    """
+    from controllers.add import crossover_frequency, on_state_gain
+    from controllers.fuzzy import FRONT_DOMAIN, REAR_DOMAIN
+    from controllers.lqr import LQRWeights
+    from controllers.skyhook import ground_gain, sky_gain
+    from models.params import VehicleParams
+
+    p = VehicleParams.paper() if params is None else params
+    mean = lambda a: float(sum(a) / len(a))  # noqa: E731
+    points: dict[str, dict[str, float]] = {
+        "fuzzy": {
+            f"{key}_{axle}": float(domain[i])
+            for i, key in enumerate(("ke", "kec", "ku"))
+            for axle, domain in (("front", FRONT_DOMAIN), ("rear", REAR_DOMAIN))
+        },
+        "skyhook": {"c_sky": mean(sky_gain(p))},
+        "groundhook": {"c_ground": mean(ground_gain(p))},
+        "hybrid": {"alpha": 0.5, "c_sky": mean(sky_gain(p)), "c_ground": mean(ground_gain(p))},
+        "add": {"c_on": mean(on_state_gain(p))},
+        "sh_add": {"c_on": mean(on_state_gain(p)), "alpha": mean(crossover_frequency(p))},
+        "lqr": {
+            k: float(getattr(LQRWeights(), k)) for k in ("travel_ref", "tyre_ref", "force_ref")
+        },
+    }
+    return points[controller]
+
+
 def space_for(controller: str, ranges: Mapping[str, Mapping[str, Any]] | None = None) -> Space:
     """The default space of ``controller`` with the file's overrides applied.
 
@@ -185,4 +228,4 @@ def space_for(controller: str, ranges: Mapping[str, Mapping[str, Any]] | None = 
     return space.with_ranges(ranges or {})
 
 
-__all__ = ["DEFAULT_SPACES", "TUNABLE", "Param", "Space", "space_for"]
+__all__ = ["DEFAULT_SPACES", "TUNABLE", "Param", "Space", "default_point", "space_for"]

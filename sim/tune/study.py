@@ -48,6 +48,7 @@ from models.errors import UserError
 from sim.tune.cluster import Runner, TaskFn, open_runner
 from sim.tune.objective import EvalTask, make_task, run_task
 from sim.tune.schema import OBJECTIVES, Tune
+from sim.tune.spaces import default_point
 
 JOURNAL = "study.journal"
 EVALUATIONS = "evaluations"
@@ -531,6 +532,10 @@ def _next_batch(
         sampler=make_sampler(batch_seed(tune.settings.seed, controller, n)),
     )
     space = tune.spaces[controller]
+    if n == 0:  # the first trial is the default gains, where the space holds them
+        point = default_point(controller)
+        if space.contains(point):
+            study.enqueue_trial(point)
     distributions = {p.name: FloatDistribution(p.low, p.high, log=p.log) for p in space.params}
     return [(study, study.ask(distributions)) for _ in range(k)]
 
