@@ -220,12 +220,19 @@ class Tune:
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
-def tune_from_mapping(data: Mapping[str, Any], *, source: str = "tune") -> Tune:
+def tune_from_mapping(
+    data: Mapping[str, Any], *, source: str = "tune", name: str | None = None
+) -> Tune:
     """Validate a parsed tune file and build its roads and spaces.
 
     Every road scenario is built once here (with the passive controller), so
     a value a scenario would refuse (``settle >= duration``, a timestep too
     coarse) is refused before anything runs.
+
+    Args:
+        data: the parsed TOML.
+        source: what it is, for messages (``"tune file 'x.toml'"``).
+        name: its name in titles (default ``source``).
 
     Raises:
         UserError: one line naming the key.
@@ -244,7 +251,13 @@ def tune_from_mapping(data: Mapping[str, Any], *, source: str = "tune") -> Tune:
             spaces[name] = space_for(name, ranges)
         except ValueError as exc:
             raise UserError(f"{source}: [space.{name}]: {exc}") from None
-    tune = Tune(source, model.tune, model.train.roads(), model.holdout.roads(), spaces)
+    tune = Tune(
+        source if name is None else name,
+        model.tune,
+        model.train.roads(),
+        model.holdout.roads(),
+        spaces,
+    )
     try:  # the settings every run shares, as a scenario checks them
         road_scenario(tune.settings, {"name": "passive"}, tune.train[0])
     except ValueError as exc:
@@ -259,7 +272,7 @@ def load_tune(path: str | Path) -> Tune:
         UserError: missing file, bad TOML or a bad key (the file is named).
     """
     data = read_toml(path, kind="tune")
-    return tune_from_mapping(data, source=f"tune file {str(path)!r}")
+    return tune_from_mapping(data, source=f"tune file {str(path)!r}", name=str(path))
 
 
 __all__ = [
