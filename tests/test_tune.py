@@ -452,3 +452,14 @@ def test_docs_splice_replaces_only_the_generated_section() -> None:
     assert splice("# Doc\n", "x").endswith(f"{BEGIN}\n\nx\n\n{END}\n")
     with pytest.raises(ValueError, match="markers are broken"):
         splice(f"{END}\n{BEGIN}\n", "x")
+
+
+def test_a_tune_file_is_named_in_titles_and_messages(tmp_path) -> None:
+    from sim.tune import load_tune
+
+    path = tmp_path / "mine.toml"
+    path.write_text(_toml(_tiny()))
+    assert load_tune(path).source == str(path)
+    path.write_text(_toml(_tiny(trails=1)))
+    with pytest.raises(UserError, match=r"^tune file '.*mine.toml': \[tune\] trails"):
+        load_tune(path)

@@ -221,7 +221,7 @@ class Tune:
 
 
 def tune_from_mapping(
-    data: Mapping[str, Any], *, source: str = "tune", name: str | None = None
+    data: Mapping[str, Any], *, source: str = "tune", title: str | None = None
 ) -> Tune:
     """Validate a parsed tune file and build its roads and spaces.
 
@@ -232,7 +232,7 @@ def tune_from_mapping(
     Args:
         data: the parsed TOML.
         source: what it is, for messages (``"tune file 'x.toml'"``).
-        name: its name in titles (default ``source``).
+        title: its name in titles (default ``source``).
 
     Raises:
         UserError: one line naming the key.
@@ -252,7 +252,7 @@ def tune_from_mapping(
         except ValueError as exc:
             raise UserError(f"{source}: [space.{name}]: {exc}") from None
     tune = Tune(
-        source if name is None else name,
+        source if title is None else title,
         model.tune,
         model.train.roads(),
         model.holdout.roads(),
@@ -272,7 +272,7 @@ def load_tune(path: str | Path) -> Tune:
         UserError: missing file, bad TOML or a bad key (the file is named).
     """
     data = read_toml(path, kind="tune")
-    return tune_from_mapping(data, source=f"tune file {str(path)!r}", name=str(path))
+    return tune_from_mapping(data, source=f"tune file {str(path)!r}", title=str(path))
 
 
 __all__ = [
