@@ -335,6 +335,31 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     write_csv(args.out, records, level_name=input_name, velocity=not args.no_velocity)
     samples = sum(len(r.t) for r in records)
     print(f"wrote {args.out}: {len(records)} records, {samples} samples")
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from sim.tune import TuneInterrupted, load_tune, run_tune
+
+    tune = load_tune(args.tune)  # the whole file is checked before anything runs
+    try:
+        report = run_tune(
+            tune,
+            args.out,
+            trials=args.trials,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            force=args.force,
+            show_progress=not args.quiet,
+        )
+    except TuneInterrupted as exc:
+        print(f"suspension: {exc}", file=sys.stderr)
+        return 130
+    print(report.summary())
+    if args.tuning_md or args.league_md:
+        from sim.tune.docs import write_docs
+
+        for path in write_docs(args.out, tuning_md=args.tuning_md, league_md=args.league_md):
+            print(f"wrote {path}")
     return 0
 
 
@@ -464,6 +489,21 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--seed", type=int, default=0, help="noise seed (0)")
     rig.add_argument("--no-velocity", action="store_true", help="leave out the velocity column")
     rig.set_defaults(func=_cmd_rig)
+
+    tune = sub.add_parser("tune", help="tune controllers on Optuna and Dask: fronts and picks")
+    tune.add_argument("tune", metavar="TUNE.toml")
+    tune.add_argument("--out", required=True, help="study folder (a rerun continues the study)")
+    tune.add_argument("--trials", type=int, help="trials per controller (default the file's)")
+    where = tune.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
+    )
+    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+    tune.add_argument("--force", action="store_true", help="delete the folder's study first")
+    tune.add_argument("--tuning-md", metavar="PATH", help="splice tuning.md into this document")
+    tune.add_argument("--league-md", metavar="PATH", help="also write the tuned league here")
+    tune.add_argument("--quiet", action="store_true", help="no progress bar")
+    tune.set_defaults(func=_cmd_tune)
     return parser
 
 

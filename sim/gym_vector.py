@@ -193,7 +193,7 @@ class LinearBatch:
 
 
 def make_batch_plant(scenario: Scenario, engine: str, n: int) -> BatchPlant:
-    """The fastest batch of ``n`` cars available for ``engine`` (the seam the batch engine fills)."""
+    """The fastest batch of ``n`` cars for ``engine`` (the seam the batch engine fills)."""
     if engine == "linear":
         return LinearBatch(scenario.vehicle, timestep=scenario.timestep, n=n)
     return PlantLoop([make_plant(scenario, engine) for _ in range(n)])

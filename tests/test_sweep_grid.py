@@ -152,14 +152,14 @@ def test_case_ids_are_stable_and_depend_on_every_input() -> None:
                 "sweep": {"duration": 1.0, "settle": 2.0},
                 "grid": _grid(controller=["passive"], road_class=["B"])["grid"],
             },
-            "settle (2 s) must be shorter than duration",
+            "[sweep] settle (2 s) must be shorter than duration",
         ),
         (
             {
                 "sweep": {"correlation": 2.0},
                 "grid": _grid(controller=["passive"], road_class=["B"])["grid"],
             },
-            "[road] correlation: input should be less than or equal to 1",
+            "[sweep] correlation: input should be less than or equal to 1",
         ),
     ],
 )

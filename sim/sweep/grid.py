@@ -222,7 +222,8 @@ def _settings(table: SweepSettings) -> dict[str, Any]:
     try:
         probe = Scenario.from_mapping({**top, "road": road})
     except ValueError as exc:
-        raise UserError(f"[sweep] {str(exc).removeprefix('[road] ')}") from None
+        text = str(exc).removeprefix("scenario: ").removeprefix("[road] ")
+        raise UserError(f"[sweep] {text}") from None
     return {
         "engine": probe.engine,
         "duration": probe.duration,
