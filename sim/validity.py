@@ -246,9 +246,12 @@ def validity_markdown(study: ValidityStudy, *, figure: str = "validity.png") -> 
         "## Where the linear model stops being a car",
         "",
         "Passive car (`parallel`), the analytic `linear` engine against `mujoco` (tyre "
-        "lift-off, bump and rebound stops), `python -c 'from sim.validity import *; ...'` "
-        "(sim/validity.py). NRMSE is of the linear signal against MuJoCo's; shares are "
-        "MuJoCo's worst corner.",
+        "lift-off, bump and rebound stops), `sim.validity.validity_study()`. NRMSE is of "
+        "the linear signal against MuJoCo's (the worst of body acceleration, extensions "
+        "and tyre forces on the ISO roads); shares are MuJoCo's worst corner; \"linear "
+        "tyre pulls\" is the share of the window the linear model's tyre force is "
+        "negative. Every number the linear model gives past the first wheel lift is "
+        "outside its validity.",
         "",
         f"Bump (0.5 m long, {BUMP_SPEED:g} m/s): a wheel first leaves the road at "
         f"{cm(lift)}, a stop is first touched at {cm(stop)}.",
