@@ -85,6 +85,12 @@ def _default(name: str) -> Any:
 def _controller(value: Any, *, source: str) -> tuple[str, dict[str, Any]]:
     """``controller = "name"`` or ``[controller] name = ...`` -> (name, options)."""
     options: dict[str, Any] = {}
+    if isinstance(value, Mapping) and "file" in value:
+        if set(value) != {"file"}:
+            raise UserError(f"{source}: [controller] file: must be the table's only key")
+        from sim.tune import load_tuned_controller  # sim.tune imports this module
+
+        value = load_tuned_controller(value["file"])
     if isinstance(value, Mapping):
         options = dict(value)
         value = options.pop("name", None)
@@ -180,17 +186,20 @@ class Scenario:
     def from_toml(cls, path: str | Path) -> Scenario:
         """Read and validate a scenario file.
 
+        Files it names (``[damper] device``, ``[controller] file``) are taken
+        relative to the scenario file's folder.
+
         Raises:
             UserError: missing file, bad TOML, or a bad key (the file is named).
         """
         data = read_toml(path, kind="scenario")
+        controller = data.get("controller")
+        if isinstance(controller, dict) and isinstance(controller.get("file"), str):
+            controller["file"] = str(_beside(path, controller["file"]))
         damper = data.get("damper")
         if isinstance(damper, dict) and isinstance(damper.get("device"), str):
             # A device file is named relative to the scenario file's folder.
-            device = Path(damper["device"]).expanduser()
-            if not device.is_absolute():
-                device = Path(path).parent / device
-            data["damper"] = damper | {"device": str(device)}
+            data["damper"] = damper | {"device": str(_beside(path, damper["device"]))}
         return cls.from_mapping(data, source=f"scenario file {str(path)!r}")
 
     def __post_init__(self) -> None:
@@ -319,6 +328,12 @@ class Scenario:
             "settle": self.settle,
             "vehicle_overrides": {k: v for k, v in mine.items() if paper[k] != v},
         } | device
+
+
+def _beside(path: str | Path, name: str) -> Path:
+    """A file a scenario names (a device, a tuned controller): relative to its folder."""
+    named = Path(name).expanduser()
+    return named if named.is_absolute() else Path(path).parent / named
 
 
 def make_plant(scenario: Scenario, engine: str | None = None):
