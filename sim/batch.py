@@ -75,7 +75,7 @@ from models.linear import FullCarLinear, body_corner_matrix
 from models.params import VehicleParams
 from sim.metrics import TrajectoryMetrics, comfort_band, wk_sos
 from sim.runner import (
-    _CHECK_EVERY,
+    CHECK_EVERY,
     RUNAWAY_ANGLE,
     RUNAWAY_EXTENSION,
     SimulationDiverged,
@@ -753,7 +753,7 @@ def _run(
                     if cur is not None:
                         current[idx] = cur
                 logs[0, j], logs[1, j], logs[2, j] = u_cmd, force, current
-                check = k % _CHECK_EVERY == 0
+                check = k % CHECK_EVERY == 0
                 if check:  # as the single runner: the state before the step, warnings after
                     before = obs.copy()
                     ext, x = before[:, _OBS["ext"]], before[:, _OBS["x"]]
