@@ -557,26 +557,43 @@ class _RunningMetrics:
         w = (t[None, :] >= self.settle[:, None] - 1e-12).astype(float)  # (N, m)
         if not w.any():
             return
-        w4 = w[:, :, None]
         s = self.sums
-        self.count += w.sum(axis=1)
-        s["acc2"] += (w * sig["acc"] ** 2).sum(axis=1)
-        s["wk2"] += (w * wk**2).sum(axis=1)
-        s["wk4"] += (w * wk**4).sum(axis=1)
-        s["pitch2"] += (w * sig["pitch"] ** 2).sum(axis=1)
-        s["roll2"] += (w * sig["roll"] ** 2).sum(axis=1)
+        if w.all():  # the whole window counts for every car (the common case): no weights
+            self.count += w.shape[1]
+
+            def total(x: np.ndarray) -> np.ndarray:
+                return x.sum(axis=1)
+
+            def peak(x: np.ndarray) -> np.ndarray:
+                return x.max(axis=1)
+        else:  # 1.0 * x is x: the weighted sums equal the unweighted ones where w is 1
+            self.count += w.sum(axis=1)
+
+            def total(x: np.ndarray) -> np.ndarray:
+                return ((w if x.ndim == 2 else w[:, :, None]) * x).sum(axis=1)
+
+            def peak(x: np.ndarray) -> np.ndarray:
+                return ((w if x.ndim == 2 else w[:, :, None]) * x).max(axis=1)
+
+        s["acc2"] += total(sig["acc"] ** 2)
+        s["wk2"] += total(wk**2)
+        s["wk4"] += total(wk**4)
+        s["pitch2"] += total(sig["pitch"] ** 2)
+        s["roll2"] += total(sig["roll"] ** 2)
         # The dynamic tyre load is the recorded total tyre force less the static
         # load (sim.metrics.trajectory_metrics), and the validity shares count it.
         load = sig["tyre_force"] - self.static[:, None, :]
-        s["off_4"] += (w4 * (sig["tyre_force"] <= 0.0)).sum(axis=1)
-        s["stop_4"] += (w4 * ((sig["ext"] < -self.bump) | (sig["ext"] > self.rebound))).sum(axis=1)
-        s["ext2_4"] += (w4 * sig["ext"] ** 2).sum(axis=1)
-        s["tyre2_4"] += (w4 * sig["tyre"] ** 2).sum(axis=1)
-        s["load2_4"] += (w4 * load**2).sum(axis=1)
-        s["force2_4"] += (w4 * sig["force"] ** 2).sum(axis=1)
-        s["power_4"] += (w4 * sig["force"] * sig["ext_rate"]).sum(axis=1)
-        self.peaks["acc"] = np.maximum(self.peaks["acc"], (w * np.abs(sig["acc"])).max(axis=1))
-        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], (w4 * np.abs(sig["ext"])).max(axis=1))
+        s["off_4"] += total((sig["tyre_force"] <= 0.0).astype(float))
+        s["stop_4"] += total(
+            ((sig["ext"] < -self.bump) | (sig["ext"] > self.rebound)).astype(float)
+        )
+        s["ext2_4"] += total(sig["ext"] ** 2)
+        s["tyre2_4"] += total(sig["tyre"] ** 2)
+        s["load2_4"] += total(load**2)
+        s["force2_4"] += total(sig["force"] ** 2)
+        s["power_4"] += total(sig["force"] * sig["ext_rate"])
+        self.peaks["acc"] = np.maximum(self.peaks["acc"], peak(np.abs(sig["acc"])))
+        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], peak(np.abs(sig["ext"])))
 
     def result(self, i: int, t_end: float) -> TrajectoryMetrics:
         from models.conventions import CORNERS
