@@ -13,13 +13,16 @@ from sim.sweep.grid import Case, one_blas_thread
 
 CaseFn = Callable[[Case], dict[str, Any]]
 
-BATCH_CASES = 4
+BATCH_CASES = 2
 """Cases one sweep task runs together through :func:`sim.batch.batch_metrics`.
 
 A constant, not a share of the pending cases: the same cases then form the
-same batches in-process and on any number of workers (MuJoCo metrics equal
-the single run's bit for bit anyway; linear ones to rounding, 1e-15). Four
-keeps 44 cases in 11 tasks, enough to balance two workers."""
+same batches in-process and on any number of workers. Small, because on
+MuJoCo a batch of a few cars costs about what its single runs do (measured:
+4 cases 2.7 s CPU batched, 2.6-2.7 s one by one), so a batch buys little
+there while coarse tasks cost balance across the workers (44 cases in 11
+tasks of 4 gave 1.55 on 2 workers); the linear engine gains more from
+larger batches (``run_sweep(..., batch=)``)."""
 
 ROW_STATUSES: tuple[str, ...] = ("ok", "failed")
 
