@@ -335,6 +335,7 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     write_csv(args.out, records, level_name=input_name, velocity=not args.no_velocity)
     samples = sum(len(r.t) for r in records)
     print(f"wrote {args.out}: {len(records)} records, {samples} samples")
+    return 0
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:

@@ -311,6 +311,10 @@ def _cell(s: Scores | None, what: str) -> str:
     return f"{1e3 * s.travel:.0f}"
 
 
+def _device_note(settings: Any) -> str:
+    return "" if settings.device is None else f" (device `{settings.device}`)"
+
+
 def tuning_markdown(
     tune: Tune,
     summary: Mapping[tuple[str, str, str], Scores | None],
@@ -325,7 +329,8 @@ def tuning_markdown(
     lines = [
         f"# Tuned controllers: `{tune.source}`",
         "",
-        f"Engine {s.engine}, damper {s.damper} (lqr: an ideal actuator), {s.duration:g} s per road "
+        f"Engine {s.engine}, damper {s.damper} in topology {s.topology}{_device_note(s)} "
+        f"(lqr: an ideal actuator; passive: the paper's parallel car), {s.duration:g} s per road "
         f"(metrics over t >= {s.settle:g} s); {len(frame)} trials in all, "
         f"multi-objective TPE (seed {s.seed}, batches of {s.batch}). "
         f"Training roads ({len(tune.train)}): {train}.",
