@@ -147,9 +147,11 @@ def _kill_worker_once(case, *, victim: str, marker: str):
     return run_case(case)
 
 
+@pytest.mark.parametrize("batch", [1, 2])
 def test_a_worker_killed_mid_case_loses_only_that_case_which_dask_retries(
-    tmp_path, client, smoke
+    tmp_path, client, smoke, batch
 ) -> None:
+    # batch=2: the task is a batch of two cases (run_cases), retried as a whole.
     victim = smoke.cases[3].case_id
     marker = tmp_path / "killed"
     pids_before = set(client.run(os.getpid).values())
@@ -159,6 +161,7 @@ def test_a_worker_killed_mid_case_loses_only_that_case_which_dask_retries(
         client=client,
         show_progress=False,
         case_fn=functools.partial(_kill_worker_once, victim=victim, marker=str(marker)),
+        batch=batch,
     )
     assert marker.exists()  # the worker really died
     assert (report.ok, report.failed) == (SMOKE_CASES, 0)
