@@ -32,7 +32,11 @@ from __future__ import annotations
 
 import array
 import functools
+import hashlib
+import os
+import tempfile
 from collections.abc import Mapping
+from pathlib import Path
 from types import MappingProxyType
 from typing import Annotated, Any, ClassVar
 
@@ -270,14 +274,71 @@ class MamdaniFIS:
         return out.reshape(shape)
 
 
+TABLE_CACHE_ENV = "MR_SUSPENSION_CACHE"
+"""Folder of the cached fuzzy tables (default ``~/.cache/mr-suspension``; empty: no cache)."""
+_TABLE_VERSION = "fuzzy-table-1"  # bump when the table's arithmetic changes
+
+
+def build_table(rules: Mapping[tuple[str, str], str], n: int) -> np.ndarray:
+    """The surface on an ``n`` x ``n`` grid of ``[-1, 1]^2``, computed (about 1 s at n = 601).
+
+    Returns:
+        ``U[i, j]`` at ``(E, EC) = (grid[i], grid[j])``, shape (n, n).
+    """
+    grid = np.linspace(-1.0, 1.0, n)
+    return MamdaniFIS(rules).evaluate(grid[:, None], grid[None, :])
+
+
+def _table_key(rules_key: tuple, n: int) -> str:
+    """The checksum naming a table: the rules, the size and the algorithm's version."""
+    return hashlib.sha256(repr((_TABLE_VERSION, rules_key, n)).encode()).hexdigest()[:24]
+
+
+def _cache_dir() -> Path | None:
+    folder = os.environ.get(TABLE_CACHE_ENV)
+    if folder is None:
+        return Path.home() / ".cache" / "mr-suspension"
+    return Path(folder) if folder else None
+
+
+def cached_table(rules: Mapping[tuple[str, str], str], n: int) -> np.ndarray:
+    """:func:`build_table`, read from the cache when a file for these rules exists.
+
+    The file is named by a checksum of Table 1 (the rules), ``n`` and the
+    algorithm's version, and holds the table's own SHA-256: a file that is
+    missing, truncated, or fails either check is rebuilt and rewritten
+    (atomically: a temporary file, then a rename). An unwritable cache folder
+    only costs the build.
+    """
+    rules_key = tuple(sorted(rules.items()))
+    folder = _cache_dir()
+    if folder is None:
+        return build_table(rules, n)
+    path = folder / f"fuzzy-{_table_key(rules_key, n)}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            table, digest = data["table"], str(data["sha256"])
+        if table.shape == (n, n) and hashlib.sha256(table.tobytes()).hexdigest() == digest:
+            return table
+    except (OSError, KeyError, ValueError, EOFError):
+        pass  # absent or unreadable: rebuild
+    table = build_table(rules, n)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, suffix=".tmp", delete=False) as f:
+            np.savez(f, table=table, sha256=hashlib.sha256(table.tobytes()).hexdigest())
+        os.replace(f.name, path)
+    except OSError:
+        pass  # a read-only home: no cache, same table
+    return table
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled_table(
     rules_key: tuple[tuple[tuple[str, str], str], ...], n: int
 ) -> tuple[np.ndarray, np.ndarray, array.array, bytes]:
     """Table, triangulation flags and their hot-path copies, built once per process."""
-    fis = MamdaniFIS(dict(rules_key))
-    grid = np.linspace(-1.0, 1.0, n)
-    table = fis.evaluate(grid[:, None], grid[None, :])
+    table = cached_table(dict(rules_key), n)
     table.setflags(write=False)
     m = (n - 1) // (N_TERMS - 1)  # sub-cells per input cell
     idx = np.arange(n) % m
@@ -424,6 +485,8 @@ class FuzzyController:
             (float(s / ke_i), float(s / kec_i), float(ku_i))
             for ke_i, kec_i, ku_i in zip(self.ke, self.kec, self.ku, strict=True)
         )
+        # The same factors as arrays for :meth:`force_stacked` (a batch stacks them to (N, 4)).
+        self._gx, self._gy, self._ku = s / self.ke, s / self.kec, self.ku.copy()
 
     @classmethod
     def paper(cls, *, table_size: int = 601) -> FuzzyController:
@@ -451,6 +514,8 @@ class FuzzyController:
         if type(e) is not np.ndarray or type(ec) is not np.ndarray:
             e = np.asarray(e, dtype=float)
             ec = np.asarray(ec, dtype=float)
+        if e.ndim == 2:  # a stacked observation of N cars
+            return self.force_stacked(e, ec)
         surface = self.surface
         flat = surface.flat
         anti = surface.flat_anti
@@ -498,6 +563,60 @@ class FuzzyController:
                 v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
             out.append(ku * v)
         return np.array(out)
+
+    def force_stacked(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
+        """Desired forces of N cars at once: :meth:`force`'s arithmetic on arrays.
+
+        Every operation is the scalar path's, in the same order, on float64
+        arrays (no fused or reordered arithmetic), so each car's forces equal
+        :meth:`force` on its row bit for bit (tested). ``self._gx``,
+        ``self._gy`` and ``self._ku`` may be stacked to (N, 4) by a batch.
+
+        Args:
+            e: suspension extensions, shape (N, 4), m.
+            ec: extension rates, shape (N, 4), m/s.
+
+        Returns:
+            Forces, shape (N, 4), N.
+
+        Raises:
+            ValueError: an input is NaN.
+        """
+        surface = self.surface
+        flat = surface.table.ravel()
+        anti = surface.anti.ravel()
+        s = surface.scale
+        n = surface.n
+        top = float(n - 1)
+        x = e * self._gx + s
+        y = ec * self._gy + s
+        if np.isnan(x).any() or np.isnan(y).any():
+            raise ValueError(f"fuzzy controller input is not a number: e = {e}, ec = {ec}")
+        x = np.clip(x, 0.0, top)
+        y = np.clip(y, 0.0, top)
+        i = np.minimum(x.astype(np.intp), n - 2)
+        j = np.minimum(y.astype(np.intp), n - 2)
+        fx = x - i
+        fy = y - j
+        k = i * n + j
+        f00 = flat[k]
+        f01 = flat[k + 1]
+        f10 = flat[k + n]
+        f11 = flat[k + n + 1]
+        v = np.where(
+            anti[k],
+            np.where(
+                fx + fy <= 1.0,
+                f00 + (f10 - f00) * fx + (f01 - f00) * fy,
+                f11 + (f01 - f11) * (1.0 - fx) + (f10 - f11) * (1.0 - fy),
+            ),
+            np.where(
+                fx >= fy,
+                f00 + (f10 - f00) * fx + (f11 - f10) * fy,
+                f00 + (f01 - f00) * fy + (f11 - f01) * fx,
+            ),
+        )
+        return self._ku * v
 
     def force_reference(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
         """The same forces from the exact :class:`MamdaniFIS` (slow; for tests).
@@ -556,10 +675,13 @@ __all__ = [
     "LABELS",
     "PAPER_RULES",
     "REAR_DOMAIN",
+    "TABLE_CACHE_ENV",
     "TERM_CENTRES",
     "FuzzyController",
     "FuzzySurface",
     "MamdaniFIS",
+    "build_table",
+    "cached_table",
     "centroid_exact",
     "centroid_sampled",
     "membership",
