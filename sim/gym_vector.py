@@ -268,6 +268,12 @@ class MRSuspensionVectorEnv(VectorEnv):
                 f"{ENV_ID}: divergence_penalty must be finite and >= 0, got {divergence_penalty}"
             )
         self.divergence_penalty = float(divergence_penalty)
+        if s.topology != "parallel" or s.damper_device is not None:
+            raise UserError(
+                f"{ENV_ID} vector environment: topology {s.topology!r} and MR device files run "
+                "in the single environment only (gymnasium.make); the vector one steps the "
+                "paper's parallel car with the built-in device"
+            )
         self.batch = make_batch_plant(s, self.engine, num_envs)
         self.damper = BatchDamper(s.damper, num_envs)
         self.dt = self.batch.timestep

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import sim  # noqa: F401  (registers the environment)
+from models.errors import UserError
 from sim.gym_env import ENV_ID, MRSuspensionEnv
 from sim.gym_vector import LinearBatch, MRSuspensionVectorEnv, PlantLoop
 
@@ -119,3 +120,14 @@ def test_a_diverged_car_restarts_alone_and_the_others_go_on():
         expected, *_ = single.step(np.zeros(4))
         np.testing.assert_allclose(obs[1], expected, rtol=0, atol=1e-12 * np.abs(expected).max())
     assert obs[0, t_col] == pytest.approx(0.005)
+
+
+def test_the_vector_env_refuses_what_it_does_not_model() -> None:
+    """The stacked damper has no ``replace`` topology or device files: refused in one line,
+    not silently run as the parallel car."""
+    for damper in ({"mode": "mr", "topology": "replace"},):
+        with pytest.raises(UserError, match="single environment only"):
+            gymnasium.make_vec(
+                "MRSuspension-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                damper=damper, engine="linear", duration=1.0, settle=0.2,
+            )  # fmt: skip
