@@ -93,27 +93,28 @@ def _damper_table(controller: str, settings: TuneSettings) -> dict[str, Any]:
 
 
 def evaluate_scenarios(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
-    """Simulate each scenario and return its flattened metrics (the batch engine's seam).
+    """Simulate the scenarios in one batch and return their flattened metrics.
 
     Args:
         scenarios: the runs of one evaluation (one controller, several roads).
 
     Returns:
-        One flat metrics row per scenario (:func:`sim.sweep.flatten_metrics`
-        of :func:`sim.metrics.trajectory_metrics` over ``t >= settle``).
+        One flat metrics row per scenario (:func:`sim.sweep.flatten_metrics` of
+        the :class:`~sim.metrics.TrajectoryMetrics` over ``t >= settle``), from
+        :func:`sim.batch.batch_metrics`: the same numbers as a single run each
+        (bit for bit on MuJoCo, to rounding on the linear engine).
 
     Raises:
         SimulationDiverged, ValueError: a run failed (the whole evaluation fails).
     """
-    from sim.metrics import trajectory_metrics
-    from sim.scenario import simulate
+    from sim.batch import batch_metrics
 
-    rows = []
     with one_blas_thread():  # the same bits in this process and on any worker
-        for scenario in scenarios:
-            traj = simulate(scenario)
-            rows.append(flatten_metrics(trajectory_metrics(traj, settle=scenario.settle)))
-    return rows
+        results = batch_metrics(list(scenarios))
+    for result in results:
+        if isinstance(result, BaseException):
+            raise result
+    return [flatten_metrics(m) for m in results]
 
 
 @dataclasses.dataclass(frozen=True)
