@@ -7,6 +7,7 @@ engine with short cases; the module stays under ~60 s on two cores.
 from __future__ import annotations
 
 import gc
+import json
 import os
 import shutil
 import signal
@@ -157,9 +158,13 @@ def test_a_lost_scheduler_is_one_line_and_counts_only_finished_cases(tmp_path) -
     assert proc.returncode == 1, stderr
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and "scheduler" in lines[0], stderr
-    kept = _rows(out)
-    assert f"{kept} of {N_CASES} cases done" in lines[0]
-    assert len(pd.read_parquet(out / "results.parquet")) == kept
+    # Done means ok: a batch the lost scheduler cancelled may be kept as failed rows
+    # (retried by the rerun), never counted as done.
+    ok = sum(
+        json.loads(p.read_text()).get("status") == "ok" for p in (out / "cases").glob("*.json")
+    )
+    assert f"{ok} of {N_CASES} cases done" in lines[0]
+    assert len(pd.read_parquet(out / "results.parquet")) == _rows(out)
 
 
 def _interrupt_that_python_drops() -> None:
