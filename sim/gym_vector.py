@@ -12,7 +12,7 @@ returns its first observation with reward 0).
 
 The stepping sits behind one small seam, :class:`BatchPlant` (``reset``,
 ``step``, ``observe``, ``diverged`` over arrays of N cars), chosen by
-:func:`make_batch_plant`; the batch engine (sim/batch.py) replaces it there. Today:
+:func:`make_batch_plant`; the batch engine (sim/batch/) replaces it there. Today:
 
 * ``linear``: :class:`LinearBatch`, the linear plant's exact step as one
   stacked matrix product over the N cars (the same matrix as

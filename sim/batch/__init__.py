@@ -1,0 +1,65 @@
+"""Many cars at once: N scenarios advanced in lockstep, on the MuJoCo or the linear plant.
+
+:func:`simulate_batch` returns one :class:`sim.runner.Trajectory` per scenario,
+equal to :func:`sim.scenario.simulate` of that scenario alone: bit for bit on
+MuJoCo, to rounding (<= 1e-12 relative) on the linear plant (tested), the
+tyre and stop forces included (each plant's ``element_forces``, as the runner
+records them). The ``lumped`` engine runs car by car inside the batch, through
+its own single plant: equal by construction, not faster.
+:func:`batch_metrics` runs the same loop but keeps only a short window of
+steps at a time and reduces it into running sums: about 0.2 MB a car whatever
+the duration (plus about 0.5 MB for each MuJoCo ``MjData``), against 5 MB a car
+for 10 s of full trajectories (``benchmarks/bench_batch.py``); it returns what
+:func:`sim.metrics.trajectory_metrics` would, the same typed
+:class:`sim.metrics.TrajectoryMetrics` (to 1e-12, tested; the validity shares
+``tyre_off_road`` and ``stop_contact`` are counts of the same samples: equal).
+
+How a batch is grouped:
+
+* **Lockstep**: cars advance together when they share the timestep, the
+  step count and the control period; a call with several of these runs
+  one lockstep loop per group (:func:`lockstep_groups`).
+* **Plant**: per car on MuJoCo (one ``MjModel`` per distinct vehicle and
+  topology, one ``MjData`` per car); stacked on the linear plant (one (21, 26)
+  step matrix per distinct vehicle and topology, all its cars in one product).
+* **Controller**: by class and the options that select code (e.g. the
+  skyhook ``variant``); the numeric options (gains, scale factors) are
+  stacked to (G, 4) or (G, 1) and the controller's own ``command`` runs on
+  the stacked observation (numpy broadcasting: :data:`STACKED_OPTIONS`). A
+  controller without a stacked form (``lqr``, or any other object) runs car
+  by car, which is exact for every controller.
+* **Damper**: by mode and topology; ``ideal`` and ``clipped`` are
+  elementwise, ``mr`` has a stacked form here (:class:`StackedMR`) with the
+  scalar path's arithmetic; topology ``replace``
+  (:class:`models.damper.ReplacingDamper`) stacks its demand ``u - c_s d'``
+  in front of the stacked inner mode, grouped also by ``adds_to_passive``;
+  any other damper object (a Bouc-Wen device file) runs car by car.
+
+Why MuJoCo steps in a Python loop over ``MjData`` rather than through
+``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves
+out ``qacc``; the trajectory's accelerations (and the ADD controllers'
+input) are MuJoCo's RK4 step-average ``qacc``, which ``(v1 - v0) / dt`` equals
+only to rounding, so a rollout batch cannot equal the single run bit for bit.
+The loop costs ``benchmarks/bench_batch.py``'s ``mujoco_batch_ratio`` over a
+bare ``mj_step`` loop; rollout's figures are in that benchmark too.
+
+The lumped engine (``sim/lumped_engine.py``) could join stacked by a plant
+class with the methods of :class:`_LinearBatch` (``reset``, ``advance``,
+``warnings``, ``signals``, ``recorded``, ``cars``) and a line in
+:func:`_make_plant`: its nonlinear elements are elementwise on (N, 4) arrays;
+its RK4 stages would then be (N, 14) products, equal to the single run's only
+to rounding. Until then it runs car by car (:data:`BATCH_ENGINES`).
+"""
+
+from sim.batch.loop import BATCH_ENGINES, batch_metrics, lockstep_groups, simulate_batch
+from sim.batch.stacked import CHUNK_STEPS, STACKED_OPTIONS, StackedMR
+
+__all__ = [
+    "BATCH_ENGINES",
+    "CHUNK_STEPS",
+    "STACKED_OPTIONS",
+    "StackedMR",
+    "batch_metrics",
+    "lockstep_groups",
+    "simulate_batch",
+]

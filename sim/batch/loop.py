@@ -1,0 +1,426 @@
+"""The lockstep loop and the public calls: simulate_batch, batch_metrics."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from models.conventions import WHEEL_COORDS, Coord
+from models.errors import UserError
+from sim.batch.plants import _make_plant
+from sim.batch.running import _RunningMetrics
+from sim.batch.stacked import (
+    _OBS,
+    CHUNK_STEPS,
+    STACKED_OPTIONS,
+    _controller_key,
+    _damper_key,
+    _groups,
+    _index,
+    _PerCarController,
+    _stacked_damper,
+    _StackedController,
+)
+from sim.metrics import TrajectoryMetrics
+from sim.runner import (
+    CHECK_EVERY,
+    RUNAWAY_ANGLE,
+    RUNAWAY_EXTENSION,
+    SimulationDiverged,
+    Trajectory,
+    _divergence,
+    check_timestep,
+    control_steps,
+    step_count,
+)
+from sim.scenario import Scenario
+
+# --------------------------------------------------------------------------- the loop
+
+
+def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) -> list[list[int]]:
+    """Indices of the scenarios that can advance together (same engine, timestep,
+    step count and control period), in first-seen order."""
+    out: dict[tuple, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        eng = s.engine if engine is None else engine
+        n = step_count(s.duration, s.timestep)
+        every = control_steps(s.timestep, 1.0 / s.control_rate)
+        out.setdefault((eng, s.timestep, n, every), []).append(i)
+    return list(out.values())
+
+
+def _heights(roads: Sequence[Any], t: np.ndarray) -> np.ndarray:
+    """Road heights of every car at times ``t``: shape (len(t), N, 4)."""
+    out = np.empty((len(t), len(roads), 4))
+    first: dict[int, int] = {}
+    for i, road in enumerate(roads):
+        j = first.setdefault(id(road), i)
+        out[:, i] = road.heights(t) if j == i else out[:, j]
+    return out
+
+
+def _run(
+    scenarios: Sequence[Scenario],
+    engine: str,
+    *,
+    metrics: bool,
+    settle: Sequence[float] | None,
+    controllers: Sequence[Any] | None = None,
+    dampers: Sequence[Any] | None = None,
+) -> list[Any]:
+    """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car."""
+    first = scenarios[0]
+    dt = first.timestep
+    n = step_count(first.duration, dt)
+    every = control_steps(dt, 1.0 / first.control_rate)
+    vehicles = [s.vehicle for s in scenarios]
+    for v in set(vehicles):
+        check_timestep(v, dt)
+    count = len(scenarios)
+    plant = _make_plant(engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt)
+    controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
+    if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
+        dampers = [
+            s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
+            for s, c in zip(scenarios, controllers, strict=True)
+        ]
+    ctl_groups = []
+    for idx in _groups(controllers, _controller_key):
+        group = [controllers[i] for i in idx]
+        stacked = type(group[0]) in STACKED_OPTIONS
+        ctl_groups.append(
+            (_index(idx, count), (_StackedController if stacked else _PerCarController)(group))
+        )
+    dmp_groups = [
+        (_index(idx, count), _stacked_damper([dampers[i] for i in idx], exact=plant.exact))
+        for idx in _groups(dampers, _damper_key)
+    ]
+    modes = [  # the divergence message's cause, as the single runner words it
+        "passive" if s.controller == "passive" else str(getattr(d, "mode", ""))
+        for s, d in zip(scenarios, dampers, strict=True)
+    ]
+    made: dict[tuple, Any] = {}  # cars on the same road share one road object
+    roads = []
+    for s in scenarios:
+        key = (repr(sorted(s.road.items())), s.vehicle, s.duration)
+        if key not in made:
+            made[key] = s.make_road()
+        roads.append(made[key])
+    times = np.arange(n + 1) * dt
+    t_list = times.tolist()
+    window = CHUNK_STEPS if metrics else n
+    errors: list[Exception | None] = [None] * count
+    alive = plant.alive
+
+    def kill(i: int, error: Exception) -> None:
+        errors[i] = error
+        alive[i] = False
+
+    plant.reset(window)
+    for _, c in ctl_groups:
+        c.reset()
+    for _, d in dmp_groups:
+        d.reset()
+    u_cmd = np.zeros((count, 4))
+    force = np.zeros((count, 4))
+    current = np.full((count, 4), np.nan)
+    logs = np.empty((3, window, count, 4))  # force_cmd, force, current
+    roads_full = None
+    acc = None
+    if metrics:
+        fs = 1.0 / float(times[1] - times[0])
+        settles = np.array([s.settle for s in scenarios] if settle is None else settle, float)
+        acc = _RunningMetrics(vehicles, fs, settles)
+        last: dict[str, np.ndarray] = {}
+
+    with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
+        for lo in range(0, n, window):
+            hi = min(n, lo + window)
+            if lo:
+                plant.restart()
+            q = _heights(roads, times[lo : hi + 1])
+            q_mid = _heights(roads, times[lo:hi] + dt / 2)
+            if roads_full is None and not metrics:
+                roads_full = q
+            suspect = ~np.isfinite(q).all(axis=(0, 2)) | ~np.isfinite(q_mid).all(axis=(0, 2))
+            for i in np.flatnonzero(alive & suspect):
+                bad = ~(np.isfinite(q[:, i]).all(axis=1))
+                bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
+                if bad.any() or bad_mid.any():
+                    at = np.argmax(bad) if bad.any() else np.argmax(bad_mid)
+                    kill(i, UserError(f"road height is not finite (NaN or infinite) at "
+                                      f"t = {times[lo + at]:.3f} s"))  # fmt: skip
+            obs = plant.obs
+            for k in range(lo, hi):
+                j = k - lo
+                if k % every == 0:
+                    if not alive.all():
+                        obs[~alive] = 0.0  # a failed car's row never reaches a controller
+                    if not math.isfinite(obs.sum()):  # one sum: the common case is cheap
+                        for i in np.flatnonzero(~np.isfinite(obs).all(axis=1)):
+                            o = obs[i]
+                            problem = _divergence(
+                                t_list[k], o[_OBS["x"]], o[_OBS["ext"]],
+                                q[j, i] - o[_OBS["x"]][WHEEL_COORDS], u_cmd[i], modes[i],
+                            )  # fmt: skip
+                            kill(i, SimulationDiverged(problem or "the state became NaN"))
+                        obs[~alive] = 0.0
+                    for idx, c in ctl_groups:
+                        u_cmd[idx] = c.command(t_list[k], obs[idx], q[j][idx])
+                for idx, d in dmp_groups:
+                    f, cur = d.deliver(u_cmd[idx], obs[idx, 4:8], dt)
+                    force[idx] = f
+                    if cur is not None:
+                        current[idx] = cur
+                logs[0, j], logs[1, j], logs[2, j] = u_cmd, force, current
+                check = k % CHECK_EVERY == 0
+                if check:  # as the single runner: the state before the step, warnings after
+                    before = obs.copy()
+                    ext, x = before[:, _OBS["ext"]], before[:, _OBS["x"]]
+                    ok = (
+                        (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
+                        & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
+                        & (np.abs(force).max(axis=1) < math.inf)
+                    )
+                plant.advance(j, force, q[j], q_mid[j], q[j + 1])
+                if check:
+                    for i in np.flatnonzero(alive & ~ok if plant.quiet else alive):
+                        warned = plant.warnings(i)
+                        if ok[i] and not warned:
+                            continue
+                        problem = _divergence(
+                            times[k], x[i], ext[i], q[j, i] - x[i][WHEEL_COORDS], force[i],
+                            modes[i],
+                        ) or (
+                            f"simulation diverged at t = {times[k]:.3f} s: {warned}; "
+                            "likely cause: timestep too coarse or forces too large"
+                        )  # fmt: skip
+                        kill(i, SimulationDiverged(problem))
+            if metrics:
+                m = hi - lo
+                r = plant.signals(m)  # (N, m, ...) arrays
+                xddot = r["xddot"]
+                sig = {
+                    "acc": xddot[:, :, Coord.HEAVE],
+                    "pitch": xddot[:, :, Coord.PITCH],
+                    "roll": xddot[:, :, Coord.ROLL],
+                    "ext": r["ext"],
+                    "ext_rate": r["ext_rate"],
+                    "tyre": q[:m].transpose(1, 0, 2) - r["x"][:, :, WHEEL_COORDS],
+                    "force": logs[1, :m].transpose(1, 0, 2),
+                    "tyre_force": np.stack([
+                        plant.cars[i].element_forces(
+                            r["x"][i], r["xdot"][i], r["ext"][i], q[:m, i],
+                            (q[1 : m + 1, i] - q[:m, i]) / dt,
+                        )[0]
+                        for i in range(count)
+                    ]),
+                }  # fmt: skip
+                if not alive.all():  # a failed car's numbers are not summed into anything
+                    for value in sig.values():
+                        value[~alive] = 0.0
+                acc.add(times[lo:hi], sig)
+                last = {i: (r["x"][i, -1], r["ext"][i, -1], q[m - 1, i]) for i in range(count)}
+                last_force = logs[1, m - 1].copy()
+
+    results: list[Any] = []
+    for i, s in enumerate(scenarios):
+        if errors[i] is not None:
+            results.append(errors[i])
+            continue
+        if metrics:
+            x_end, ext_end, q_end = last[i]
+            final = _divergence(times[n - 1], x_end, ext_end, q_end - x_end[WHEEL_COORDS],
+                                last_force[i], modes[i])  # fmt: skip
+            if final:
+                results.append(SimulationDiverged(final))
+                continue
+            try:
+                results.append(acc.result(i, float(times[n - 1])))
+            except ValueError as exc:
+                results.append(exc)
+            continue
+        rec = plant.recorded(i, n)
+        forces = np.ascontiguousarray(logs[1, :, i])
+        final = _divergence(times[n - 1], rec["x"][-1], rec["ext"][-1],
+                            roads_full[n - 1, i] - rec["x"][-1, WHEEL_COORDS], forces[-1],
+                            modes[i])  # fmt: skip
+        if final:
+            results.append(SimulationDiverged(final))
+            continue
+        meta = s.describe() | {"engine": engine}
+        meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+        q_i = roads_full[:, i]
+        tyre_forces, stop_forces = plant.cars[i].element_forces(
+            rec["x"], rec["xdot"], rec["ext"], q_i[:-1], np.diff(q_i, axis=0) / dt
+        )
+        results.append(
+            Trajectory(
+                t=times[:-1],
+                x=rec["x"],
+                xdot=rec["xdot"],
+                xddot=rec["xddot"],
+                ext=rec["ext"],
+                ext_rate=rec["ext_rate"],
+                road=np.ascontiguousarray(roads_full[:-1, i]),
+                force_cmd=np.ascontiguousarray(logs[0, :, i]),
+                force=forces,
+                current=np.ascontiguousarray(logs[2, :, i]),
+                params=s.vehicle,
+                meta=meta,
+                road_speed=getattr(roads[i], "speed", None),
+                tyre_force=tyre_forces,
+                stop_force=stop_forces,
+            )
+        )
+    return results
+
+
+BATCH_ENGINES = ("mujoco", "linear")
+"""Engines with a lockstep batch plant; any other (``lumped``) runs car by car."""
+
+
+def _single(
+    scenario: Scenario, engine: str, *, metrics: bool, settle: float | None, plants: dict
+) -> Any:
+    """One car as :func:`sim.scenario.simulate` runs it (and its metrics), or its exception.
+
+    The plant is shared by the cars of one vehicle, topology and timestep
+    (``plants``, a cache): :func:`sim.runner.run` resets it and begins a new
+    record, so each run is the single run's; building a plant (a matrix
+    exponential) costs more than a short run.
+    """
+    from sim.metrics import trajectory_metrics
+    from sim.runner import run
+    from sim.scenario import make_plant
+
+    try:
+        key = (engine, scenario.vehicle, scenario.topology, scenario.timestep)
+        if key not in plants:
+            plants[key] = make_plant(scenario, engine)
+        controller = scenario.make_controller()
+        damper = scenario.make_damper(adds_to_passive=getattr(controller, "adds_to_passive", False))
+        traj = run(
+            plants[key],
+            controller,
+            damper,
+            scenario.make_road(),
+            duration=scenario.duration,
+            control_period=1.0 / scenario.control_rate,
+            meta=scenario.describe() | {"engine": engine},
+        )
+        if not metrics:
+            return traj
+        return trajectory_metrics(traj, settle=scenario.settle if settle is None else settle)
+    except Exception as exc:  # a failed car is a result, the others run on
+        return exc
+
+
+def _dispatch(
+    scenarios: Sequence[Scenario], engine: str | None, *, metrics: bool, settle: Any
+) -> list[Any]:
+    scenarios = list(scenarios)
+    results: list[Any] = [None] * len(scenarios)
+    plants: dict[tuple, Any] = {}  # the single plants of the car-by-car engines
+    for idx in lockstep_groups(scenarios, engine):
+        group = [scenarios[i] for i in idx]
+        eng = group[0].engine if engine is None else engine
+        group_settle = None if settle is None else [settle[i] for i in idx]
+        if eng not in BATCH_ENGINES:  # lumped: car by car through its own plant
+            out = [
+                _single(s, eng, metrics=metrics, plants=plants,
+                        settle=None if group_settle is None else group_settle[k])
+                for k, s in enumerate(group)
+            ]  # fmt: skip
+            for i, r in zip(idx, out, strict=True):
+                results[i] = r
+            continue
+        try:
+            out = _run(group, eng, metrics=metrics, settle=group_settle)
+        except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own
+            if not metrics or len(group) == 1:
+                out = [exc] * len(group)
+            else:
+                out = [_dispatch([s], engine, metrics=True,
+                                 settle=None if group_settle is None else [group_settle[k]])[0]
+                       for k, s in enumerate(group)]  # fmt: skip
+        for i, r in zip(idx, out, strict=True):
+            results[i] = r
+    return results
+
+
+def simulate_batch(
+    scenarios: Sequence[Scenario], *, engine: str | None = None, errors: str = "raise"
+) -> list[Trajectory | Exception]:
+    """Run N scenarios in lockstep; each result equals :func:`sim.scenario.simulate` of it alone.
+
+    Holds every car's full record (about 4 kB per car-step with the logs);
+    for many cars use :func:`batch_metrics`.
+
+    Args:
+        scenarios: what to run; they may differ in road, vehicle, controller,
+            options and damper mode (see the module docstring for the grouping).
+        engine: ``"mujoco"``, ``"linear"`` or ``"lumped"`` (car by car) for all;
+            default each scenario's.
+        errors: ``"raise"`` (the first failed car's error, its scenario named)
+            or ``"return"`` (the exception object in that car's place).
+
+    Returns:
+        One :class:`sim.runner.Trajectory` (or exception) per scenario, in order.
+
+    Raises:
+        SimulationDiverged or ValueError: a car failed and ``errors="raise"``.
+    """
+    if errors not in ("raise", "return"):
+        raise ValueError(f"errors must be 'raise' or 'return', got {errors!r}")
+    results = _dispatch(scenarios, engine, metrics=False, settle=None)
+    return _raise_first(scenarios, results) if errors == "raise" else results
+
+
+def batch_metrics(
+    scenarios: Sequence[Scenario],
+    *,
+    engine: str | None = None,
+    settle: Sequence[float] | float | None = None,
+) -> list[TrajectoryMetrics | Exception]:
+    """Metrics only of N scenarios in lockstep, without holding their trajectories.
+
+    Keeps :data:`CHUNK_STEPS` steps of each car at a time and reduces them
+    into running sums: what a sweep or a tuning study needs. Each car's
+    :class:`~sim.metrics.TrajectoryMetrics` (the same type, names and order)
+    equals :func:`sim.metrics.trajectory_metrics` of its single run to about
+    1e-15 relative (summation order; tested at 1e-12), its validity shares
+    exactly.
+
+    Args:
+        scenarios: what to run.
+        engine: ``"mujoco"``, ``"linear"`` or ``"lumped"`` (car by car) for all;
+            default each scenario's.
+        settle: start of each metric window, s (one number for all, or one
+            per scenario); default each scenario's ``settle``.
+
+    Returns:
+        Per scenario, in order, its :class:`~sim.metrics.TrajectoryMetrics`
+        (``.as_dict()`` for JSON, ``.flat()`` for a table row), or the exception
+        its car ended with (:class:`sim.runner.SimulationDiverged`,
+        :class:`models.errors.UserError`): a failed car is a result, the others
+        run on.
+    """
+    if settle is not None and np.ndim(settle) == 0:
+        settle = [float(settle)] * len(scenarios)
+    return _dispatch(scenarios, engine, metrics=True, settle=settle)
+
+
+def _raise_first(scenarios: Sequence[Scenario], results: list[Any]) -> list[Any]:
+    for s, r in zip(scenarios, results, strict=True):
+        if isinstance(r, Exception):
+            raise type(r)(f"scenario {s.name!r}: {r}") from r
+    return results
+
+
+__all__ = ["BATCH_ENGINES", "batch_metrics", "lockstep_groups", "simulate_batch"]

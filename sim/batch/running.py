@@ -1,0 +1,120 @@
+"""Metrics of a batch folded step window by step window (the metrics-only mode)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.signal
+
+from models.errors import UserError
+from models.linear import FullCarLinear
+from models.params import VehicleParams
+from sim.metrics import TrajectoryMetrics, comfort_band, wk_sos
+
+# --------------------------------------------------------------------------- metrics
+
+
+class _RunningMetrics:
+    """:func:`sim.metrics.trajectory_metrics` of N cars from windows of their record.
+
+    Sums of squares, fourth powers, maxima and sums per car, and the ISO 2631
+    Wk filter carried across windows by its state: the same quantities as the
+    whole-record functions, summed in another order (1e-15 relative).
+    """
+
+    def __init__(self, vehicles: Sequence[VehicleParams], fs: float, settle: np.ndarray) -> None:
+        n = len(vehicles)
+        self.fs, self.settle = fs, settle
+        self.sos = wk_sos(fs)
+        self.zi = np.zeros((self.sos.shape[0], n, 2))
+        self.static = np.array([FullCarLinear(v).static_loads()[1] for v in vehicles])
+        self.bump = np.array([v.bump_travel for v in vehicles])[:, None, None]
+        self.rebound = np.array([v.rebound_travel for v in vehicles])[:, None, None]
+        self.count = np.zeros(n)
+        self.sums = {
+            k: np.zeros((n, 4) if k.endswith("_4") else n)
+            for k in ("acc2", "wk2", "wk4", "pitch2", "roll2", "ext2_4", "tyre2_4", "load2_4",
+                      "force2_4", "power_4", "off_4", "stop_4")
+        }  # fmt: skip
+        self.peaks = {"acc": np.zeros(n), "ext_4": np.zeros((n, 4))}
+
+    def add(self, t: np.ndarray, sig: dict[str, np.ndarray]) -> None:
+        """One window: ``t`` (m,), signals (N, m) or (N, m, 4)."""
+        wk, self.zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=1, zi=self.zi)
+        w = (t[None, :] >= self.settle[:, None] - 1e-12).astype(float)  # (N, m)
+        if not w.any():
+            return
+        s = self.sums
+        if w.all():  # the whole window counts for every car (the common case): no weights
+            self.count += w.shape[1]
+
+            def total(x: np.ndarray) -> np.ndarray:
+                return x.sum(axis=1)
+
+            def peak(x: np.ndarray) -> np.ndarray:
+                return x.max(axis=1)
+        else:  # 1.0 * x is x: the weighted sums equal the unweighted ones where w is 1
+            self.count += w.sum(axis=1)
+
+            def total(x: np.ndarray) -> np.ndarray:
+                return ((w if x.ndim == 2 else w[:, :, None]) * x).sum(axis=1)
+
+            def peak(x: np.ndarray) -> np.ndarray:
+                return ((w if x.ndim == 2 else w[:, :, None]) * x).max(axis=1)
+
+        s["acc2"] += total(sig["acc"] ** 2)
+        s["wk2"] += total(wk**2)
+        s["wk4"] += total(wk**4)
+        s["pitch2"] += total(sig["pitch"] ** 2)
+        s["roll2"] += total(sig["roll"] ** 2)
+        # The dynamic tyre load is the recorded total tyre force less the static
+        # load (sim.metrics.trajectory_metrics), and the validity shares count it.
+        load = sig["tyre_force"] - self.static[:, None, :]
+        s["off_4"] += total((sig["tyre_force"] <= 0.0).astype(float))
+        s["stop_4"] += total(
+            ((sig["ext"] < -self.bump) | (sig["ext"] > self.rebound)).astype(float)
+        )
+        s["ext2_4"] += total(sig["ext"] ** 2)
+        s["tyre2_4"] += total(sig["tyre"] ** 2)
+        s["load2_4"] += total(load**2)
+        s["force2_4"] += total(sig["force"] ** 2)
+        s["power_4"] += total(sig["force"] * sig["ext_rate"])
+        self.peaks["acc"] = np.maximum(self.peaks["acc"], peak(np.abs(sig["acc"])))
+        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], peak(np.abs(sig["ext"])))
+
+    def result(self, i: int, t_end: float) -> TrajectoryMetrics:
+        from models.conventions import CORNERS
+
+        c, s = self.count[i], self.sums
+        if c < 2:
+            raise UserError(
+                f"metric window t >= {self.settle[i]} s holds no samples (run ends at {t_end})"
+            )
+
+        def corners(values: np.ndarray) -> dict[str, float]:
+            return {k: float(v) for k, v in zip(CORNERS, values, strict=True)}
+
+        wk_rms = math.sqrt(s["wk2"][i] / c)
+        load_rms = np.sqrt(s["load2_4"][i] / c)
+        off, stop = s["off_4"][i] / c, s["stop_4"][i] / c
+        return TrajectoryMetrics(
+            body_acc_rms=math.sqrt(s["acc2"][i] / c),
+            body_acc_wk_rms=wk_rms,
+            body_acc_vdv=float((s["wk4"][i] / self.fs) ** 0.25),
+            comfort=comfort_band(wk_rms),
+            body_acc_peak=float(self.peaks["acc"][i]),
+            pitch_acc_rms=math.sqrt(s["pitch2"][i] / c),
+            roll_acc_rms=math.sqrt(s["roll2"][i] / c),
+            susp_defl_rms=corners(np.sqrt(s["ext2_4"][i] / c)),
+            susp_travel_peak=corners(self.peaks["ext_4"][i]),
+            tyre_defl_rms=corners(np.sqrt(s["tyre2_4"][i] / c)),
+            tyre_load_rms=corners(load_rms),
+            tyre_load_rel_rms=corners(load_rms / self.static[i]),
+            force_rms=corners(np.sqrt(s["force2_4"][i] / c)),
+            damper_power_mean=corners(s["power_4"][i] / c),
+            tyre_off_road=corners(off),
+            stop_contact=corners(stop),
+            outside_linear_validity=bool(off.any() or stop.any()),
+        )

@@ -1,0 +1,243 @@
+"""Controllers and damper modes over (N, 4) arrays, called once a step for a whole batch."""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from controllers.add import ADDController, SHADDController
+from controllers.base import OBSERVATION_LAYOUT, OBSERVATION_PACKED_SIZE, Observation
+from controllers.fuzzy import FuzzyController
+from controllers.passive import PassiveController
+from controllers.skyhook import GroundhookController, HybridController, SkyhookController
+from models.damper import ClippedDamper, IdealDamper, MRDamperMode, ReplacingDamper
+
+CHUNK_STEPS = 250
+"""Steps a metrics-only batch holds at a time (about 64 kB per car on MuJoCo)."""
+
+STACKED_OPTIONS: dict[type, tuple[str, ...]] = {
+    PassiveController: (),
+    SkyhookController: ("c_sky",),
+    GroundhookController: ("c_ground",),
+    HybridController: ("alpha", "c_sky", "c_ground"),
+    ADDController: ("c_on",),
+    SHADDController: ("c_on", "alpha"),
+    FuzzyController: ("_gx", "_gy", "_ku"),
+}
+"""Controllers whose ``command`` broadcasts over (N, 4), and the attributes a batch stacks."""
+
+_OBS = OBSERVATION_LAYOUT  # one packed observation row per car: (N, 34)
+_N_OBS = OBSERVATION_PACKED_SIZE
+
+
+def _observation(t: float, obs: np.ndarray, road: np.ndarray) -> Observation:
+    """An :class:`Observation` of the packed rows of ``obs`` ((G, 34) or (34,))."""
+    return Observation(t=t, road=road, **{name: obs[..., sl] for name, sl in _OBS.items()})
+
+
+# --------------------------------------------------------------------------- controllers
+
+
+def _controller_key(controller: Any) -> tuple:
+    """Controllers with equal keys share one stacked call."""
+    cls = type(controller)
+    if cls not in STACKED_OPTIONS:
+        return ("per car",)
+    stacked = STACKED_OPTIONS[cls]
+    fixed = tuple(
+        (k, v)
+        for k, v in sorted(vars(controller).items())
+        if k not in stacked and isinstance(v, (str, bool, int, float))
+    )
+    if cls is FuzzyController:  # the same compiled table
+        fixed += (id(controller.surface.table),)
+    return (cls, fixed)
+
+
+class _StackedController:
+    """One controller object standing for G cars: its numeric options stacked."""
+
+    def __init__(self, controllers: Sequence[Any]) -> None:
+        first = controllers[0]
+        self.obj = copy.copy(first)
+        for name in STACKED_OPTIONS[type(first)]:
+            values = np.stack([np.asarray(getattr(c, name), dtype=float) for c in controllers])
+            setattr(self.obj, name, values[:, None] if values.ndim == 1 else values)
+        self.n = len(controllers)
+
+    def reset(self) -> None:
+        self.obj.reset()
+
+    def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
+        u = self.obj.command(_observation(t, obs, road))
+        return np.broadcast_to(u, (self.n, 4))
+
+
+class _PerCarController:
+    """Any controller, called car by car on its own row (exact for every controller)."""
+
+    def __init__(self, controllers: Sequence[Any]) -> None:
+        self.controllers = list(controllers)
+
+    def reset(self) -> None:
+        for c in self.controllers:
+            c.reset()
+
+    def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
+        return np.array(
+            [
+                c.command(_observation(t, o, r))
+                for c, o, r in zip(self.controllers, obs, road, strict=True)
+            ]
+        )
+
+
+# --------------------------------------------------------------------------- dampers
+
+
+class StackedMR:
+    """:class:`models.damper.MRDamperMode` for G cars, its arithmetic on (G, 4) arrays.
+
+    Each operation is the scalar path's with ``|v|`` for the branch sign (the
+    negation is exact) and ``math.tanh`` (``numpy.tanh`` differs from it in the
+    last bit), so every car equals its own :class:`MRDamperMode` bit for bit.
+
+    Args:
+        dampers: one :class:`MRDamperMode` per car (their device parameters may differ).
+        exact: ``math.tanh`` element by element (bit for bit, about 0.7 us per
+            corner); otherwise ``numpy.tanh`` (last-bit differences; for the
+            linear plant, which is compared to 1e-12 anyway).
+    """
+
+    mode = "mr"
+
+    def __init__(self, dampers: Sequence[MRDamperMode], *, exact: bool = True) -> None:
+        params = [d.device.params for d in dampers]
+        self.exact = exact
+
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(p, name) for p in params], dtype=float)[:, None]
+
+        self.c0_off, self.c0_amp = col("c0_off"), col("c0_per_amp")
+        self.fy_off, self.fy_amp = col("fy_off"), col("fy_per_amp")
+        self.inv_v0 = 1.0 / col("v0")
+        self.i_max = col("i_max")
+        self.tau = [p.tau for p in params]
+        self._dt = -1.0
+        self.reset()
+
+    def reset(self) -> None:
+        self.current = np.zeros((len(self.tau), 4))
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if dt != self._dt:
+            self._dt = dt
+            self.decay = np.array([0.0 if t == 0.0 else math.exp(-dt / t) for t in self.tau])[
+                :, None
+            ]
+        w = np.abs(v)
+        arg = w * self.inv_v0
+        if self.exact:
+            shape = np.array([math.tanh(a) for a in arg.ravel().tolist()]).reshape(arg.shape)
+        else:
+            shape = np.tanh(arg)
+        a0 = self.c0_off * w + self.fy_off * shape
+        a1 = self.c0_amp * w + self.fy_amp * shape
+        positive = v > 0.0
+        demand = np.where(positive, -u, u)
+        ok = (demand > a0) & (a1 > 1e-9) & (v != 0.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            command = np.where(ok, (demand - a0) / a1, 0.0)
+        command = np.where(command > self.i_max, self.i_max, command)
+        self.current = command + (self.current - command) * self.decay
+        force = a0 + self.current * a1
+        return np.where(positive, -force, force), self.current
+
+
+class _StackedElementwise:
+    """``ideal`` or ``clipped`` for G cars: the single damper's ``deliver`` broadcasts."""
+
+    def __init__(self, damper: Any) -> None:
+        self.damper = damper
+        self.mode = damper.mode
+
+    def reset(self) -> None:
+        self.damper.reset()
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, None]:
+        return self.damper.deliver(u, v, dt)[0], None
+
+
+class _PerCarDamper:
+    """Any damper object, car by car."""
+
+    def __init__(self, dampers: Sequence[Any]) -> None:
+        self.dampers = list(dampers)
+
+    def reset(self) -> None:
+        for d in self.dampers:
+            d.reset()
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        out = [d.deliver(ui, vi, dt) for d, ui, vi in zip(self.dampers, u, v, strict=True)]
+        force = np.array([f for f, _ in out])
+        current = np.array([np.full(4, np.nan) if c is None else c for _, c in out])
+        return force, current
+
+
+class _StackedReplacing:
+    """Topology ``replace`` for G cars: :class:`ReplacingDamper`'s demand on (G, 4), then
+    the stacked inner mode (the same elementwise arithmetic as each car's own)."""
+
+    def __init__(self, dampers: Sequence[ReplacingDamper], inner: Any) -> None:
+        self.inner = inner
+        self.c_passive = np.stack([d.c_passive for d in dampers])
+        self.adds_to_passive = dampers[0].adds_to_passive
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, Any]:
+        demand = u - self.c_passive * v if self.adds_to_passive else u
+        return self.inner.deliver(demand, v, dt)
+
+
+def _damper_key(damper: Any) -> tuple:
+    if type(damper) is ReplacingDamper:
+        return ("replace", damper.adds_to_passive, *_damper_key(damper.inner))
+    if type(damper) in (IdealDamper, ClippedDamper):
+        return (type(damper),)
+    if type(damper) is MRDamperMode:
+        return (MRDamperMode,)
+    return ("per car",)
+
+
+def _stacked_damper(dampers: Sequence[Any], *, exact: bool) -> Any:
+    kind = type(dampers[0])
+    if len({type(d) for d in dampers}) > 1:
+        return _PerCarDamper(dampers)
+    if kind is ReplacingDamper:
+        inner = _stacked_damper([d.inner for d in dampers], exact=exact)
+        return _StackedReplacing(dampers, inner)
+    if kind in (IdealDamper, ClippedDamper):
+        return _StackedElementwise(dampers[0])
+    if kind is MRDamperMode:
+        return StackedMR(dampers, exact=exact)
+    return _PerCarDamper(dampers)
+
+
+def _groups(items: Sequence[Any], key: Callable[[Any], tuple]) -> list[np.ndarray]:
+    """Indices of ``items`` with equal keys, in first-seen order."""
+    out: dict[tuple, list[int]] = {}
+    for i, item in enumerate(items):
+        out.setdefault(key(item), []).append(i)
+    return [np.array(v) for v in out.values()]
+
+
+def _index(idx: np.ndarray, n: int) -> np.ndarray | slice:
+    """A slice where the indices are all cars in order (a view, no copy)."""
+    return slice(None) if len(idx) == n and np.array_equal(idx, np.arange(n)) else idx
