@@ -28,6 +28,7 @@ the default (15 ms; Spencer et al.'s 190 1/s) or the user's ``--lag``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 from collections.abc import Mapping
@@ -170,11 +171,23 @@ def load_device(path: str | Path) -> Device:
         UserError: a missing or invalid file, unknown keys, bad values (one line).
     """
     path = Path(path)
+    try:
+        stat = path.stat()
+    except OSError:  # read_toml names the problem
+        return _load_device(str(path), 0, -1)
+    # A scenario names its device once but validates it on every construction and
+    # records it on every run: read and hash each version of the file once.
+    return _load_device(str(path), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _load_device(path: str, mtime_ns: int, size: int) -> Device:
+    """:func:`load_device` of one version (``mtime_ns``, ``size``) of a file; a failure
+    raises and is not cached."""
+    del mtime_ns, size  # the cache key only
     data = read_toml(path, kind="device")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return device_from_mapping(
-        data, source=f"device file {str(path)!r}", path=str(path), sha256=digest
-    )
+    digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return device_from_mapping(data, source=f"device file {path!r}", path=path, sha256=digest)
 
 
 def resolve_device(

@@ -364,6 +364,15 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
+    """``--workers N | --scheduler ADDR``: where ``sweep`` and ``tune`` run their cases."""
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
+    )
+    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``suspension`` and its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -440,11 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = sub.add_parser("sweep", help="a grid of cases on Dask: results table and league")
     sweep.add_argument("sweep", metavar="SWEEP.toml")
     sweep.add_argument("--out", required=True, help="output folder (reruns skip completed cases)")
-    where = sweep.add_mutually_exclusive_group()
-    where.add_argument(
-        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
-    )
-    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+    _add_cluster_options(sweep)
     sweep.add_argument("--force", action="store_true", help="recompute completed cases too")
     sweep.add_argument("--league-md", metavar="PATH", help="also write the league table here")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -495,11 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("tune", metavar="TUNE.toml")
     tune.add_argument("--out", required=True, help="study folder (a rerun continues the study)")
     tune.add_argument("--trials", type=int, help="trials per controller (default the file's)")
-    where = tune.add_mutually_exclusive_group()
-    where.add_argument(
-        "--workers", type=int, help="local worker processes (default one per core; 0: no Dask)"
-    )
-    where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
+    _add_cluster_options(tune)
     tune.add_argument("--force", action="store_true", help="delete the folder's study first")
     tune.add_argument("--tuning-md", metavar="PATH", help="splice tuning.md into this document")
     tune.add_argument("--league-md", metavar="PATH", help="also write the tuned league here")

@@ -228,6 +228,27 @@ def load_scenario(scenario: str | Path | Scenario | Mapping[str, Any] | None, **
     return Scenario.from_mapping(data, source=source)
 
 
+def episode_options(
+    scenario: Scenario,
+    engine: str | None,
+    force_scale: float | np.ndarray | None,
+    reward: Reward | Mapping[str, Any] | None,
+    divergence_penalty: float,
+) -> tuple[str, np.ndarray, Reward, float]:
+    """The checked options of an environment (single or vector): engine, force
+    scales (4,), reward weights and divergence penalty.
+
+    Raises:
+        UserError: a bad scale, reward field or penalty (one line).
+    """
+    if not (math.isfinite(divergence_penalty) and divergence_penalty >= 0):
+        raise UserError(
+            f"{ENV_ID}: divergence_penalty must be finite and >= 0, got {divergence_penalty}"
+        )
+    chosen = scenario.engine if engine is None else engine
+    return chosen, force_scales(force_scale), reward_config(reward), float(divergence_penalty)
+
+
 # The two functions that read the scenario's road table (the scenario schema's seam).
 def has_random_road(scenario: Scenario) -> bool:
     """Whether the scenario's road is random (``iso8608``: a seed draws it)."""
@@ -360,14 +381,9 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> None:
         self.scenario = load_scenario(scenario, **options)
         s = self.scenario
-        self.engine = s.engine if engine is None else engine
-        self.scale = force_scales(force_scale)
-        self.reward_config = reward_config(reward)
-        if not (math.isfinite(divergence_penalty) and divergence_penalty >= 0):
-            raise UserError(
-                f"{ENV_ID}: divergence_penalty must be finite and >= 0, got {divergence_penalty}"
-            )
-        self.divergence_penalty = float(divergence_penalty)
+        self.engine, self.scale, self.reward_config, self.divergence_penalty = episode_options(
+            s, engine, force_scale, reward, divergence_penalty
+        )
         try:
             self.plant: Plant = make_plant(s, self.engine)
         except ValueError as exc:

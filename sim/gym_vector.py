@@ -50,13 +50,12 @@ from sim.gym_env import (
     CostTerms,
     ObservationLayout,
     Reward,
+    episode_options,
     episode_road,
-    force_scales,
     has_random_road,
     load_scenario,
     plant_observe,
     plant_step,
-    reward_config,
 )
 from sim.road import RoadSamples
 from sim.runner import RUNAWAY_ANGLE, RUNAWAY_EXTENSION, control_steps, step_count
@@ -258,16 +257,11 @@ class MRSuspensionVectorEnv(VectorEnv):
         self.scenario = load_scenario(scenario, **options)
         s = self.scenario
         self.num_envs = num_envs
-        self.engine = s.engine if engine is None else engine
+        self.engine, self.scale, self.reward_config, self.divergence_penalty = episode_options(
+            s, engine, force_scale, reward, divergence_penalty
+        )
         if self.engine not in ("mujoco", "linear"):
             raise UserError(f"{ENV_ID}: unknown engine {self.engine!r} (valid: mujoco, linear)")
-        self.scale = force_scales(force_scale)
-        self.reward_config = reward_config(reward)
-        if not (np.isfinite(divergence_penalty) and divergence_penalty >= 0):
-            raise UserError(
-                f"{ENV_ID}: divergence_penalty must be finite and >= 0, got {divergence_penalty}"
-            )
-        self.divergence_penalty = float(divergence_penalty)
         if s.topology != "parallel" or s.damper_device is not None:
             raise UserError(
                 f"{ENV_ID} vector environment: topology {s.topology!r} and MR device files run "

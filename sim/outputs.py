@@ -20,7 +20,8 @@ import os
 import re
 import signal
 import tempfile
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -158,6 +159,23 @@ def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
     return write_atomic(path, lambda f: fig.savefig(f, format=fmt, **kwargs), binary=True)
+
+
+@contextlib.contextmanager
+def sigint_handler(handler: Callable[[int, Any], None]) -> Iterator[None]:
+    """Route SIGINT to ``handler`` for the block, then restore the previous one.
+
+    Only the main thread may install signal handlers; elsewhere this is a
+    no-op and Ctrl-C keeps Python's default behaviour.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def terminate_as_exit() -> None:

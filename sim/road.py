@@ -76,30 +76,32 @@ class SineRoadSpec(Schema):
         return SineRoad(params, self.amplitude, self.omega, self.speed, self.antisymmetric)
 
 
-class BumpRoadSpec(Schema):
-    """``[road] type = "bump"``: one cosine bump (:class:`BumpRoad`)."""
+class _OneEventSpec(Schema):
+    """What a bump and a pothole share: the event's length, the speed and when it starts."""
 
     schema_name = "road"
-    type: Literal["bump"] = "bump"
-    height: float = number(0.05, unit="m", gt=0.0)
+    type: str  # each subclass's tag (declared here so that it comes first, as in a file)
     length: float = number(0.5, unit="m", gt=0.0)
     speed: float = number(10.0, unit="m/s", gt=0.0)
     start: float = number(0.5, unit="s", ge=0.0)
+
+
+class BumpRoadSpec(_OneEventSpec):
+    """``[road] type = "bump"``: one cosine bump (:class:`BumpRoad`)."""
+
+    type: Literal["bump"] = "bump"
+    height: float = number(0.05, unit="m", gt=0.0)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """The road for ``params``."""
         return BumpRoad(params, self.height, self.length, self.speed, self.start)
 
 
-class PotholeRoadSpec(Schema):
+class PotholeRoadSpec(_OneEventSpec):
     """``[road] type = "pothole"``: a bump of height ``-depth``."""
 
-    schema_name = "road"
     type: Literal["pothole"] = "pothole"
     depth: float = number(0.05, unit="m", gt=0.0)
-    length: float = number(0.5, unit="m", gt=0.0)
-    speed: float = number(10.0, unit="m/s", gt=0.0)
-    start: float = number(0.5, unit="s", ge=0.0)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """The road for ``params``."""

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from models.errors import UserError
+from sim.outputs import sigint_handler
 from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
@@ -88,14 +87,8 @@ class InterruptGuard:
     @contextlib.contextmanager
     def installed(self) -> Iterator[InterruptGuard]:
         """Install the handler for the block (main thread only; elsewhere a no-op)."""
-        if threading.current_thread() is not threading.main_thread():
+        with sigint_handler(self._handler):
             yield self
-            return
-        previous = signal.signal(signal.SIGINT, self._handler)
-        try:
-            yield self
-        finally:
-            signal.signal(signal.SIGINT, previous)
 
 
 def batch_order(cases: Sequence[Case]) -> list[Case]:

@@ -36,8 +36,6 @@ import hashlib
 import json
 import logging
 import shutil
-import signal
-import threading
 import time
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
@@ -45,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import UserError
+from sim.outputs import sigint_handler
 from sim.tune.cluster import Runner, TaskFn, open_runner
 from sim.tune.objective import EvalTask, make_task, run_task
 from sim.tune.schema import OBJECTIVES, Tune
@@ -236,14 +235,8 @@ class _Interrupt:
     @contextlib.contextmanager
     def installed(self) -> Iterator[_Interrupt]:
         """Install the handler for the duration of the block (main thread only)."""
-        if threading.current_thread() is not threading.main_thread():
+        with sigint_handler(self._handler):
             yield self
-            return
-        previous = signal.signal(signal.SIGINT, self._handler)
-        try:
-            yield self
-        finally:
-            signal.signal(signal.SIGINT, previous)
 
 
 class EvaluationCache:
