@@ -7,9 +7,7 @@ number. Table 2 of the paper gives the defaults (``docs/paper.md``, the errata).
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -18,38 +16,6 @@ import numpy as np
 from models.conventions import IS_FRONT, IS_LEFT
 from models.errors import UserError
 from models.schema import Schema, field_ranges, number, read_toml, validate
-
-
-def check_numbers(
-    obj: Any,
-    *,
-    what: str,
-    positive: Iterable[str] = (),
-    non_negative: Iterable[str] = (),
-) -> None:
-    """Refuse a dataclass whose fields are not finite numbers in range, naming the field.
-
-    Args:
-        obj: a dataclass instance whose fields are all numbers.
-        what: how the message names a field (``"LQR weight"``, ...).
-        positive: fields that must be > 0.
-        non_negative: fields that must be >= 0.
-
-    Raises:
-        UserError: ``"{what} 'name' must be ..., got value"``.
-    """
-    for field in dataclasses.fields(obj):
-        value = getattr(obj, field.name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise UserError(f"{what} {field.name!r} must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise UserError(f"{what} {field.name!r} must be finite, got {value}")
-    for name in positive:
-        if getattr(obj, name) <= 0.0:
-            raise UserError(f"{what} {name!r} must be positive, got {getattr(obj, name)}")
-    for name in non_negative:
-        if getattr(obj, name) < 0.0:
-            raise UserError(f"{what} {name!r} must not be negative, got {getattr(obj, name)}")
 
 
 class VehicleParams(Schema):

@@ -152,7 +152,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         check_display()  # before a scenario is simulated
         runs = load_runs(args.source)
         if len(runs) > 1:
-            raise ValueError(f"{args.source!r} holds {len(runs)} runs: view one of its .npz files")
+            raise UserError(f"{args.source!r} holds {len(runs)} runs: view one of its .npz files")
         stats = view(
             runs[0][1],
             speed=args.speed,

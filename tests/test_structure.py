@@ -81,13 +81,14 @@ def test_importing_changes_no_global_state() -> None:
 
 
 def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
-    """The renderer reads Trajectory.road_speed (saved and loaded), never a silent 20 m/s."""
+    """The video and the viewer read Trajectory.road_speed (saved and loaded), never a
+    silent 20 m/s (the viewer did until this was one function)."""
     import dataclasses
 
     import pytest
 
     from models.errors import UserError
-    from sim.render.video import _road_speed
+    from sim.render.scene import road_speed
     from sim.runner import Trajectory
     from sim.scenario import Scenario, simulate
 
@@ -96,4 +97,4 @@ def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
     assert traj.road_speed == 10.0  # the bump's default speed, not the sine's 20 m/s
     assert Trajectory.load(traj.save(tmp_path / "run.npz")).road_speed == 10.0
     with pytest.raises(UserError, match="no road speed"):
-        _road_speed(dataclasses.replace(traj, road_speed=None))
+        road_speed(dataclasses.replace(traj, road_speed=None))

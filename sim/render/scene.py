@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from models.conventions import CORNERS, WHEEL_COORDS, Coord
+from models.errors import UserError
 from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 from sim.render.gl import select_backend
@@ -41,8 +42,6 @@ import mujoco  # noqa: E402
 
 GROUND_PERIOD = 24.0
 """Length over which every pattern on the ground repeats, m: the ground shifts modulo it."""
-DEFAULT_SPEED = 20.0
-"""Vehicle speed when a trajectory does not record one (the paper's), m/s."""
 CAMERAS = NAMES.cameras
 """Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
 SHADOW_SIZE = 1024
@@ -337,11 +336,18 @@ def render_mjcf(params: VehicleParams, *, width: int, height: int) -> str:
     return spec.to_xml()
 
 
-def vehicle_speed(meta: dict[str, Any]) -> float:
-    """Forward speed recorded in a trajectory's ``meta``, m/s (:data:`DEFAULT_SPEED` if none)."""
-    road = meta.get("road")
-    speed = road.get("speed") if isinstance(road, dict) else None
-    return float(speed) if isinstance(speed, (int, float)) and speed > 0 else DEFAULT_SPEED
+def road_speed(traj: Any) -> float:
+    """A trajectory's recorded forward speed, m/s; a run without one is refused, never guessed.
+
+    Raises:
+        UserError: the trajectory records no road speed.
+    """
+    if traj.road_speed is None:
+        raise UserError(
+            "this trajectory records no road speed (a custom road without 'speed'): "
+            "cannot place the car along the road"
+        )
+    return traj.road_speed
 
 
 @dataclasses.dataclass(frozen=True)

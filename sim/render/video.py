@@ -39,7 +39,7 @@ from sim.outputs import (
 from sim.progress import Progress
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
-from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times
+from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times, road_speed
 from sim.runner import Trajectory
 from sim.variants import VARIANTS
 
@@ -187,16 +187,6 @@ def check_video_path(path: str | Path) -> Path:
     return check_output_file(path, what="video")
 
 
-def _road_speed(traj: Trajectory) -> float:
-    """The recorded forward speed, m/s; a run without one is refused, never guessed."""
-    if traj.road_speed is None:
-        raise UserError(
-            "this trajectory records no road speed (a custom road without 'speed'): "
-            "cannot place the car along the road"
-        )
-    return traj.road_speed
-
-
 def run_label(traj: Trajectory) -> str:
     """A panel label from a trajectory's ``meta``: ``passive``, ``fuzzy (MR)``, ..."""
     controller = str(traj.meta.get("controller", "run"))
@@ -312,7 +302,7 @@ class _Panels:
                     traj.road,
                     times,
                     params=traj.params,
-                    speed=_road_speed(traj),
+                    speed=road_speed(traj),
                     exaggerate=exaggerate,
                 )
                 self._jobs.append((scene, self._renderers[traj.params], scene.new_data(), poses))

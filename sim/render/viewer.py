@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from models.errors import UserError
 from sim.outputs import write_atomic
 from sim.render.gl import make_renderer
-from sim.render.scene import RenderScene, frame_poses, frame_times, vehicle_speed
+from sim.render.scene import RenderScene, frame_poses, frame_times, road_speed
 from sim.runner import Trajectory
 
 SCREENSHOT_SIZE = (960, 540)
@@ -149,11 +150,11 @@ def view(
         RenderUnavailable: the screenshot cannot be rendered.
     """
     if not speed > 0:
-        raise ValueError(f"--speed must be positive, got {speed}")
+        raise UserError(f"--speed must be positive, got {speed}")
     if frames is not None and frames < 1:
-        raise ValueError(f"--frames must be at least 1, got {frames}")
+        raise UserError(f"--frames must be at least 1, got {frames}")
     if screenshot is not None and Path(screenshot).suffix.lower() != ".png":
-        raise ValueError(f"the screenshot must be a .png file, got {str(screenshot)!r}")
+        raise UserError(f"the screenshot must be a .png file, got {str(screenshot)!r}")
     check_display()
     import mujoco
 
@@ -161,7 +162,7 @@ def view(
     scene = RenderScene(traj.params, width=width, height=height)
     times = frame_times(float(traj.t[-1]), FPS)
     poses = frame_poses(
-        traj.t, traj.x, traj.road, times, params=traj.params, speed=vehicle_speed(traj.meta)
+        traj.t, traj.x, traj.road, times, params=traj.params, speed=road_speed(traj)
     )
     data = scene.new_data()
     scene.set_pose(data, poses, 0)

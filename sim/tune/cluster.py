@@ -13,6 +13,7 @@ import uuid
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
+from models.errors import UserError
 from sim.tune.objective import EvalTask, run_task
 
 TaskFn = Callable[[EvalTask], dict[str, Any]]
@@ -94,7 +95,7 @@ def open_runner(
         OSError: the scheduler cannot be reached.
     """
     if workers is not None and workers < 0:
-        raise ValueError(f"workers must be 0 (in this process) or more, got {workers}")
+        raise UserError(f"workers must be 0 (in this process) or more, got {workers}")
     if client is not None or (workers == 0 and scheduler is None):
         yield Runner(client, task_fn=task_fn)
         return
