@@ -12,7 +12,6 @@ from dataclasses import field
 from typing import Any
 
 import numpy as np
-import scipy.signal
 
 from models.conventions import CORNERS, Coord
 from models.damper import delivered_power
@@ -110,6 +109,8 @@ def wk_sos(fs: float) -> np.ndarray:
         raise ValueError(
             f"ISO 2631 weighting needs a sample rate of at least {MIN_SAMPLE_RATE:g} Hz, got {fs}"
         )
+    import scipy.signal  # on first use: ~0.4 s to import (SciPy 1.17 loads scipy.stats)
+
     zeros, poles, gain = wk_zpk()
     zd, pd, kd = scipy.signal.bilinear_zpk(zeros, poles, gain, fs)
     return scipy.signal.zpk2sos(zd, pd, kd)
@@ -133,6 +134,8 @@ def iso2631_wk(acc: np.ndarray, fs: float) -> np.ndarray:
         NonFiniteMetric: a finite ``acc`` gave a non-finite output (never
             reported as a number).
     """
+    import scipy.signal
+
     acc = np.asarray(acc, dtype=float)
     weighted = scipy.signal.sosfilt(wk_sos(fs), acc)
     if np.isfinite(acc).all() and not np.isfinite(weighted).all():
