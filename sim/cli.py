@@ -66,6 +66,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {text}")
+    return value
+
+
 REPRODUCE_FILES = (
     "metrics.json",
     "metrics.md",
@@ -82,16 +92,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
     rendered (no OpenGL driver); every other output is written by then.
     """
+    from sim.forked import WorkerLost
     from sim.outputs import check_output_folder, terminate_as_exit
-    from sim.render import VIDEO_NAME
-    from sim.reproduce import VARIANTS, check_duration, reproduce, summary
+    from sim.reproduce import VARIANTS, check_duration, check_jobs, reproduce, summary
 
     terminate_as_exit()
     check_duration(args.duration)
+    jobs = check_jobs(args.jobs)
     runs = tuple(f"{name}.npz" for name in VARIANTS)
-    video = () if args.no_video else (VIDEO_NAME,)
+    video = () if args.no_video else (_video_name(),)
     check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
-    doc, runs = reproduce(args.out, duration=args.duration, show_progress=not args.quiet)
+    try:
+        doc, runs = reproduce(
+            args.out, duration=args.duration, show_progress=not args.quiet, jobs=jobs
+        )
+    except WorkerLost as exc:
+        print(f"suspension: error: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     print(summary(doc))
     print(
         f"wrote {args.out}/ (fig6-8 PNG, metrics.json, metrics.md, trajectories) "
@@ -110,6 +127,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         return EXIT_NO_VIDEO
     print(stats.summary())
     return 0
+
+
+def _video_name() -> str:
+    # Only with the video: sim.render.video imports the renderer, SciPy and matplotlib.
+    from sim.render import VIDEO_NAME
+
+    return VIDEO_NAME
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -394,6 +418,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the video passive_vs_fuzzy.mp4 (without it, exit status 3 means "
         "everything but the video was written: no OpenGL driver)",
+    )
+    rep.add_argument(
+        "--jobs",
+        type=_positive_int,
+        metavar="N",
+        help="processes (default min(2, cores)); the others are forked and run part of the "
+        "simulations; 1 runs everything in one; the results are the same",
     )
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)

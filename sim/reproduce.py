@@ -8,39 +8,58 @@ cross-check; writes Figures 6-8, ``metrics.json`` and ``metrics.md``.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib
+import os
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from models.conventions import CORNERS
 from models.errors import UserError
-from sim.metrics import TrajectoryMetrics, crosscheck, improvement, trajectory_metrics
+from sim.forked import Forked, can_fork
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS, Variant
 
+# SciPy's filters (sim.metrics) and matplotlib (sim.plots) are imported on first
+# use: with --jobs 2 this process imports them while a worker runs simulations.
+
 CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
 """Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
+
+ENGINES = ("mujoco", "linear")
+"""Each variant runs on both, in this order; figures and trajectories are MuJoCo's."""
+
+Run = tuple[str, str]
+"""``(variant name, engine)``."""
 
 
 def _column(name: str) -> tuple[str, str, float]:
     """``(metric name, table label with unit, display scale)``; lengths shown in mm."""
+    from sim.metrics import TrajectoryMetrics
+
     info = TrajectoryMetrics.info(name)
     unit, scale = ("mm", 1e3) if info["unit"] == "m" else (info["unit"], 1.0)
     return name, f"{info['label']} [{unit}]", scale
 
 
-TABLE_METRICS = tuple(
-    _column(n)
-    for n in ("body_acc_rms", "body_acc_wk_rms", "body_acc_vdv", "pitch_acc_rms", "roll_acc_rms")
-)
-CORNER_METRICS = tuple(
-    _column(n)
-    for n in ("susp_defl_rms", "susp_travel_peak", "tyre_defl_rms", "tyre_load_rms", "force_rms")
-)
+@functools.cache
+def table_metrics() -> tuple[tuple[str, str, float], ...]:
+    """The whole-car rows of ``metrics.md``: ``(name, label, scale)`` each."""
+    names = ("body_acc_rms", "body_acc_wk_rms", "body_acc_vdv", "pitch_acc_rms", "roll_acc_rms")
+    return tuple(_column(n) for n in names)
+
+
+@functools.cache
+def corner_metrics() -> tuple[tuple[str, str, float], ...]:
+    """The per-corner rows of ``metrics.md``: ``(name, label, scale)`` each."""
+    names = ("susp_defl_rms", "susp_travel_peak", "tyre_defl_rms", "tyre_load_rms", "force_rms")
+    return tuple(_column(n) for n in names)
 
 
 def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
@@ -66,13 +85,20 @@ def run_variants(
         ``(mujoco_runs, linear_runs)`` keyed by variant name.
     """
     mujoco_runs, linear_runs = {}, {}
-    for name, variant in variants.items():
-        scenario = base.replace(name=name, controller=variant.controller, damper=variant.damper)
-        for engine, store in (("mujoco", mujoco_runs), ("linear", linear_runs)):
-            store[name] = simulate(scenario, engine=engine)
+    for name in variants:
+        for engine, store in zip(ENGINES, (mujoco_runs, linear_runs), strict=True):
+            store[name] = run_one(base, variants, (name, engine))
             if progress is not None:
                 progress.advance(f"{name} on {engine}")
     return mujoco_runs, linear_runs
+
+
+def run_one(base: Scenario, variants: Mapping[str, Variant], run: Run) -> Trajectory:
+    """One variant on one engine: ``base`` with the variant's controller and damper."""
+    name, engine = run
+    variant = variants[name]
+    scenario = base.replace(name=name, controller=variant.controller, damper=variant.damper)
+    return simulate(scenario, engine=engine)
 
 
 def collect_metrics(
@@ -90,6 +116,8 @@ def collect_metrics(
         signal -> NRMSE of MuJoCo against the linear model over the whole
         run), ``crosscheck_floor`` and ``improvement_vs_passive``.
     """
+    from sim.metrics import crosscheck, improvement, trajectory_metrics
+
     variants = {
         name: trajectory_metrics(t, settle=settle).as_dict() for name, t in mujoco_runs.items()
     }
@@ -113,6 +141,9 @@ def collect_metrics(
 
 def metrics_markdown(doc: Mapping[str, Any]) -> str:
     """``metrics.md``: the same numbers as tables."""
+    from sim.metrics import TrajectoryMetrics
+
+    table, corner_table = table_metrics(), corner_metrics()
     names = list(doc["variants"])
     lines = [
         "# Paper scenario: metrics",
@@ -123,13 +154,13 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
         "| metric | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
     ]
-    for key, label, scale in TABLE_METRICS:
+    for key, label, scale in table:
         cells = [f"{scale * doc['variants'][n][key]:.4g}" for n in names]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines.append(
         "| ISO 2631 comfort | " + " | ".join(doc["variants"][n]["comfort"] for n in names) + " |"
     )
-    for key, label, scale in CORNER_METRICS:
+    for key, label, scale in corner_table:
         for corner in CORNERS:
             cells = [f"{scale * doc['variants'][n][key][corner]:.4g}" for n in names]
             lines.append(f"| {label} {corner} | " + " | ".join(cells) + " |")
@@ -137,9 +168,9 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
     others = [n for n in names if n != "passive"]
     lines += ["| metric | " + " | ".join(others) + " |", "|---|" + "---|" * len(others)]
     imp = doc["improvement_vs_passive"]
-    for key, label, _ in TABLE_METRICS:
+    for key, label, _ in table:
         lines.append(f"| {label} | " + " | ".join(_pct(imp[n].get(key)) for n in others) + " |")
-    for key, label, _ in CORNER_METRICS:
+    for key, label, _ in corner_table:
         if not TrajectoryMetrics.info(key)["baseline"]:
             continue
         for corner in CORNERS:
@@ -180,12 +211,59 @@ def check_duration(duration: float) -> None:
         )
 
 
+def default_jobs() -> int:
+    """``min(2, the cores this process may run on)``: more buys little (see :func:`plan_runs`)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
+def check_jobs(jobs: int | None) -> int:
+    """``jobs``, or :func:`default_jobs` for ``None``.
+
+    Raises:
+        UserError: ``jobs`` below 1.
+    """
+    if jobs is None:
+        return default_jobs()
+    if not jobs >= 1:
+        raise UserError(f"--jobs {jobs}: use at least 1 (1 runs everything in one process)")
+    return int(jobs)
+
+
+def plan_runs(names: Sequence[str], jobs: int) -> list[list[Run]]:
+    """Which process runs which ``(variant, engine)``: the first list is this process's.
+
+    With one job, every run in the serial order (each variant on MuJoCo, then
+    on the linear model). With more, this process keeps only the first
+    variant's MuJoCo run, because it also imports SciPy's filters and
+    matplotlib, draws the figures and computes the metrics; the other MuJoCo
+    runs, which the figures wait for, are dealt to the workers first, then
+    every linear run. There are never more workers than runs to give them.
+
+    Returns:
+        One list of runs per process, each in the order it runs them.
+    """
+    serial = [(name, engine) for name in names for engine in ENGINES]
+    workers = min(jobs - 1, len(serial) - 1)
+    if workers < 1:
+        return [serial]
+    dealt = [(name, "mujoco") for name in names[1:]] + [(name, "linear") for name in names]
+    plans: list[list[Run]] = [[(names[0], "mujoco")]] + [[] for _ in range(workers)]
+    for i, run in enumerate(dealt):
+        plans[1 + i % workers].append(run)
+    return plans
+
+
 def reproduce(
     out_dir: str | Path,
     *,
     duration: float = 10.0,
     settle: float = 2.0,
     show_progress: bool = True,
+    jobs: int | None = None,
 ) -> tuple[dict[str, Any], dict[str, Trajectory]]:
     """Run the paper's experiment and write its figures, metrics and trajectories.
 
@@ -194,31 +272,111 @@ def reproduce(
         duration: s.
         settle: metrics window start, s.
         show_progress: draw a progress bar on stderr.
+        jobs: processes (default :func:`default_jobs`); 1 runs everything in
+            this one. Others are forked from this one (:mod:`sim.forked`) and
+            run their share of the simulations (:func:`plan_runs`) while this
+            one imports the plotting libraries; the results are the same bit
+            for bit. Without ``fork`` (not POSIX) it is 1.
 
     Returns:
-        ``(metrics document, MuJoCo trajectories by variant)``.
+        ``(metrics document, MuJoCo trajectories by variant)``. The
+        document's ``wall_time_s`` is the time of all of it but writing
+        ``metrics.json`` and ``metrics.md``.
 
     Raises:
-        UserError: ``duration`` below :data:`MIN_DURATION`.
+        UserError: ``duration`` below :data:`MIN_DURATION`, ``jobs`` below 1.
+        SimulationDiverged: a run blew up (in whichever process ran it).
     """
-    from sim.plots import paper_figures
-
     check_duration(duration)
+    jobs = check_jobs(jobs) if can_fork() else 1
     out = Path(out_dir)
     base = paper_scenario(duration=duration, settle=settle)
     progress = Progress(2 * len(VARIANTS) + 1, "reproduce", enabled=show_progress)
     started = time.perf_counter()
-    mujoco_runs, linear_runs = run_variants(base, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
+    plans = plan_runs(list(VARIANTS), jobs)
+    if len(plans) == 1:
+        mujoco_runs, linear_runs = run_variants(base, progress=progress)
+        _save_runs(mujoco_runs, out)
+        _figures(mujoco_runs, out)
+    else:
+        mujoco_runs, linear_runs = _run_forked(base, plans, out, progress=progress)
     doc = collect_metrics(mujoco_runs, linear_runs, settle=base.settle, scenario=base)
     doc["wall_time_s"] = round(time.perf_counter() - started, 3)
-    out.mkdir(parents=True, exist_ok=True)
-    for name, traj in mujoco_runs.items():
-        traj.save(out / f"{name}.npz")
-    paper_figures(mujoco_runs, out)
     write_json(out / "metrics.json", doc)
     write_text(out / "metrics.md", metrics_markdown(doc))
     progress.advance("figures and metrics")
     return doc, mujoco_runs
+
+
+def _run_forked(
+    base: Scenario, plans: Sequence[Sequence[Run]], out: Path, *, progress: Progress
+) -> tuple[dict[str, Trajectory], dict[str, Trajectory]]:
+    """:func:`plan_runs`'s runs over this process and forked workers; figures and trajectories
+    written. Any error stops every worker."""
+    _import_engines()  # once, before the fork: the workers inherit them
+    names = list(VARIANTS)
+    with contextlib.ExitStack() as stack:
+        workers = [
+            stack.enter_context(Forked(functools.partial(_worker_runs, base, plan, out)))
+            for plan in plans[1:]
+        ]
+        owner = {
+            run: worker for worker, plan in zip(workers, plans[1:], strict=True) for run in plan
+        }
+        mine = {}
+        for run in plans[0]:
+            mine[run] = run_one(base, VARIANTS, run)
+            progress.advance(f"{run[0]} on {run[1]}")
+        _save_runs({name: t for (name, engine), t in mine.items() if engine == "mujoco"}, out)
+        _import_readers()  # while the workers run
+
+        def fetch(run: Run) -> Trajectory:
+            if run in mine:
+                return mine[run]
+            traj = owner[run].get(run)
+            progress.advance(f"{run[0]} on {run[1]}")
+            return traj
+
+        mujoco_runs = {name: fetch((name, "mujoco")) for name in names}
+        _figures(mujoco_runs, out)
+        linear_runs = {name: fetch((name, "linear")) for name in names}
+        for worker in workers:
+            worker.wait()  # its trajectories are written
+    return mujoco_runs, linear_runs
+
+
+def _worker_runs(
+    base: Scenario, runs: Sequence[Run], out: Path
+) -> Iterator[tuple[Run, Trajectory]]:
+    """A worker's share: each run as it finishes, then its MuJoCo trajectories written."""
+    done = {}
+    for run in runs:
+        done[run] = run_one(base, VARIANTS, run)
+        yield run, done[run]
+    _save_runs({name: t for (name, engine), t in done.items() if engine == "mujoco"}, out)
+
+
+def _save_runs(runs: Mapping[str, Trajectory], out: Path) -> None:
+    for name, traj in runs.items():
+        traj.save(out / f"{name}.npz")
+
+
+def _figures(mujoco_runs: Mapping[str, Trajectory], out: Path) -> None:
+    from sim.plots import paper_figures
+
+    paper_figures(mujoco_runs, out)
+
+
+def _import_engines() -> None:
+    for module in ("sim.mujoco_engine", "sim.linear_engine"):
+        importlib.import_module(module)
+
+
+def _import_readers() -> None:
+    """SciPy's filters (the Wk weighting), sim.plots and matplotlib's Agg canvas."""
+    for module in ("scipy.signal", "sim.metrics", "sim.plots", "matplotlib.backends.backend_agg"):
+        importlib.import_module(module)
 
 
 def vs_passive(improvement_pct: float) -> str:

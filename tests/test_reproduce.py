@@ -2,20 +2,32 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from models.conventions import CORNERS
 from sim.metrics import CROSSCHECK_SIGNALS
-from sim.reproduce import CROSSCHECK_FLOOR, VARIANTS, reproduce
+from sim.reproduce import CROSSCHECK_FLOOR, ENGINES, VARIANTS, plan_runs, reproduce
+from sim.runner import Trajectory
 
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory) -> tuple[Path, dict]:
+    """The command's default on two cores: a forked worker runs part of the simulations."""
     out = tmp_path_factory.mktemp("paper")
-    doc, _ = reproduce(out, show_progress=False)
+    doc, _ = reproduce(out, show_progress=False, jobs=2)
+    return out, doc
+
+
+@pytest.fixture(scope="module")
+def reproduced_serially(tmp_path_factory) -> tuple[Path, dict]:
+    """``--jobs 1``: every run in this process, in the order of the code before ``--jobs``."""
+    out = tmp_path_factory.mktemp("paper_serial")
+    doc, _ = reproduce(out, show_progress=False, jobs=1)
     return out, doc
 
 
@@ -89,8 +101,9 @@ PINNED = {
 }
 
 
-def test_metrics_equal_those_before_the_restructuring(reproduced) -> None:
-    _, doc = reproduced
+@pytest.mark.parametrize("how", ["reproduced", "reproduced_serially"])
+def test_metrics_equal_those_before_the_restructuring(how, request) -> None:
+    _, doc = request.getfixturevalue(how)
     for name, (acc, wk, tyre_fl) in PINNED.items():
         m = doc["variants"][name]
         got = (m["body_acc_rms"], m["body_acc_wk_rms"], m["tyre_defl_rms"]["FL"])
@@ -106,3 +119,44 @@ def test_summary_says_lower_or_higher(reproduced) -> None:
     assert "72.5 % lower than passive" in lines[1] and "+" not in lines[1].split("(")[1]
     assert vs_passive(-3.04) == "3.0 % higher than passive"
     assert vs_passive(0.0) == "same as passive"
+
+
+def test_the_parallel_run_writes_what_the_serial_run_writes(
+    reproduced, reproduced_serially
+) -> None:
+    """Bit for bit: the metrics (all but the wall time), every saved trajectory, the figures.
+
+    The forked worker runs the same code on the same inputs: nothing may differ,
+    not even in the last bit, so there is no tolerance.
+    """
+    (out, doc), (serial_out, serial_doc) = reproduced, reproduced_serially
+    assert {k: v for k, v in doc.items() if k != "wall_time_s"} == {
+        k: v for k, v in serial_doc.items() if k != "wall_time_s"
+    }
+    for name in VARIANTS:
+        got, expected = (Trajectory.load(d / f"{name}.npz") for d in (out, serial_out))
+        arrays = [f.name for f in dataclasses.fields(Trajectory)]
+        arrays = [a for a in arrays if isinstance(getattr(expected, a), np.ndarray)]
+        assert {"t", "x", "xddot", "ext", "force", "tyre_force"} <= set(arrays)
+        for field in arrays:
+            np.testing.assert_array_equal(getattr(got, field), getattr(expected, field), field)
+        assert got.meta == expected.meta and got.params == expected.params
+    for png in sorted(p.name for p in serial_out.glob("*.png")):
+        assert (out / png).read_bytes() == (serial_out / png).read_bytes(), png
+    assert (out / "metrics.md").read_text() == (serial_out / "metrics.md").read_text()
+
+
+@pytest.mark.parametrize("jobs", [1, 2, 3, 6, 50])
+def test_every_run_is_planned_once_and_the_figures_wait_on_few(jobs) -> None:
+    names = list(VARIANTS)
+    plans = plan_runs(names, jobs)
+    runs = [run for plan in plans for run in plan]
+    assert sorted(runs) == sorted((n, e) for n in names for e in ENGINES)
+    assert len(plans) == min(jobs, 2 * len(names))
+    if jobs == 1:  # the order of the code before --jobs: each variant on MuJoCo, then linear
+        assert runs == [(n, e) for n in names for e in ENGINES]
+    else:  # this process draws the figures; the workers run the MuJoCo runs first
+        assert plans[0] == [(names[0], "mujoco")]
+        for plan in plans[1:]:
+            engines = [engine for _, engine in plan]
+            assert engines == sorted(engines, key=ENGINES.index)

@@ -1,0 +1,166 @@
+"""``suspension reproduce --jobs``: a worker's failure reads as the serial run's; Ctrl-C,
+SIGTERM and a killed parent leave no half-written file and no process behind."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import sim.reproduce
+from models.errors import UserError
+from sim.runner import SimulationDiverged
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl"}
+WORKERS_RUN = ("fuzzy_mr", "linear")
+"""A run that ``--jobs 2`` gives the forked worker (tests/test_reproduce.py checks the plan)."""
+
+
+@dataclasses.dataclass
+class Result:
+    returncode: int
+    stderr: str
+
+
+@pytest.fixture()
+def run_cli(capsys, monkeypatch):
+    """``suspension ARGS`` in this process, so that a patched run reaches the forked worker."""
+    monkeypatch.chdir(ROOT)
+
+    def run(*args: str) -> Result:
+        from sim.cli import main
+
+        handler = signal.getsignal(signal.SIGTERM)
+        capsys.readouterr()
+        try:
+            code = main(list(args))
+        finally:
+            signal.signal(signal.SIGTERM, handler)
+        return Result(code, capsys.readouterr().err)
+
+    return run
+
+
+def test_the_worker_is_given_the_run_that_fails_below() -> None:
+    plans = sim.reproduce.plan_runs(list(sim.reproduce.VARIANTS), 2)
+    assert WORKERS_RUN in plans[1]
+
+
+@pytest.mark.parametrize(
+    ("error", "code"),
+    [
+        (SimulationDiverged("the run diverged at t = 0.512 s: check the road input"), 1),
+        (UserError("scenario: [road] speed: must be positive"), 2),
+    ],
+)
+def test_a_failing_run_reads_the_same_in_a_worker_as_in_process(
+    run_cli, monkeypatch, tmp_path, error, code
+) -> None:
+    real = sim.reproduce.run_one
+
+    def run_one(base, variants, run):
+        if run == WORKERS_RUN:
+            raise error
+        return real(base, variants, run)
+
+    monkeypatch.setattr(sim.reproduce, "run_one", run_one)
+    results = {
+        jobs: run_cli("reproduce", "--no-video", "--quiet", "--duration", "1", "--jobs", jobs,
+                      "--out", str(tmp_path / f"jobs{jobs}"))
+        for jobs in ("1", "2")
+    }  # fmt: skip
+    for result in results.values():
+        assert result.returncode == code
+        assert result.stderr == f"suspension: error: {error}\n"
+    assert not [p for p in tmp_path.rglob(".*")]  # no temporary left
+
+
+def test_a_worker_that_dies_is_one_line_and_exit_1(run_cli, monkeypatch, tmp_path) -> None:
+    real, test_process = sim.reproduce.run_one, os.getpid()
+
+    def run_one(base, variants, run):
+        if run == WORKERS_RUN and os.getpid() != test_process:
+            os._exit(9)
+        return real(base, variants, run)
+
+    monkeypatch.setattr(sim.reproduce, "run_one", run_one)
+    result = run_cli("reproduce", "--no-video", "--quiet", "--duration", "1", "--jobs", "2",
+                     "--out", str(tmp_path))  # fmt: skip
+    assert result.returncode == 1
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and "stopped before finishing its work (exit status 9)" in lines[0]
+
+
+def test_jobs_below_one_is_refused(run_cli, tmp_path) -> None:
+    with pytest.raises(SystemExit) as info:
+        run_cli("reproduce", "--no-video", "--jobs", "0", "--out", str(tmp_path / "r"))
+    assert info.value.code == 2
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(UserError, match="--jobs 0: use at least 1"):
+        sim.reproduce.reproduce(tmp_path / "r", jobs=0)
+
+
+def _group(pgid: int) -> list[int]:
+    """Live processes of process group ``pgid`` (zombies excluded)."""
+    members = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            members.append(int(stat.parent.name))
+    return members
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize(
+    ("how", "code"), [("ctrl_c", 130), ("sigterm", 143), ("kill_parent", -signal.SIGKILL)]
+)
+def test_an_interrupted_reproduce_leaves_no_partial_file_and_no_process(
+    tmp_path, how, code
+) -> None:
+    """Signalled while the worker simulates (the parent has written its own run)."""
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--jobs", "2",
+         "--duration", "30", "--out", str(out)],
+        cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "passive.npz").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.01)
+        assert len(_group(proc.pid)) == 2  # the command and its worker
+        if how == "ctrl_c":
+            os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C reaches the whole group
+        else:
+            proc.send_signal(signal.SIGTERM if how == "sigterm" else signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == code, stderr
+    if how == "ctrl_c":
+        assert stderr == "suspension: interrupted\n"
+    deadline = time.monotonic() + 10  # a killed parent's worker is told by the kernel
+    while _group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _group(proc.pid) == []
+    left = sorted(p.name for p in out.iterdir())
+    assert "metrics.json" not in left
+    # The worker writes the fuzzy trajectories; SIGTERM (from the kernel when its parent
+    # is killed) removes its partial file. A kill -9 lets the parent clean up nothing
+    # (the next run removes what it left).
+    assert [n for n in left if n.startswith((".fuzzy_ideal.npz.", ".fuzzy_mr.npz."))] == []
+    if how != "kill_parent":
+        assert [n for n in left if n.startswith(".")] == []
