@@ -8,16 +8,25 @@ counts (the least disturbed by the rest of the machine).
 
 Prints one JSON line: ``us_per_step``, ``bare_us_per_step``, ``ratio``
 (closed / bare), ``realtime_factor`` (simulated seconds per wall second)
-and ``reproduce_no_video_s`` (``suspension reproduce --no-video``, timed in
-process, unless ``--skip-reproduce``).
+and, unless ``--skip-reproduce``: ``reproduce_no_video_s``, the wall time
+of the command line ``python -m sim reproduce --no-video --quiet`` (a fresh
+interpreter: start-up, imports, the runs, the files and exit; best of
+``--repeats``, every value in ``reproduce_no_video_all_s``), and
+``reproduce_in_process_s``, the same work as one :func:`sim.reproduce.reproduce`
+call in this already-importing process (imports of the plotting libraries
+included the first time only).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -51,6 +60,18 @@ def closed_loop(car: MujocoCar, road: SineRoad, duration: float) -> float:
     return time.perf_counter() - start
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def reproduce_command_line(out: str) -> float:
+    """Wall seconds of ``python -m sim reproduce --no-video --quiet --out OUT``, exit included."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    command = [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--out", out]
+    start = time.perf_counter()
+    subprocess.run(command, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
@@ -76,9 +97,12 @@ def main() -> None:
         from sim.reproduce import reproduce
 
         with tempfile.TemporaryDirectory() as out:
+            times = [reproduce_command_line(out) for _ in range(args.repeats)]
+            result["reproduce_no_video_s"] = round(min(times), 2)
+            result["reproduce_no_video_all_s"] = [round(t, 2) for t in times]
             start = time.perf_counter()
             reproduce(out, show_progress=False)
-            result["reproduce_no_video_s"] = round(time.perf_counter() - start, 2)
+            result["reproduce_in_process_s"] = round(time.perf_counter() - start, 2)
     print(json.dumps(result))
 
 
