@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
 import sys
@@ -544,12 +545,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``suspension`` console script; returns the exit status."""
     from sim.render.gl import select_backend
 
+    as_program = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["view"]:
         os.environ["MUJOCO_GL"] = "glfw"  # the interactive viewer needs a window, not EGL
     select_backend()  # MUJOCO_GL (default egl) before anything imports mujoco
     parser = build_parser()
     args = parser.parse_args(argv)
+    code = _run(args)
+    if as_program:
+        # The process exits next: out of the collector's reach, the objects of the
+        # imports cost no collection at interpreter shut-down (~0.2 s with SciPy and
+        # matplotlib loaded); memory goes back to the system either way.
+        gc.freeze()
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The sub-command's exit status; user errors and failures as one line."""
     try:
         return int(args.func(args))
     except SimulationDiverged as exc:

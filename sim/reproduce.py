@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import gc
 import importlib
 import os
 import time
@@ -317,6 +318,7 @@ def _run_forked(
     _import_engines()  # once, before the fork: the workers inherit them
     names = list(VARIANTS)
     with contextlib.ExitStack() as stack:
+        stack.enter_context(_gc_frozen())
         workers = [
             stack.enter_context(Forked(functools.partial(_worker_runs, base, plan, out)))
             for plan in plans[1:]
@@ -344,6 +346,21 @@ def _run_forked(
         for worker in workers:
             worker.wait()  # its trajectories are written
     return mujoco_runs, linear_runs
+
+
+@contextlib.contextmanager
+def _gc_frozen() -> Iterator[None]:
+    """The objects alive now out of the garbage collector's reach for the block.
+
+    Python's advice before a fork: no collection in a worker writes to the
+    inherited objects (copying their pages), and every full collection here
+    skips the ~10^5 objects of the imports.
+    """
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def _worker_runs(
