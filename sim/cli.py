@@ -424,8 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs",
         type=_positive_int,
         metavar="N",
-        help="processes (default min(2, cores)); the others are forked and run part of the "
-        "simulations; 1 runs everything in one; the results are the same",
+        help="processes (default min(2, cores)): N - 1 forked workers run simulations while "
+        "this one imports the plotting libraries and draws the figures; 1 runs everything "
+        "in this process; the outputs are the same bit for bit",
     )
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)

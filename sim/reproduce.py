@@ -4,6 +4,11 @@ Runs the paper's road (``docs/paper.md``, item 6) in MuJoCo for the passive car,
 fuzzy controller as an ideal force (the paper's idealisation) and the same
 controller through the MR damper; runs each again on the linear model as a
 cross-check; writes Figures 6-8, ``metrics.json`` and ``metrics.md``.
+
+On two cores a forked worker (:mod:`sim.forked`) runs the fuzzy MuJoCo runs
+and the linear runs while this process runs the passive car, imports SciPy's
+filters and matplotlib and draws the figures (:func:`plan_runs`); the outputs
+are those of the serial run, bit for bit.
 """
 
 from __future__ import annotations
