@@ -100,26 +100,25 @@ a plant that computes all of them in one product slices them out by name."""
 OBSERVATION_PACKED_SIZE = sum(OBSERVATION_SIZES.values())
 
 
+_PACKED_SLICES = tuple(OBSERVATION_LAYOUT.values())  # in Observation's field order
+
+
 def observation_from_packed(t: float, packed: np.ndarray, road: np.ndarray) -> Observation:
     """An :class:`Observation` from a packed vector laid out as :data:`OBSERVATION_LAYOUT`.
+
+    Positional arguments in field order (the layout's order is the tuple's):
+    this runs every control step, and keywords cost half as much again.
 
     Args:
         t: time, s.
         packed: shape (34,), the fields in :data:`OBSERVATION_SIZES` order.
         road: road heights under the wheels, shape (4,), m.
     """
-    lay = OBSERVATION_LAYOUT
+    ext, ext_rate, body_vel, wheel_vel, body_acc, x, xdot = _PACKED_SLICES
     return Observation(
-        t=t,
-        ext=packed[lay["ext"]],
-        ext_rate=packed[lay["ext_rate"]],
-        body_vel=packed[lay["body_vel"]],
-        wheel_vel=packed[lay["wheel_vel"]],
-        body_acc=packed[lay["body_acc"]],
-        x=packed[lay["x"]],
-        xdot=packed[lay["xdot"]],
-        road=road,
-    )
+        t, packed[ext], packed[ext_rate], packed[body_vel], packed[wheel_vel], packed[body_acc],
+        packed[x], packed[xdot], road,
+    )  # fmt: skip
 
 
 @runtime_checkable

@@ -499,7 +499,10 @@ class FuzzyController:
 
     def command(self, obs: Observation) -> np.ndarray:
         """Desired damper forces from the observed extensions and rates, shape (4,), N."""
-        return self.force(obs.ext, obs.ext_rate)
+        ext = obs.ext
+        if ext.ndim == 1:  # one car: straight to the scalar path (every control step)
+            return self._force_corners(ext.tolist(), obs.ext_rate.tolist())
+        return self.force_stacked(ext, obs.ext_rate)
 
     def force(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
         """Desired damper forces (the compiled surface, the hot path).
@@ -516,6 +519,11 @@ class FuzzyController:
             ec = np.asarray(ec, dtype=float)
         if e.ndim == 2:  # a stacked observation of N cars
             return self.force_stacked(e, ec)
+        return self._force_corners(e.tolist(), ec.tolist())
+
+    def _force_corners(self, e: list[float], ec: list[float]) -> np.ndarray:
+        """:meth:`force` of one car on plain floats, corner by corner (numpy's per-call
+        cost dominates on arrays of four); ``e``, ``ec`` are 4-lists, m and m/s."""
         surface = self.surface
         flat = surface.flat
         anti = surface.flat_anti
@@ -524,7 +532,7 @@ class FuzzyController:
         top = n - 1
         last = n - 2
         out = []
-        for (gx, gy, ku), ei, eci in zip(self._corners, e.tolist(), ec.tolist(), strict=True):
+        for (gx, gy, ku), ei, eci in zip(self._corners, e, ec, strict=True):
             # grid coordinates and cell indices, saturated at the domain; the
             # chained test is the common case and also rejects NaN
             x = ei * gx + s

@@ -27,6 +27,8 @@ from sim.road import RoadSamples
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
 _DOF_Z, _DOF_RX, _DOF_RY = 2, 3, 4
+_POS_VEL = int(mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL)
+"""``mj_getState`` spec of a record row's first part: qpos then qvel."""
 
 
 def _quiet_warning(message: str) -> None:
@@ -150,6 +152,7 @@ class MujocoCar:
         self.data.qpos[:] = self._design_qpos
         self.data.mocap_pos[self.road_mocap, 2] = self._road_base
         mujoco.mj_forward(self.model, self.data)
+        self._row = None
 
     def set_road(self, heights: np.ndarray) -> None:
         """Road heights under the wheels, shape (4,), m (corner order)."""
@@ -162,16 +165,25 @@ class MujocoCar:
     def step(self) -> None:
         """Advance one timestep, unrecorded (the runner uses :meth:`advance`)."""
         mujoco.mj_step(self.model, self.data)
+        self._row = None  # observe the state itself, not a record row
 
     def begin_record(self, n: int, road: RoadSamples) -> None:
         """Allocate a record of ``n`` steps, starting from the state now, over ``road``
-        (this plant reads its midpoints, and its ends for the tyre damping's road rate)."""
+        (this plant reads its midpoints, and its ends for the tyre damping's road rate).
+
+        Row ``k`` of the record is ``[qpos_k, qvel_k, qacc_(k-1), 1]``: the
+        vector :meth:`observe` multiplies, so a recorded run observes its last
+        row without copying the state again.
+        """
         self._road_mid, self._road_ends = road.mid, road.ends
-        m = self.model
-        self._rec_qpos = np.empty((n + 1, m.nq))
-        self._rec_qvel = np.empty((n + 1, m.nv))
-        self._rec_qacc = np.empty((n, m.nv))
-        self._rec_qpos[0], self._rec_qvel[0] = self._qpos, self._qvel
+        nq, nv = self._obs_sizes
+        rows = np.empty((n + 1, nq + 2 * nv + 1))
+        rows[:, -1] = 1.0
+        rows[0, :nq], rows[0, nq : nq + nv], rows[0, nq + nv : -1] = (
+            self._qpos, self._qvel, self._qacc,
+        )  # fmt: skip
+        self._rows = rows
+        self._row = rows[0]
 
     def advance(self, k: int, force: np.ndarray) -> None:
         """Step ``k`` of a recorded run: apply ``force``, drive the road, step, record.
@@ -197,9 +209,11 @@ class MujocoCar:
                 self._road_ends[k + 1],
             )
         mujoco.mj_step(self.model, self.data)
-        self._rec_qpos[k + 1] = self._qpos
-        self._rec_qvel[k + 1] = self._qvel
-        self._rec_qacc[k] = self._qacc
+        row = self._rows[k + 1]
+        # qpos and qvel in one call; qacc after them (the row's layout).
+        mujoco.mj_getState(self.model, self.data, row[: self._nqv], _POS_VEL)
+        row[self._nqv : -1] = self._qacc
+        self._row = row
 
     def tyre_damping(
         self,
@@ -237,12 +251,14 @@ class MujocoCar:
         Returns:
             ``x``, ``xdot``, ``xddot`` (n, 7) and ``ext``, ``ext_rate`` (n, 4).
         """
-        qpos, qvel = self._rec_qpos[:-1], self._rec_qvel[:-1]
+        nq, nv = self._obs_sizes
+        rows = self._rows
+        qpos, qvel = rows[:-1, :nq], rows[:-1, nq : nq + nv]
         xdot = qvel[:, self.coord_dofs]
         return {
             "x": self.coords_from_qpos(qpos),
             "xdot": xdot,
-            "xddot": self._rec_qacc[:, self.coord_dofs],
+            "xddot": rows[1:, nq + nv : -1][:, self.coord_dofs],
             "ext": self.extension_from_qpos(qpos),
             "ext_rate": xdot @ self._ext.T,
         }
@@ -320,10 +336,12 @@ class MujocoCar:
             The :class:`controllers.base.Observation`; ``body_acc`` is from
             the acceleration of the last step.
         """
-        buf, (nq, nv) = self._obs_state, self._obs_sizes
-        buf[:nq] = self._qpos
-        buf[nq : nq + nv] = self._qvel
-        buf[nq + nv : -1] = self._qacc
+        buf = self._row  # the record's last row, or the state copied now
+        if buf is None:
+            buf, (nq, nv) = self._obs_state, self._obs_sizes
+            buf[:nq] = self._qpos
+            buf[nq : nq + nv] = self._qvel
+            buf[nq + nv : -1] = self._qacc
         a = self._obs_map.dot(buf)  # .dot: half the call overhead of @ on this size
         return observation_from_packed(t, a, road)
 
@@ -359,6 +377,8 @@ class MujocoCar:
         self._obs_sizes = (nq, nv)
         self._obs_state = np.zeros(nq + 2 * nv + 1)
         self._obs_state[-1] = 1.0
+        self._nqv = nq + nv
+        self._row: np.ndarray | None = None
 
     def coord_rates(self) -> np.ndarray:
         """Rates X' now, shape (7,) (angle rates first order in the angles)."""

@@ -402,27 +402,32 @@ def _step_loop(
 
     # The step loop's matrix products are tiny: BLAS threads only spin against
     # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
+    # Bound methods: this loop runs a thousand times a simulated second.
+    observe, command, deliver, advance = (
+        plant.observe, controller.command, damper.deliver, plant.advance,
+    )  # fmt: skip
+    log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
     with threadpool_limits(limits=1, user_api="blas"):
         u_cmd = np.zeros(4)
         t_list = times.tolist()
         for k in range(n):
-            obs = plant.observe(t_list[k], q[k])
+            obs = observe(t_list[k], q[k])
             if k % every == 0:
                 try:
-                    u_cmd = controller.command(obs)
+                    u_cmd = command(obs)
                 except ValueError:  # a controller refusing NaN input: the run diverged
                     problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
                                           u_cmd, damper_mode)  # fmt: skip
                     if problem:
                         raise SimulationDiverged(problem) from None
                     raise
-            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force)
+            force, current = deliver(u_cmd, obs.ext_rate, dt)
+            advance(k, force)
             if report is not None and k % report_every == 0:
                 report(k, n)
-            cmd_log.append(u_cmd)
-            force_log.append(force)
-            current_log.append(current)
+            log_cmd(u_cmd)
+            log_force(force)
+            log_current(current)
             if k % CHECK_EVERY == 0:
                 problem = runaway(plant, obs, force, q[k], t_list[k], damper_mode)
                 if problem:
