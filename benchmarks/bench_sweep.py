@@ -23,9 +23,20 @@ cost a sweep with a ``fuzzy`` case adds to each worker's start (its lookup
 table, built once per process; the grid here leaves ``fuzzy`` out so that the
 start-up measured is the cluster's own), and ``cpu_ceiling`` what two processes
 of a plain Python loop get from the machine just before and just after (2.0 on
-two free cores; a VM on a busy host gives less, and no sweep beats it).
+two free cores; a VM on a busy host gives less, and no sweep beats it), and
+``speedup_of_ceiling`` the end-to-end speedup over each.
 
-Run: ``python benchmarks/bench_sweep.py`` (about 50 s on 2 cores).
+Two processes of a pure-Python loop contend for nothing but the cores; two
+processes of MuJoCo cases also share the caches and the memory bus (on the
+development VM a case costs 7-26 % more CPU time beside another). So the
+benchmark also runs the sweep's own batches on 2 plain ``multiprocessing``
+processes forked from this one (no Dask, no row files):
+``plain_2_process_s``, ``plain_speedup`` (serial over it) and
+``speedup_of_plain`` (its time over the cluster's, start-up included): what
+Dask and the sweep's bookkeeping cost against the best two processes do with
+the same work.
+
+Run: ``python benchmarks/bench_sweep.py`` (about 70 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -38,7 +49,7 @@ import time
 import pandas as pd
 
 from sim.sweep import dask_client, run_sweep, sweep_from_mapping
-from sim.sweep.case import run_cases
+from sim.sweep.case import BATCH_CASES, batches, run_cases
 
 WORKERS = 2
 SWEEP = {
@@ -97,6 +108,27 @@ def cpu_ceiling() -> float:
     return WORKERS * alone / together
 
 
+def _plain_chunks(chunks: list) -> list:
+    """One batch of cases in a plain worker process: its rows."""
+    return run_cases(chunks)
+
+
+def plain_parallel_s(sweep: object) -> float:
+    """Seconds for the sweep's batches on 2 plain processes (``multiprocessing``, forked
+    from this one: no Dask, no row files): the same work as the sweep's tasks, so the
+    ceiling of what any scheduler gets from this machine for these cases."""
+    import multiprocessing
+
+    from sim.sweep.run import batch_order
+
+    chunks = batches(batch_order(sweep.cases), BATCH_CASES)  # the sweep's own tasks
+    t0 = time.perf_counter()
+    with multiprocessing.get_context("fork").Pool(WORKERS) as pool:
+        rows = [r for chunk in pool.imap(_plain_chunks, chunks) for r in chunk]
+    assert all(r["status"] == "ok" for r in rows), "a case failed"
+    return time.perf_counter() - t0
+
+
 def _rss_mib() -> float:
     import psutil
 
@@ -127,6 +159,7 @@ def main() -> dict[str, float | int | bool]:
         b = pd.read_parquet(f"{tmp}/parallel/results.parquet")
     metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
     assert serial.ok == parallel.ok == len(sweep.cases), "a case failed"
+    plain_s = plain_parallel_s(sweep)
     ceiling = [ceiling_before, cpu_ceiling()]
     result = {
         "cases": len(sweep.cases),
@@ -144,6 +177,10 @@ def main() -> dict[str, float | int | bool]:
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
         "cpu_ceiling": [round(c, 3) for c in ceiling],
+        "speedup_of_ceiling": [round(serial_s / (startup_s + parallel_s) / c, 3) for c in ceiling],
+        "plain_2_process_s": round(plain_s, 2),
+        "plain_speedup": round(serial_s / plain_s, 3),
+        "speedup_of_plain": round(plain_s / (startup_s + parallel_s), 3),
         "identical": bool(a[metrics].equals(b[metrics])),
     }
     print(json.dumps(result))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import gc
 import json
 import math
 import zipfile
@@ -362,6 +363,23 @@ def runaway(
     )
 
 
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """The cyclic garbage collector off for the block (and back on after, if it was on).
+
+    A step allocates a few small containers (the observation, the commands)
+    that never form cycles; the collector's passes over them cost about 1 us
+    a step, 3 % of the closed loop. Reference counting still frees them.
+    """
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_on:
+            gc.enable()
+
+
 def _step_loop(
     plant: Plant,
     controller: Controller,
@@ -407,7 +425,7 @@ def _step_loop(
         plant.observe, controller.command, damper.deliver, plant.advance,
     )  # fmt: skip
     log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1, user_api="blas"), gc_paused():
         u_cmd = np.zeros(4)
         t_list = times.tolist()
         for k in range(n):

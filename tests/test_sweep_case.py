@@ -15,7 +15,7 @@ from sim.sweep import (
     load_sweep,
     run_case,
 )
-from sim.sweep.case import run_cases
+from sim.sweep.case import batches, run_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sweeps" / "smoke.toml"
@@ -77,3 +77,19 @@ def test_a_batch_of_cases_gives_each_case_its_own_row() -> None:
             else:
                 assert row[key] == value, key
     assert rows[2]["status"] == "failed" and rows[0]["status"] == "ok"
+
+
+@pytest.mark.parametrize(
+    ("n", "batch"), [(0, 2), (1, 2), (3, 2), (4, 2), (11, 2), (44, 2), (9, 4), (5, 1)]
+)
+def test_batches_keep_every_case_in_order_and_end_with_single_cases(n, batch):
+    """The tasks of a sweep: every case once, in order; ``batch`` cases a task except
+    the last 2-3 batches' worth, one case a task (the workers finish together)."""
+    cases = list(range(n))  # batches only cuts the sequence
+    tasks = batches(cases, batch)
+    assert [c for task in tasks for c in task] == cases
+    sizes = [len(task) for task in tasks]
+    full = sizes.count(batch) if batch > 1 else 0
+    assert sizes == [batch] * full + [1] * (n - full * batch)  # whole batches, then singles
+    if batch > 1:  # at least 2 batches' worth of singles, fewer than 3
+        assert min(n, 2 * batch) <= n - full * batch < 3 * batch

@@ -107,6 +107,24 @@ def run_case(case: Case) -> dict[str, Any]:
     return _row(case, "ok", None, _since(start), _worker_name()) | flatten_metrics(metrics)
 
 
+def batches(cases: Sequence[Case], batch: int) -> list[list[Case]]:
+    """``cases`` cut into the tasks of a sweep: ``batch`` consecutive cases each, except
+    that the last ``2 * batch`` to ``3 * batch - 1`` cases (what is left after whole
+    batches) are tasks of one case.
+
+    Short last tasks balance the workers at the end of a sweep (with tasks of
+    ``batch`` cases one worker would idle for up to a task while another
+    finishes). A pure function of the cases, so the serial run and every
+    cluster compute the same batches (and the same numbers).
+    """
+    cases = list(cases)
+    if batch <= 1:
+        return [[case] for case in cases]
+    split = max(len(cases) - 2 * batch, 0) // batch * batch
+    head = [cases[i : i + batch] for i in range(0, split, batch)]
+    return head + [[case] for case in cases[split:]]
+
+
 def run_cases(cases: Sequence[Case], case_fn: CaseFn | None = None) -> list[dict[str, Any]]:
     """Rows of several cases: one :func:`sim.batch.batch_metrics` call (metrics only).
 

@@ -17,7 +17,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.resources import available_memory, cores
-from sim.sweep.case import CaseFn, failed_row, run_cases
+from sim.sweep.case import CaseFn, batches, failed_row, run_cases
 from sim.sweep.grid import Case
 
 WORKER_MIB = 220
@@ -98,6 +98,13 @@ def local_client(workers: int | None = None) -> Iterator[Any]:
             # The workers' statistical profiler feeds only the dashboard (off here)
             # and samples the case's Python stack every 10 ms: a few per cent.
             "distributed.worker.profile.enabled": False,
+            # Each wake-up of a worker's event loop takes the GIL from the case
+            # running in its task thread: the loop's blocked-tick monitor (every
+            # 20 ms by default), the system monitor (0.5 s, dashboard figures) and
+            # the memory monitor (0.1 s) wake far less often here.
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+            "distributed.worker.memory.monitor-interval": "1s",
             # Fork: a worker starts in ~0.1 s with the simulator already imported
             # instead of ~1.5-2.5 s for a fresh interpreter (spawn).
             "distributed.worker.multiprocessing-method": dask.config.get(
@@ -199,7 +206,7 @@ def dask_rows(
         cases: what to compute.
         case_fn: computes one row (picklable).
         batch: cases per task; above 1 each task is
-            :func:`sim.sweep.case.run_cases` of ``batch`` consecutive cases (one
+            :func:`sim.sweep.case.run_cases` of one of :func:`~sim.sweep.case.batches` (one
             :func:`sim.batch.batch_metrics` call for :func:`run_case`), and its
             rows arrive together.
         stop: polled every ``poll_s`` while waiting; true raises
@@ -215,7 +222,7 @@ def dask_rows(
 
     token = uuid.uuid4().hex[:8]  # a rerun in the same client never meets an old key
     if batch > 1:
-        chunks = [list(cases[i : i + batch]) for i in range(0, len(cases), batch)]
+        chunks = batches(cases, batch)
         futures = {
             client.submit(
                 run_cases, chunk, case_fn, key=f"cases-{chunk[0].case_id}-{token}", retries=0

@@ -11,7 +11,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.outputs import sigint_handler
-from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases
+from sim.sweep.case import BATCH_CASES, CaseFn, batches, run_case, run_cases
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
 from sim.sweep.league import write_league
@@ -110,8 +110,8 @@ def _serial_rows(cases: Sequence[Case], case_fn: CaseFn, batch: int) -> Iterator
         for case in cases:
             yield case_fn(case)
         return
-    for i in range(0, len(cases), batch):
-        yield from run_cases(cases[i : i + batch], case_fn)
+    for chunk in batches(cases, batch):
+        yield from run_cases(chunk, case_fn)
 
 
 def run_sweep(
