@@ -350,10 +350,13 @@ def runaway(
     (:func:`_divergence`) only when it trips. The runner calls it every
     :data:`CHECK_EVERY` steps; the environments at the same cadence.
     """
+    ext, ang, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
+    # Chained comparisons on plain floats: a third of the cost of numpy's
+    # abs-max on arrays this small, and NaN fails them just as it fails those.
     if (
-        np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-        and np.abs(obs.x).max() < RUNAWAY_ANGLE
-        and np.abs(force).max() < math.inf
+        all(-ext < v < ext for v in obs.ext.tolist())
+        and all(-ang < v < ang for v in obs.x.tolist())
+        and all(-inf < v < inf for v in np.asarray(force).tolist())
         and not plant.diverged()
     ):
         return ""

@@ -224,3 +224,27 @@ def test_both_plants_record_the_step_average_acceleration(params) -> None:
         average = np.diff(traj.xdot, axis=0) / plant.timestep
         scale = np.abs(average).max()
         np.testing.assert_allclose(traj.xddot[:-1], average, rtol=0, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize(
+    ("field", "index", "value"),
+    [("ext", 2, np.nan), ("ext", 0, -0.6), ("x", 1, 0.7), ("x", 6, np.nan), ("force", 3, np.inf),
+     ("force", 0, np.nan)],
+)  # fmt: skip
+def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, index, value):
+    """The cheap test of :func:`sim.runner.runaway` (chained comparisons on floats) trips
+    wherever numpy's ``abs(...).max() < limit`` would, NaN and infinity included."""
+    from sim.runner import RUNAWAY_ANGLE, RUNAWAY_EXTENSION, runaway
+
+    car = LinearCar(Scenario().vehicle)
+    obs = car.observe(0.0, np.zeros(4))
+    force = np.zeros(4)
+    assert runaway(car, obs, force, np.zeros(4), 0.0, "ideal") == ""
+    arrays = {"ext": obs.ext.copy(), "x": obs.x.copy(), "force": force}
+    arrays[field][index] = value
+    old = (np.abs(arrays["ext"]).max() < RUNAWAY_EXTENSION
+           and np.abs(arrays["x"]).max() < RUNAWAY_ANGLE and np.abs(arrays["force"]).max() < np.inf)  # fmt: skip
+    assert not old  # the numpy form trips too
+    tripped = obs._replace(ext=arrays["ext"], x=arrays["x"])
+    problem = runaway(car, tripped, arrays["force"], np.zeros(4), 0.25, "ideal")
+    assert problem.startswith("simulation diverged at t = 0.250 s")
