@@ -101,13 +101,15 @@ OBSERVATION_PACKED_SIZE = sum(OBSERVATION_SIZES.values())
 
 
 _PACKED_SLICES = tuple(OBSERVATION_LAYOUT.values())  # in Observation's field order
+_new_tuple = tuple.__new__
 
 
 def observation_from_packed(t: float, packed: np.ndarray, road: np.ndarray) -> Observation:
     """An :class:`Observation` from a packed vector laid out as :data:`OBSERVATION_LAYOUT`.
 
-    Positional arguments in field order (the layout's order is the tuple's):
-    this runs every control step, and keywords cost half as much again.
+    The tuple built directly in field order (the layout's order is the named
+    tuple's, tested): this runs every control step, and the named tuple's own
+    ``__new__`` is one more Python call, keywords half as much again.
 
     Args:
         t: time, s.
@@ -115,10 +117,10 @@ def observation_from_packed(t: float, packed: np.ndarray, road: np.ndarray) -> O
         road: road heights under the wheels, shape (4,), m.
     """
     ext, ext_rate, body_vel, wheel_vel, body_acc, x, xdot = _PACKED_SLICES
-    return Observation(
+    return _new_tuple(Observation, (
         t, packed[ext], packed[ext_rate], packed[body_vel], packed[wheel_vel], packed[body_acc],
         packed[x], packed[xdot], road,
-    )  # fmt: skip
+    ))  # fmt: skip
 
 
 @runtime_checkable

@@ -242,9 +242,12 @@ def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, ind
     assert runaway(car, obs, force, np.zeros(4), 0.0, "ideal") == ""
     arrays = {"ext": obs.ext.copy(), "x": obs.x.copy(), "force": force}
     arrays[field][index] = value
-    old = (np.abs(arrays["ext"]).max() < RUNAWAY_EXTENSION
-           and np.abs(arrays["x"]).max() < RUNAWAY_ANGLE and np.abs(arrays["force"]).max() < np.inf)  # fmt: skip
-    assert not old  # the numpy form trips too
+    within = (
+        np.abs(arrays["ext"]).max() < RUNAWAY_EXTENSION
+        and np.abs(arrays["x"]).max() < RUNAWAY_ANGLE
+        and np.abs(arrays["force"]).max() < np.inf
+    )
+    assert not within  # the numpy form trips too
     tripped = obs._replace(ext=arrays["ext"], x=arrays["x"])
     problem = runaway(car, tripped, arrays["force"], np.zeros(4), 0.25, "ideal")
     assert problem.startswith("simulation diverged at t = 0.250 s")
