@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import gc
 import json
 import math
 import zipfile
@@ -349,10 +350,13 @@ def runaway(
     (:func:`_divergence`) only when it trips. The runner calls it every
     :data:`CHECK_EVERY` steps; the environments at the same cadence.
     """
+    ext, ang, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
+    # Chained comparisons on plain floats: a third of the cost of numpy's
+    # abs-max on arrays this small, and NaN fails them just as it fails those.
     if (
-        np.abs(obs.ext).max() < RUNAWAY_EXTENSION
-        and np.abs(obs.x).max() < RUNAWAY_ANGLE
-        and np.abs(force).max() < math.inf
+        all(-ext < v < ext for v in obs.ext.tolist())
+        and all(-ang < v < ang for v in obs.x.tolist())
+        and all(-inf < v < inf for v in np.asarray(force).tolist())
         and not plant.diverged()
     ):
         return ""
@@ -360,6 +364,23 @@ def runaway(
         f"simulation diverged at t = {t:.3f} s: {plant.diverged()}; "
         "likely cause: timestep too coarse or forces too large"
     )
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """The cyclic garbage collector off for the block (and back on after, if it was on).
+
+    A step allocates a few small containers (the observation, the commands)
+    that never form cycles; the collector's passes over them cost about 1 us
+    a step, 3 % of the closed loop. Reference counting still frees them.
+    """
+    was_on = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_on:
+            gc.enable()
 
 
 def _step_loop(
@@ -402,27 +423,32 @@ def _step_loop(
 
     # The step loop's matrix products are tiny: BLAS threads only spin against
     # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # Bound methods: this loop runs a thousand times a simulated second.
+    observe, command, deliver, advance = (
+        plant.observe, controller.command, damper.deliver, plant.advance,
+    )  # fmt: skip
+    log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
+    with threadpool_limits(limits=1, user_api="blas"), gc_paused():
         u_cmd = np.zeros(4)
         t_list = times.tolist()
         for k in range(n):
-            obs = plant.observe(t_list[k], q[k])
+            obs = observe(t_list[k], q[k])
             if k % every == 0:
                 try:
-                    u_cmd = controller.command(obs)
+                    u_cmd = command(obs)
                 except ValueError:  # a controller refusing NaN input: the run diverged
                     problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
                                           u_cmd, damper_mode)  # fmt: skip
                     if problem:
                         raise SimulationDiverged(problem) from None
                     raise
-            force, current = damper.deliver(u_cmd, obs.ext_rate, dt)
-            plant.advance(k, force)
+            force, current = deliver(u_cmd, obs.ext_rate, dt)
+            advance(k, force)
             if report is not None and k % report_every == 0:
                 report(k, n)
-            cmd_log.append(u_cmd)
-            force_log.append(force)
-            current_log.append(current)
+            log_cmd(u_cmd)
+            log_force(force)
+            log_current(current)
             if k % CHECK_EVERY == 0:
                 problem = runaway(plant, obs, force, q[k], t_list[k], damper_mode)
                 if problem:
