@@ -3,15 +3,17 @@
 Closed loop: the paper's road, the four fuzzy controllers through the MR
 damper model, 1 kHz control, 1 ms timestep (``sim.runner.run``, recording
 included). Baseline: the same compiled model stepped in a plain loop with
-only the road pads driven. Each is timed ``--repeats`` times; the best run
-counts (the least disturbed by the rest of the machine).
+only the road pads driven. The two are timed in turns, ``--repeats`` times
+each, in CPU seconds of this process (``time.process_time``: blind to the
+other processes of a shared machine, which wall time is not); the best run
+of each counts (the least disturbed by the rest of the machine).
 
 Prints one JSON line: ``us_per_step``, ``bare_us_per_step``, ``ratio``
-(closed / bare), ``realtime_factor`` (simulated seconds per wall second)
+(closed / bare), ``realtime_factor`` (simulated seconds per CPU second)
 and, unless ``--skip-reproduce``: ``reproduce_no_video_s``, the wall time
 of the command line ``python -m sim reproduce --no-video --quiet`` (a fresh
-interpreter: start-up, imports, the runs, the files and exit; best of
-``--repeats``, every value in ``reproduce_no_video_all_s``), and
+interpreter: start-up, imports, the runs, the files and exit; wall time,
+best of 3, every value in ``reproduce_no_video_all_s``), and
 ``reproduce_in_process_s``, the same work as one :func:`sim.reproduce.reproduce`
 call in this already-importing process (imports of the plotting libraries
 included the first time only).
@@ -40,24 +42,24 @@ from sim.scenario import Scenario
 
 
 def bare_loop(car: MujocoCar, heights: np.ndarray) -> float:
-    """Seconds for ``len(heights)`` steps with only the road driven."""
+    """CPU seconds for ``len(heights)`` steps with only the road driven."""
     model, data = car.model, car.data
     mocap_z = data.mocap_pos[:, 2]
     car.reset()
-    start = time.perf_counter()
+    start = time.process_time()
     for h in heights:
         mocap_z[:] = h
         mujoco.mj_step(model, data)
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 def closed_loop(car: MujocoCar, road: SineRoad, duration: float) -> float:
-    """Seconds for the fuzzy/MR closed loop over ``duration`` seconds."""
+    """CPU seconds for the fuzzy/MR closed loop over ``duration`` seconds."""
     controller = Scenario(controller="fuzzy").make_controller()
     damper = make_damper("mr")
-    start = time.perf_counter()
+    start = time.process_time()
     run(car, controller, damper, road, duration=duration, control_period=0.001)
-    return time.perf_counter() - start
+    return time.process_time() - start
 
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,7 +77,7 @@ def reproduce_command_line(out: str) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--skip-reproduce", action="store_true")
     args = parser.parse_args()
 
@@ -84,8 +86,10 @@ def main() -> None:
     car = MujocoCar(params, timestep=0.001)
     steps = round(args.duration / car.timestep)
     heights = road.heights(np.arange(steps) * car.timestep + car.timestep / 2)
-    bare = min(bare_loop(car, heights) for _ in range(args.repeats))
-    closed = min(closed_loop(car, road, args.duration) for _ in range(args.repeats))
+    bare, closed = np.inf, np.inf
+    for _ in range(args.repeats):  # in turns: a disturbance hits both alike
+        bare = min(bare, bare_loop(car, heights))
+        closed = min(closed, closed_loop(car, road, args.duration))
     result = {
         "steps": steps,
         "us_per_step": round(1e6 * closed / steps, 2),
@@ -97,7 +101,7 @@ def main() -> None:
         from sim.reproduce import reproduce
 
         with tempfile.TemporaryDirectory() as out:
-            times = [reproduce_command_line(out) for _ in range(args.repeats)]
+            times = [reproduce_command_line(out) for _ in range(3)]
             result["reproduce_no_video_s"] = round(min(times), 2)
             result["reproduce_no_video_all_s"] = [round(t, 2) for t in times]
             start = time.perf_counter()
