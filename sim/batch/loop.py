@@ -15,15 +15,14 @@ from sim.batch.plants import _make_plant
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import (
     _OBS,
+    CHUNK_CAR_STEPS,
     CHUNK_STEPS,
-    STACKED_OPTIONS,
     _controller_key,
     _damper_key,
     _groups,
     _index,
-    _PerCarController,
+    _stacked_controller,
     _stacked_damper,
-    _StackedController,
 )
 from sim.metrics import TrajectoryMetrics
 from sim.runner import (
@@ -55,13 +54,14 @@ def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) ->
 
 
 def _heights(roads: Sequence[Any], t: np.ndarray) -> np.ndarray:
-    """Road heights of every car at times ``t``: shape (len(t), N, 4)."""
-    out = np.empty((len(t), len(roads), 4))
+    """Road heights of every car at times ``t``: shape (len(t), N, 4).
+
+    Each distinct road object is evaluated once; its cars' columns are a gather.
+    """
     first: dict[int, int] = {}
-    for i, road in enumerate(roads):
-        j = first.setdefault(id(road), i)
-        out[:, i] = road.heights(t) if j == i else out[:, j]
-    return out
+    index = np.array([first.setdefault(id(road), len(first)) for road in roads])
+    unique = list({id(road): road for road in roads}.values())
+    return np.take(np.stack([road.heights(t) for road in unique], axis=1), index, axis=1)
 
 
 def _run(
@@ -72,8 +72,12 @@ def _run(
     settle: Sequence[float] | None,
     controllers: Sequence[Any] | None = None,
     dampers: Sequence[Any] | None = None,
+    shared: dict | None = None,
 ) -> list[Any]:
-    """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car."""
+    """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car.
+
+    ``shared`` holds what the blocks of one group reuse: MuJoCo models and roads.
+    """
     first = scenarios[0]
     dt = first.timestep
     n = step_count(first.duration, dt)
@@ -82,29 +86,29 @@ def _run(
     for v in set(vehicles):
         check_timestep(v, dt)
     count = len(scenarios)
-    plant = _make_plant(engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt)
+    shared = {"templates": {}, "roads": {}} if shared is None else shared
+    plant = _make_plant(
+        engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt, shared["templates"]
+    )
     controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
     if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
         dampers = [
             s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
             for s, c in zip(scenarios, controllers, strict=True)
         ]
-    ctl_groups = []
-    for idx in _groups(controllers, _controller_key):
-        group = [controllers[i] for i in idx]
-        stacked = type(group[0]) in STACKED_OPTIONS
-        ctl_groups.append(
-            (_index(idx, count), (_StackedController if stacked else _PerCarController)(group))
-        )
+    ctl_groups = [
+        (_index(idx, count), _stacked_controller([controllers[i] for i in idx]))
+        for idx in _groups(controllers, _controller_key)
+    ]
     dmp_groups = [
-        (_index(idx, count), _stacked_damper([dampers[i] for i in idx], exact=plant.exact))
+        (_index(idx, count), _stacked_damper([dampers[i] for i in idx]))
         for idx in _groups(dampers, _damper_key)
     ]
     modes = [  # the divergence message's cause, as the single runner words it
         "passive" if s.controller == "passive" else str(getattr(d, "mode", ""))
         for s, d in zip(scenarios, dampers, strict=True)
     ]
-    made: dict[tuple, Any] = {}  # cars on the same road share one road object
+    made = shared["roads"]  # cars on the same road share one road object
     roads = []
     for s in scenarios:
         key = (repr(sorted(s.road.items())), s.vehicle, s.duration)
@@ -113,7 +117,8 @@ def _run(
         roads.append(made[key])
     times = np.arange(n + 1) * dt
     t_list = times.tolist()
-    window = CHUNK_STEPS if metrics else n
+    # Metrics only: a window of steps small enough that the record stays in cache.
+    window = max(1, min(CHUNK_STEPS, CHUNK_CAR_STEPS // count)) if metrics else n
     errors: list[Exception | None] = [None] * count
     alive = plant.alive
 
@@ -136,7 +141,7 @@ def _run(
         fs = 1.0 / float(times[1] - times[0])
         settles = np.array([s.settle for s in scenarios] if settle is None else settle, float)
         acc = _RunningMetrics(vehicles, fs, settles)
-        last: dict[str, np.ndarray] = {}
+        element_groups = [_index(idx, count) for idx in _groups(plant.cars, id)]
 
     with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
         for lo in range(0, n, window):
@@ -203,29 +208,23 @@ def _run(
                         kill(i, SimulationDiverged(problem))
             if metrics:
                 m = hi - lo
-                r = plant.signals(m)  # (N, m, ...) arrays
-                xddot = r["xddot"]
+                r = plant.signals(m)  # (m, N, ...) arrays
+                xddot, x = r["xddot"], r["x"]
                 sig = {
                     "acc": xddot[:, :, Coord.HEAVE],
                     "pitch": xddot[:, :, Coord.PITCH],
                     "roll": xddot[:, :, Coord.ROLL],
                     "ext": r["ext"],
                     "ext_rate": r["ext_rate"],
-                    "tyre": q[:m].transpose(1, 0, 2) - r["x"][:, :, WHEEL_COORDS],
-                    "force": logs[1, :m].transpose(1, 0, 2),
-                    "tyre_force": np.stack([
-                        plant.cars[i].element_forces(
-                            r["x"][i], r["xdot"][i], r["ext"][i], q[:m, i],
-                            (q[1 : m + 1, i] - q[:m, i]) / dt,
-                        )[0]
-                        for i in range(count)
-                    ]),
-                }  # fmt: skip
+                    "tyre": q[:m] - x[:, :, WHEEL_COORDS],
+                    "force": logs[1, :m],
+                    "tyre_force": _tyre_forces(plant, element_groups, r, q, m, dt),
+                }
                 if not alive.all():  # a failed car's numbers are not summed into anything
                     for value in sig.values():
-                        value[~alive] = 0.0
+                        value[:, ~alive] = 0.0
                 acc.add(times[lo:hi], sig)
-                last = {i: (r["x"][i, -1], r["ext"][i, -1], q[m - 1, i]) for i in range(count)}
+                last = (x[-1].copy(), r["ext"][-1].copy(), q[m - 1].copy())
                 last_force = logs[1, m - 1].copy()
 
     results: list[Any] = []
@@ -234,7 +233,7 @@ def _run(
             results.append(errors[i])
             continue
         if metrics:
-            x_end, ext_end, q_end = last[i]
+            x_end, ext_end, q_end = last[0][i], last[1][i], last[2][i]
             final = _divergence(times[n - 1], x_end, ext_end, q_end - x_end[WHEEL_COORDS],
                                 last_force[i], modes[i])  # fmt: skip
             if final:
@@ -281,8 +280,32 @@ def _run(
     return results
 
 
+def _tyre_forces(
+    plant: Any, groups: list[Any], r: dict[str, np.ndarray], q: np.ndarray, m: int, dt: float
+) -> np.ndarray:
+    """The window's total tyre forces, (m, N, 4), N: each plant's ``element_forces`` on
+    all its cars' rows at once (elementwise: the single run's numbers)."""
+    out = np.empty((m, q.shape[1], 4))
+    rate = (q[1 : m + 1] - q[:m]) / dt
+    for sel in groups:
+        car = plant.cars[np.arange(q.shape[1])[sel][0]]
+
+        def flat(a: np.ndarray, sel: Any = sel) -> np.ndarray:
+            return a[:, sel].reshape(-1, a.shape[-1])
+
+        tyre = car.element_forces(flat(r["x"]), flat(r["xdot"]), flat(r["ext"]), flat(q[:m]),
+                                  flat(rate))[0]  # fmt: skip
+        out[:, sel] = tyre.reshape(m, -1, 4)
+    return out
+
+
 BATCH_ENGINES = ("mujoco", "linear")
 """Engines with a lockstep batch plant; any other (``lumped``) runs car by car."""
+
+MUJOCO_BLOCK = 64
+"""MuJoCo cars stepped together: one after another, blocks of this many cars run
+their whole duration (each car's ``MjData`` stays in cache; 1024 cars in lockstep
+step about 20 % slower than one)."""
 
 
 def _single(
@@ -341,7 +364,12 @@ def _dispatch(
                 results[i] = r
             continue
         try:
-            out = _run(group, eng, metrics=metrics, settle=group_settle)
+            out = []
+            block = MUJOCO_BLOCK if eng == "mujoco" else len(group)
+            shared: dict[str, dict] = {"templates": {}, "roads": {}}
+            for lo in range(0, len(group), block):
+                out += _run(group[lo : lo + block], eng, metrics=metrics, shared=shared,
+                            settle=None if group_settle is None else group_settle[lo : lo + block])  # fmt: skip
         except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own
             if not metrics or len(group) == 1:
                 out = [exc] * len(group)

@@ -18,22 +18,58 @@ from sim.scenario import ENGINES
 # --------------------------------------------------------------------------- plants
 
 
+def _kernels() -> Any:
+    """:mod:`sim.batch.kernels` (numba: imported by the batch's hot path only)."""
+    from sim.batch import kernels
+
+    return kernels
+
+
+def _packed_layout_is_the_kernels() -> bool:
+    """The kernels write the packed observation in this order (``OBSERVATION_LAYOUT``)."""
+    order = [("ext", 4), ("ext_rate", 4), ("body_vel", 4), ("wheel_vel", 4), ("body_acc", 4),
+             ("x", 7), ("xdot", 7)]  # fmt: skip
+    at = 0
+    for name, size in order:
+        if _OBS[name] != slice(at, at + size):
+            return False
+        at += size
+    return at == _N_OBS
+
+
 class _MujocoBatch:
     """N MuJoCo cars: one ``MjModel`` per distinct vehicle, one ``MjData`` per car.
 
     Each car steps exactly as :class:`sim.mujoco_engine.MujocoCar` does (the
-    same control and mocap writes, ``mj_step``, the same observation product),
-    so its record is the single run's.
+    same control and mocap values, ``mj_step``, the same observation product),
+    so its record is the single run's. The step of all cars is one compiled
+    call (:func:`sim.batch.kernels.mujoco_advance`: MuJoCo's ``mj_step`` and the
+    BLAS ``dgemv`` numpy calls, through their C addresses); where those are not
+    found, or that ``dgemv`` does not give numpy's bits, a Python loop over the
+    cars (:meth:`_advance_python`), the same arithmetic.
+
+    Args:
+        plants: per car, its vehicle and whether the passive damper is kept.
+        timestep: s.
+        templates: ``MujocoCar`` per (vehicle, passive damping), shared between
+            the blocks of one batch (building one compiles a model).
     """
 
-    def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
+    def __init__(
+        self,
+        plants: Sequence[tuple[VehicleParams, bool]],
+        timestep: float,
+        templates: dict | None = None,
+    ) -> None:
         from sim.mujoco_engine import MujocoCar
 
-        templates: dict[tuple[VehicleParams, bool], MujocoCar] = {}
+        templates = {} if templates is None else templates
         for v, passive in plants:
-            if (v, passive) not in templates:
-                templates[v, passive] = MujocoCar(v, timestep=timestep, passive_damping=passive)
-        self.cars = [templates[key] for key in plants]
+            if (v, passive, timestep) not in templates:
+                templates[v, passive, timestep] = MujocoCar(
+                    v, timestep=timestep, passive_damping=passive
+                )
+        self.cars = [templates[v, passive, timestep] for v, passive in plants]
         self.n = len(plants)
         self.datas = [mujoco.MjData(car.model) for car in self.cars]
         car = self.cars[0]
@@ -54,23 +90,63 @@ class _MujocoBatch:
         self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = False  # MuJoCo may warn: every car's counters are checked
-        self.exact = True  # bit for bit with the single run
+        self.template_groups = _groups(self.cars, id)  # cars of one MujocoCar
+        self._setup_native()
+
+    def _setup_native(self) -> None:
+        """The compiled step's per-car addresses and indices (``self.native`` False: none)."""
+        kernels = _kernels()
+        found = kernels.natives()
+        uniq = [self.cars[idx[0]] for idx in self.template_groups]
+        self.native = (
+            found is not None
+            and _packed_layout_is_the_kernels()
+            and len({(c.model.nq, c.model.nv, c.model.nu, c.model.nmocap) for c in uniq}) == 1
+            and all(kernels.gemv_matches_numpy(c._obs_map) for c in uniq)
+        )
+        if not self.native:
+            return
+        self._natives = found
+        template = np.empty(self.n, dtype=np.int64)
+        for g, idx in enumerate(self.template_groups):
+            template[idx] = g
+        self._template = template
+        self._obs_maps = np.stack([c._obs_map for c in uniq])
+        self._addresses = np.array(
+            [[c.model._address, d._address, d.ctrl.ctypes.data, d.mocap_pos.ctypes.data,
+              d.qpos.ctypes.data, d.qvel.ctypes.data, d.qacc.ctypes.data]
+             for c, d in zip(self.cars, self.datas, strict=True)], dtype=np.uint64,
+        )  # fmt: skip
+        m = self.cars[0].model
+        self._sizes = np.array([m.nu, 3 * m.nmocap, m.nq, m.nv], dtype=np.int64)
+        ctrl_index = np.arange(m.nu)
+        self._tyre = [idx for idx in self.template_groups if self.cars[idx[0]]._c_tyre]
+        cols = [ctrl_index[c._actuator_slice] for c in self.cars]
+        if self._tyre:  # the tyre dampers' controls too (zero where c_tyre = 0, as reset)
+            cols = [np.concatenate((a, ctrl_index[c._tyre_damper_slice]))
+                    for a, c in zip(cols, self.cars, strict=True)]  # fmt: skip
+        self._ctrl_at = np.array(cols, dtype=np.int64)
+        self._ctrl = np.zeros(self._ctrl_at.shape)
+        self._mocap_at = np.array(
+            [c.road_mocap * 3 + 2 for c in self.cars], dtype=np.int64
+        )  # z of each road pad in the flat (nmocap, 3) mocap_pos
+        self._flat = np.array([c._flat_base for c in self.cars])
+        self._base = np.array([c._road_base for c in self.cars])
 
     def reset(self, steps: int) -> None:
         """The design pose at rest (as :meth:`MujocoCar.reset`) and a record of ``steps``."""
         nq, nv = self.nq, self.nv
-        self.rows = []
+        self.rows = np.empty((steps + 1, self.n, self.width))
+        self.rows[:, :, -1] = 1.0
         self._hot = []
         for i, (car, d) in enumerate(zip(self.cars, self.datas, strict=True)):
             mujoco.mj_resetData(car.model, d)
             d.qpos[:] = car._design_qpos
             d.mocap_pos[car.road_mocap, 2] = car._road_base
             mujoco.mj_forward(car.model, d)
-            rows = np.empty((steps + 1, self.width))
-            rows[:, -1] = 1.0
-            rows[0, :nq], rows[0, nq : nq + nv], rows[0, nq + nv : -1] = d.qpos, d.qvel, d.qacc
-            self.rows.append(rows)
-            car._obs_map.dot(rows[0], out=self.obs[i])
+            row = self.rows[0, i]
+            row[:nq], row[nq : nq + nv], row[nq + nv : -1] = d.qpos, d.qvel, d.qacc
+            car._obs_map.dot(row, out=self.obs[i])
             base = None if car._flat_base else car._road_base
             # The tyre damping (c_tyre > 0 only): MujocoCar.advance's control, per car.
             tyre = None
@@ -79,20 +155,45 @@ class _MujocoBatch:
                         d.qvel[car._wheel_dof_slice])  # fmt: skip
             self._hot.append(
                 (car.model, d, d.ctrl[car._actuator_slice], d.mocap_pos[:, 2], car._road_slice,
-                 base, d.qacc, car._obs_map, rows, self.obs[i], tyre)
+                 base, d.qacc, car._obs_map, self.obs[i], tyre)
             )  # fmt: skip
 
     def restart(self) -> None:
         """Start a new record window at the last row (metrics-only batches)."""
-        for rows in self.rows:
-            rows[0] = rows[-1]
+        self.rows[0] = self.rows[-1]
 
     def advance(self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any) -> None:
         """Row ``j`` of the window: force and midpoint road held, one ``mj_step`` per car."""
+        if not self.native:
+            self._advance_python(j, force, start, mid, end)
+            return
+        ctrl = self._ctrl
+        ctrl[:, :4] = force
+        nq = self.nq
+        for idx in self._tyre:  # MujocoCar.advance's tyre damping, from the state before the step
+            car, before = self.cars[idx[0]], self.rows[j, idx]
+            ctrl[idx, 4:] = car.tyre_damping(
+                before[:, car.wheel_qpos], before[:, nq + car.wheel_dof], start[idx], mid[idx],
+                end[idx],
+            )  # fmt: skip
+        mocap = mid
+        if not self._flat.all():  # heights + base, as MujocoCar's (mid itself where the base is 0)
+            mocap = np.where(self._flat[:, None], mid, mid + self._base)
+        gemv, ilp64, step = self._natives
+        _kernels().mujoco_advance(
+            step, gemv, ilp64, self._addresses, self._sizes, self.alive, self._ctrl_at, ctrl,
+            self._mocap_at, mocap, self._obs_maps, self._template, self.rows[j + 1], self.obs,
+        )  # fmt: skip
+
+    def _advance_python(
+        self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any
+    ) -> None:
+        """:meth:`advance` car by car in Python (the reference the compiled step equals)."""
         nqv = self.nq + self.nv
         alive = self.alive
         step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, self._pos_vel
-        for i, (m, d, ctrl, mz, road, base, qacc, omap, rows, obs, tyre) in enumerate(self._hot):
+        rows = self.rows[j + 1]
+        for i, (m, d, ctrl, mz, road, base, qacc, omap, obs, tyre) in enumerate(self._hot):
             if not alive[i]:
                 continue
             ctrl[:] = force[i]
@@ -101,7 +202,7 @@ class _MujocoBatch:
                 car, tyre_ctrl, wheel, wheel_vel = tyre
                 tyre_ctrl[:] = car.tyre_damping(wheel, wheel_vel, start[i], mid[i], end[i])
             step(m, d)
-            row = rows[j + 1]
+            row = rows[i]
             get_state(m, d, row[:nqv], spec)  # qpos, qvel: one call instead of two copies
             row[nqv:-1] = qacc
             omap.dot(row, out=obs)
@@ -112,13 +213,25 @@ class _MujocoBatch:
         return ""
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
-        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
-        recs = [self.recorded(i, rows) for i in range(self.n)]
-        return {k: np.stack([r[k] for r in recs]) for k in recs[0]}
+        """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
+        r = self.rows[: rows + 1]
+        nq, nv = self.nq, self.nv
+        out = {k: np.empty((rows, self.n, w)) for k, w in (("x", 7), ("xdot", 7),
+               ("xddot", 7), ("ext", 4), ("ext_rate", 4))}  # fmt: skip
+        for idx in self.template_groups:
+            car, sel = self.cars[idx[0]], _index(idx, self.n)
+            qpos = r[:-1, sel, :nq]
+            xdot = r[:-1, sel, nq : nq + nv][..., car.coord_dofs]
+            out["x"][:, sel] = car.coords_from_qpos(qpos)
+            out["xdot"][:, sel] = xdot
+            out["xddot"][:, sel] = r[1:, sel, nq + nv : nq + 2 * nv][..., car.coord_dofs]
+            out["ext"][:, sel] = car.extension_from_qpos(qpos)
+            out["ext_rate"][:, sel] = xdot @ car._ext.T
+        return out
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         """Car ``i``'s first ``rows`` steps, as :meth:`MujocoCar.recorded`."""
-        car, r = self.cars[i], self.rows[i][: rows + 1]
+        car, r = self.cars[i], self.rows[: rows + 1, i]
         nq, nv = self.nq, self.nv
         qpos = r[:-1, :nq]
         xdot = r[:-1, nq : nq + nv][:, car.coord_dofs]
@@ -132,7 +245,15 @@ class _MujocoBatch:
 
 
 class _LinearBatch:
-    """N linear cars in one state array (N, 14): one matrix product per distinct vehicle."""
+    """N linear cars in one state array (N, 14).
+
+    Each car steps and observes as :class:`sim.linear_engine.LinearCar` does,
+    its matrix-vector products through the BLAS ``dgemv`` numpy calls
+    (:func:`sim.batch.kernels.linear_advance`), so its record is the single
+    run's bit for bit; where that ``dgemv`` is not found or does not give
+    numpy's bits, one stacked product per distinct vehicle (:meth:`_advance_numpy`:
+    equal to rounding, 1e-13 relative, the MR coil current to 4e-11).
+    """
 
     def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
         from sim.linear_engine import LinearCar
@@ -140,11 +261,15 @@ class _LinearBatch:
         self.n = len(plants)
         self.groups = []
         self.cars: list[Any] = [None] * self.n
-        for idx in _groups(plants, lambda key: key):
+        group = np.empty(self.n, dtype=np.int64)
+        maps = []
+        for g, idx in enumerate(_groups(plants, lambda key: key)):
             vehicle, passive = plants[idx[0]]
             car = LinearCar(vehicle, timestep=timestep, passive_damping=passive)
             for i in idx:
                 self.cars[i] = car
+            group[idx] = g
+            maps.append((car._step_map, car.linear.T, car._tb))
             t, tb = car.linear.T, body_corner_matrix(car.params)
             obs_map = np.zeros((_N_OBS, 21))  # from [s (14), x'' (7)]
             obs_map[_OBS["ext"], :7] = t
@@ -159,7 +284,18 @@ class _LinearBatch:
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
-        self.exact = False  # compared to 1e-12: numpy's own tanh
+        kernels = _kernels()
+        self._natives = kernels.natives()
+        self.native = (
+            self._natives is not None
+            and _packed_layout_is_the_kernels()
+            and all(kernels.gemv_matches_numpy(a) for trio in maps for a in trio)
+        )
+        if self.native:
+            self._group = group
+            self._maps = [np.stack([trio[k] for trio in maps]) for k in range(3)]
+            self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
+            self._z = np.empty((self.n, 26))
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
@@ -172,6 +308,16 @@ class _LinearBatch:
     def advance(
         self, j: int, force: np.ndarray, start: np.ndarray, mid: Any, end: np.ndarray
     ) -> None:
+        if not self.native:
+            self._advance_numpy(j, force, start, end)
+            return
+        _kernels().linear_advance(
+            self._natives[0], self._natives[1], self.rows[j], force, start, end, self._group,
+            *self._maps, self._wheels, self._z, self.rows[j + 1], self.obs,
+        )  # fmt: skip
+
+    def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
+        """:meth:`advance` as one stacked product per vehicle (equal to rounding)."""
         z = self.z
         z[:, :14] = self.rows[j, :, :14]
         z[:, 14:18] = force
@@ -190,16 +336,16 @@ class _LinearBatch:
         return ""
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
-        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
-        r = self.rows[: rows + 1].transpose(1, 0, 2)  # (N, rows + 1, 21)
-        x, xdot = r[:, :-1, :7], r[:, :-1, 7:14]
-        ext = np.empty((self.n, rows, 4))
-        ext_rate = np.empty((self.n, rows, 4))
+        """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
+        r = self.rows[: rows + 1]  # (rows + 1, N, 21)
+        x, xdot = r[:-1, :, :7], r[:-1, :, 7:14]
+        ext = np.empty((rows, self.n, 4))
+        ext_rate = np.empty((rows, self.n, 4))
         for idx, _, _ in self.groups:
             t = self.t_of[np.arange(self.n)[idx][0]]
-            ext[idx] = x[idx] @ t.T
-            ext_rate[idx] = xdot[idx] @ t.T
-        return {"x": x, "xdot": xdot, "xddot": r[:, 1:, 14:], "ext": ext, "ext_rate": ext_rate}
+            ext[:, idx] = x[:, idx] @ t.T
+            ext_rate[:, idx] = xdot[:, idx] @ t.T
+        return {"x": x, "xdot": xdot, "xddot": r[1:, :, 14:], "ext": ext, "ext_rate": ext_rate}
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         r = self.rows[: rows + 1, i]
@@ -207,10 +353,16 @@ class _LinearBatch:
         return {"x": x, "xdot": xdot, "xddot": r[1:, 14:], "ext": x @ t.T, "ext_rate": xdot @ t.T}
 
 
-def _make_plant(engine: str, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> Any:
-    """The batch plant of ``engine`` for (vehicle, passive damping kept) per car."""
+def _make_plant(
+    engine: str,
+    plants: Sequence[tuple[VehicleParams, bool]],
+    timestep: float,
+    templates: dict | None = None,
+) -> Any:
+    """The batch plant of ``engine`` for (vehicle, passive damping kept) per car
+    (``templates``: MuJoCo models shared between calls)."""
     if engine == "mujoco":
-        return _MujocoBatch(plants, timestep)
+        return _MujocoBatch(plants, timestep, templates)
     if engine == "linear":
         return _LinearBatch(plants, timestep)
     raise UserError(f"unknown engine {engine!r} for a batch (valid: {', '.join(ENGINES)})")

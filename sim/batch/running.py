@@ -17,7 +17,8 @@ from sim.metrics import TrajectoryMetrics, comfort_band, wk_sos
 
 
 class _RunningMetrics:
-    """:func:`sim.metrics.trajectory_metrics` of N cars from windows of their record.
+    """:func:`sim.metrics.trajectory_metrics` of N cars from windows of their record,
+    each window laid out step by step, (m, N, ...), as the batch records it.
 
     Sums of squares, fourth powers, maxima and sums per car, and the ISO 2631
     Wk filter carried across windows by its state: the same quantities as the
@@ -28,10 +29,10 @@ class _RunningMetrics:
         n = len(vehicles)
         self.fs, self.settle = fs, settle
         self.sos = wk_sos(fs)
-        self.zi = np.zeros((self.sos.shape[0], n, 2))
+        self.zi = np.zeros((self.sos.shape[0], 2, n))  # the filter runs along axis 0
         self.static = np.array([FullCarLinear(v).static_loads()[1] for v in vehicles])
-        self.bump = np.array([v.bump_travel for v in vehicles])[:, None, None]
-        self.rebound = np.array([v.rebound_travel for v in vehicles])[:, None, None]
+        self.bump = np.array([v.bump_travel for v in vehicles])[:, None]  # (N, 1)
+        self.rebound = np.array([v.rebound_travel for v in vehicles])[:, None]
         self.count = np.zeros(n)
         self.sums = {
             k: np.zeros((n, 4) if k.endswith("_4") else n)
@@ -41,48 +42,57 @@ class _RunningMetrics:
         self.peaks = {"acc": np.zeros(n), "ext_4": np.zeros((n, 4))}
 
     def add(self, t: np.ndarray, sig: dict[str, np.ndarray]) -> None:
-        """One window: ``t`` (m,), signals (N, m) or (N, m, 4)."""
-        wk, self.zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=1, zi=self.zi)
-        w = (t[None, :] >= self.settle[:, None] - 1e-12).astype(float)  # (N, m)
+        """One window: ``t`` (m,), signals (m, N) or (m, N, 4), step by step down axis 0."""
+        wk, self.zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=0, zi=self.zi)
+        w = (t[:, None] >= self.settle[None, :] - 1e-12).astype(float)  # (m, N)
         if not w.any():
             return
         s = self.sums
         if w.all():  # the whole window counts for every car (the common case): no weights
-            self.count += w.shape[1]
+            self.count += w.shape[0]
 
             def total(x: np.ndarray) -> np.ndarray:
-                return x.sum(axis=1)
+                return x.sum(axis=0)
+
+            def squares(x: np.ndarray) -> np.ndarray:
+                return np.einsum("i...,i...->...", x, x)
 
             def peak(x: np.ndarray) -> np.ndarray:
-                return x.max(axis=1)
+                return x.max(axis=0)
         else:  # 1.0 * x is x: the weighted sums equal the unweighted ones where w is 1
-            self.count += w.sum(axis=1)
+            self.count += w.sum(axis=0)
+
+            def weights(x: np.ndarray) -> np.ndarray:
+                return w if x.ndim == 2 else w[:, :, None]
 
             def total(x: np.ndarray) -> np.ndarray:
-                return ((w if x.ndim == 2 else w[:, :, None]) * x).sum(axis=1)
+                return (weights(x) * x).sum(axis=0)
+
+            def squares(x: np.ndarray) -> np.ndarray:
+                return (weights(x) * x * x).sum(axis=0)
 
             def peak(x: np.ndarray) -> np.ndarray:
-                return ((w if x.ndim == 2 else w[:, :, None]) * x).max(axis=1)
+                return (weights(x) * x).max(axis=0)
 
-        s["acc2"] += total(sig["acc"] ** 2)
-        s["wk2"] += total(wk**2)
-        s["wk4"] += total(wk**4)
-        s["pitch2"] += total(sig["pitch"] ** 2)
-        s["roll2"] += total(sig["roll"] ** 2)
+        s["acc2"] += squares(sig["acc"])
+        wk2 = wk * wk
+        s["wk2"] += total(wk2)
+        s["wk4"] += squares(wk2)
+        s["pitch2"] += squares(sig["pitch"])
+        s["roll2"] += squares(sig["roll"])
         # The dynamic tyre load is the recorded total tyre force less the static
         # load (sim.metrics.trajectory_metrics), and the validity shares count it.
-        load = sig["tyre_force"] - self.static[:, None, :]
+        load = sig["tyre_force"] - self.static
         s["off_4"] += total((sig["tyre_force"] <= 0.0).astype(float))
-        s["stop_4"] += total(
-            ((sig["ext"] < -self.bump) | (sig["ext"] > self.rebound)).astype(float)
-        )
-        s["ext2_4"] += total(sig["ext"] ** 2)
-        s["tyre2_4"] += total(sig["tyre"] ** 2)
-        s["load2_4"] += total(load**2)
-        s["force2_4"] += total(sig["force"] ** 2)
+        ext = sig["ext"]
+        s["stop_4"] += total(((ext < -self.bump) | (ext > self.rebound)).astype(float))
+        s["ext2_4"] += squares(ext)
+        s["tyre2_4"] += squares(sig["tyre"])
+        s["load2_4"] += squares(load)
+        s["force2_4"] += squares(sig["force"])
         s["power_4"] += total(sig["force"] * sig["ext_rate"])
         self.peaks["acc"] = np.maximum(self.peaks["acc"], peak(np.abs(sig["acc"])))
-        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], peak(np.abs(sig["ext"])))
+        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], peak(np.abs(ext)))
 
     def result(self, i: int, t_end: float) -> TrajectoryMetrics:
         from models.conventions import CORNERS

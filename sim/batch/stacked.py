@@ -17,7 +17,11 @@ from controllers.skyhook import GroundhookController, HybridController, SkyhookC
 from models.damper import ClippedDamper, IdealDamper, MRDamperMode, ReplacingDamper
 
 CHUNK_STEPS = 250
-"""Steps a metrics-only batch holds at a time (about 64 kB per car on MuJoCo)."""
+"""Most steps a metrics-only batch holds at a time (about 64 kB per car on MuJoCo)."""
+
+CHUNK_CAR_STEPS = 8192
+"""Most car-steps a metrics-only batch holds at a time: many cars hold fewer steps
+(1024 cars, 8), so the record window (21 to 32 floats a car-step) stays in cache."""
 
 STACKED_OPTIONS: dict[type, tuple[str, ...]] = {
     PassiveController: (),
@@ -77,6 +81,41 @@ class _StackedController:
         return np.broadcast_to(u, (self.n, 4))
 
 
+class _StackedFuzzy(_StackedController):
+    """:class:`FuzzyController` for G cars: the scalar path compiled
+    (:func:`sim.batch.kernels.fuzzy_force`), equal to each car's own bit for bit."""
+
+    def __init__(self, controllers: Sequence[FuzzyController]) -> None:
+        super().__init__(controllers)
+        obj = self.obj
+        shape = (self.n, 4)
+        self._g = [np.ascontiguousarray(np.broadcast_to(getattr(obj, k), shape))
+                   for k in ("_gx", "_gy", "_ku")]  # fmt: skip
+        surface = obj.surface
+        self._table = (np.ascontiguousarray(surface.table).ravel(),
+                       np.ascontiguousarray(surface.anti).ravel().view(np.uint8),
+                       float(surface.scale), int(surface.n))  # fmt: skip
+
+    def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
+        from sim.batch.kernels import fuzzy_force
+
+        e, ec = obs[:, _OBS["ext"]], obs[:, _OBS["ext_rate"]]
+        out = np.empty((self.n, 4))
+        if not fuzzy_force(e, ec, *self._g, *self._table, out):
+            raise ValueError(f"fuzzy controller input is not a number: e = {e}, ec = {ec}")
+        return out
+
+
+def _stacked_controller(controllers: Sequence[Any]) -> Any:
+    """The stacked form of G controllers with equal :func:`_controller_key`, or car by car."""
+    kind = type(controllers[0])
+    if kind is FuzzyController:
+        return _StackedFuzzy(controllers)
+    if kind in STACKED_OPTIONS:
+        return _StackedController(controllers)
+    return _PerCarController(controllers)
+
+
 class _PerCarController:
     """Any controller, called car by car on its own row (exact for every controller)."""
 
@@ -100,32 +139,31 @@ class _PerCarController:
 
 
 class StackedMR:
-    """:class:`models.damper.MRDamperMode` for G cars, its arithmetic on (G, 4) arrays.
+    """:class:`models.damper.MRDamperMode` for G cars, one compiled call a step.
 
-    Each operation is the scalar path's with ``|v|`` for the branch sign (the
-    negation is exact) and ``math.tanh`` (``numpy.tanh`` differs from it in the
-    last bit), so every car equals its own :class:`MRDamperMode` bit for bit.
+    :func:`sim.batch.kernels.mr_deliver` is the scalar path's arithmetic,
+    corner by corner, with the C library's ``tanh`` (CPython's ``math.tanh``;
+    ``numpy.tanh`` differs from it in the last bit), so every car equals its own
+    :class:`MRDamperMode` bit for bit (tested). :meth:`deliver_reference` is
+    the same on numpy arrays, ``numpy.tanh`` aside (the plain form, for tests).
 
     Args:
         dampers: one :class:`MRDamperMode` per car (their device parameters may differ).
-        exact: ``math.tanh`` element by element (bit for bit, about 0.7 us per
-            corner); otherwise ``numpy.tanh`` (last-bit differences; for the
-            linear plant, which is compared to 1e-12 anyway).
     """
 
     mode = "mr"
 
-    def __init__(self, dampers: Sequence[MRDamperMode], *, exact: bool = True) -> None:
+    def __init__(self, dampers: Sequence[MRDamperMode]) -> None:
         params = [d.device.params for d in dampers]
-        self.exact = exact
 
         def col(name: str) -> np.ndarray:
-            return np.array([getattr(p, name) for p in params], dtype=float)[:, None]
+            return np.array([getattr(p, name) for p in params], dtype=float)
 
-        self.c0_off, self.c0_amp = col("c0_off"), col("c0_per_amp")
-        self.fy_off, self.fy_amp = col("fy_off"), col("fy_per_amp")
-        self.inv_v0 = 1.0 / col("v0")
-        self.i_max = col("i_max")
+        # Per car: c0_off, c0_per_amp, fy_off, fy_per_amp, 1 / v0, i_max, exp(-dt / tau).
+        self.params = np.stack(
+            [col("c0_off"), col("c0_per_amp"), col("fy_off"), col("fy_per_amp"),
+             1.0 / col("v0"), col("i_max"), np.ones(len(params))], axis=1,
+        )  # fmt: skip
         self.tau = [p.tau for p in params]
         self._dt = -1.0
         self.reset()
@@ -133,27 +171,43 @@ class StackedMR:
     def reset(self) -> None:
         self.current = np.zeros((len(self.tau), 4))
 
-    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _decay(self, dt: float) -> np.ndarray:
+        """The coil's lag factor per car, ``exp(-dt / tau)`` as the scalar path's, (G,)."""
         if dt != self._dt:
             self._dt = dt
-            self.decay = np.array([0.0 if t == 0.0 else math.exp(-dt / t) for t in self.tau])[
-                :, None
-            ]
+            self.params[:, 6] = [0.0 if t == 0.0 else math.exp(-dt / t) for t in self.tau]
+        return self.params[:, 6]
+
+    def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Forces and the new coil currents, each (G, 4), for demands ``u`` (N) at rates ``v``
+        (m/s), (G, 4); ``current`` is a new array each call (it is logged)."""
+        from sim.batch.kernels import mr_deliver
+
+        self._decay(dt)
+        force = np.empty(u.shape)
+        self.current = self.current.copy()
+        mr_deliver(u, v, self.current, self.params, force)
+        return force, self.current
+
+    def deliver_reference(
+        self, u: np.ndarray, v: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`deliver` on numpy arrays (``numpy.tanh``: equal to rounding)."""
+        decay = self._decay(dt)[:, None]
+        c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = (
+            self.params[:, k, None] for k in range(6)
+        )
         w = np.abs(v)
-        arg = w * self.inv_v0
-        if self.exact:
-            shape = np.array([math.tanh(a) for a in arg.ravel().tolist()]).reshape(arg.shape)
-        else:
-            shape = np.tanh(arg)
-        a0 = self.c0_off * w + self.fy_off * shape
-        a1 = self.c0_amp * w + self.fy_amp * shape
+        shape = np.tanh(w * inv_v0)
+        a0 = c0_off * w + fy_off * shape
+        a1 = c0_amp * w + fy_amp * shape
         positive = v > 0.0
         demand = np.where(positive, -u, u)
         ok = (demand > a0) & (a1 > 1e-9) & (v != 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             command = np.where(ok, (demand - a0) / a1, 0.0)
-        command = np.where(command > self.i_max, self.i_max, command)
-        self.current = command + (self.current - command) * self.decay
+        command = np.where(command > i_max, i_max, command)
+        self.current = command + (self.current - command) * decay
         force = a0 + self.current * a1
         return np.where(positive, -force, force), self.current
 
@@ -216,17 +270,17 @@ def _damper_key(damper: Any) -> tuple:
     return ("per car",)
 
 
-def _stacked_damper(dampers: Sequence[Any], *, exact: bool) -> Any:
+def _stacked_damper(dampers: Sequence[Any]) -> Any:
     kind = type(dampers[0])
     if len({type(d) for d in dampers}) > 1:
         return _PerCarDamper(dampers)
     if kind is ReplacingDamper:
-        inner = _stacked_damper([d.inner for d in dampers], exact=exact)
+        inner = _stacked_damper([d.inner for d in dampers])
         return _StackedReplacing(dampers, inner)
     if kind in (IdealDamper, ClippedDamper):
         return _StackedElementwise(dampers[0])
     if kind is MRDamperMode:
-        return StackedMR(dampers, exact=exact)
+        return StackedMR(dampers)
     return _PerCarDamper(dampers)
 
 

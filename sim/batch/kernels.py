@@ -1,0 +1,372 @@
+"""Compiled inner loops of the batch (numba), each the scalar reference's arithmetic.
+
+Imported only by the batch's hot path, never by ``sim``, the command line,
+the controllers or the models: importing numba and loading the cached
+machine code costs about 0.45 s a process, which single runs must not pay.
+
+Every kernel spells out the operations of its scalar reference in the same
+order, compiled without ``fastmath`` (no fused multiply-add, no reordering),
+and numba's ``math.tanh`` is the C library's, as CPython's is: each car's
+numbers equal the reference's bit for bit (``tests/test_batch.py``):
+
+* :func:`fuzzy_force` -- :meth:`controllers.fuzzy.FuzzyController.force`
+  (the scalar path; ``force_stacked`` is its numpy form);
+* :func:`mr_deliver` -- :meth:`models.damper.MRDamperMode.deliver`;
+* :func:`linear_advance` -- :meth:`sim.linear_engine.LinearCar.advance` and
+  ``observe`` of N cars, through the BLAS ``dgemv`` numpy's ``dot`` calls;
+* :func:`mujoco_advance` -- :meth:`sim.mujoco_engine.MujocoCar.advance` and
+  ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``.
+
+The matrix-vector products of the single runs are numpy's, that is the BLAS
+library's ``dgemv``, whose summation order is its own (vector lanes, fused
+multiply-add, per CPU): the kernels call that same function with the same
+arguments, found by :func:`natives` in the library numpy loaded, and each plant
+checks at set-up that it gives numpy's bits (:func:`gemv_matches_numpy`);
+where it does not (another BLAS), the plant keeps its numpy path.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import math
+from pathlib import Path
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
+
+# --------------------------------------------------------------------------- native calls
+
+
+@intrinsic
+def _call(typingctx, fn, args):  # noqa: ARG001 (numba's signature)
+    """Call the C function at address ``fn`` (returning void) with the scalars ``args``.
+
+    The address is an argument, not a constant, so the compiled code caches
+    across processes (the library may load elsewhere each time).
+    """
+
+    def codegen(context, builder, signature, llargs):
+        address, tup = llargs
+        values = [builder.extract_value(tup, i) for i in range(len(args))]
+        fnty = ir.FunctionType(ir.VoidType(), [v.type for v in values])
+        builder.call(builder.inttoptr(address, fnty.as_pointer()), values)
+        return context.get_dummy_value()
+
+    return types.void(fn, args), codegen
+
+
+@intrinsic
+def _doubles(typingctx, address):  # noqa: ARG001
+    """The ``double *`` at an integer address (for :func:`numba.carray`)."""
+
+    def codegen(context, builder, signature, llargs):
+        return builder.inttoptr(llargs[0], ir.DoubleType().as_pointer())
+
+    return types.CPointer(types.float64)(address), codegen
+
+
+_ROW_MAJOR, _NO_TRANS = np.int32(101), np.int32(111)  # CBLAS enums
+
+
+@numba.njit(cache=True, inline="always")
+def _gemv(gemv: int, ilp64: bool, a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    """``y = a @ x`` by the BLAS call numpy's ``dot`` makes for a C-ordered ``a`` (m, n)."""
+    m, n = a.shape
+    if ilp64:
+        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int64(m), np.int64(n), 1.0, a.ctypes.data,
+                     np.int64(n), x.ctypes.data, np.int64(1), 0.0, y.ctypes.data, np.int64(1)))
+    else:
+        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int32(m), np.int32(n), 1.0, a.ctypes.data,
+                     np.int32(n), x.ctypes.data, np.int32(1), 0.0, y.ctypes.data, np.int32(1)))
+
+
+@functools.cache
+def natives() -> tuple[int, bool, int] | None:
+    """``(dgemv address, 64-bit integers, mj_step address)``, or None where not found.
+
+    ``dgemv`` is looked up in the BLAS library numpy itself loaded
+    (``threadpoolctl`` names its file): OpenBLAS' ``cblas_dgemv`` under the
+    scipy-openblas wheels' prefix and suffix, or plain.
+    """
+    import mujoco
+    from threadpoolctl import threadpool_info
+
+    np.dot(np.ones((2, 2)), np.ones(2))  # numpy's BLAS is loaded
+    numpy_dir = Path(np.__file__).resolve().parent.parent
+    gemv = ilp64 = None
+    for info in threadpool_info():
+        path = Path(info.get("filepath", ""))
+        if info.get("user_api") != "blas" or not path.is_relative_to(numpy_dir):
+            continue
+        lib = ctypes.CDLL(str(path))
+        for name, wide in (("scipy_cblas_dgemv64_", True), ("cblas_dgemv64_", True),
+                           ("scipy_cblas_dgemv", False), ("cblas_dgemv", False)):  # fmt: skip
+            if hasattr(lib, name):
+                gemv, ilp64 = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value, wide
+                break
+        if gemv is not None:
+            break
+    libs = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+    if gemv is None or not libs:
+        return None
+    step = ctypes.cast(ctypes.CDLL(str(libs[0])).mj_step, ctypes.c_void_p).value
+    return gemv, ilp64, step
+
+
+@numba.njit(cache=True)
+def _gemv_rows(gemv: int, ilp64: bool, a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
+    for r in range(x.shape[0]):
+        _gemv(gemv, ilp64, a, x[r], y[r])
+
+
+def gemv_matches_numpy(a: np.ndarray) -> bool:
+    """Whether :func:`natives`' ``dgemv`` gives numpy's ``a.dot(x)`` bit for bit, on
+    vectors spanning twelve decades (a C-ordered ``a``)."""
+    found = natives()
+    if found is None or not a.flags.c_contiguous or a.dtype != np.float64:
+        return False
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(64, a.shape[1])) * 10.0 ** rng.integers(-6, 6, (64, a.shape[1]))
+    y = np.empty((64, a.shape[0]))
+    _gemv_rows(found[0], found[1], a, x, y)
+    return bool(np.array_equal(y, np.array([a.dot(v) for v in x])))
+
+
+# --------------------------------------------------------------------------- controller, damper
+
+
+@numba.njit(cache=True)
+def fuzzy_force(
+    e: np.ndarray,
+    ec: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    ku: np.ndarray,
+    flat: np.ndarray,
+    anti: np.ndarray,
+    s: float,
+    n: int,
+    out: np.ndarray,
+) -> bool:
+    """The fuzzy surface's forces of G cars, written into ``out``.
+
+    Args:
+        e: extensions, (G, 4), m.
+        ec: extension rates, (G, 4), m/s.
+        gx, gy: grid units per m and per m/s (``s / ke``, ``s / kec``), (G, 4).
+        ku: force scale factors, (G, 4), N.
+        flat: the table, raveled, (n * n,).
+        anti: its cells' anti-diagonal flags, raveled, (n * n,) of uint8.
+        s: grid index per normalised unit, ``(n - 1) / 2``.
+        n: nodes per axis.
+        out: forces, (G, 4), N (written).
+
+    Returns:
+        False where an input is NaN (``out`` then incomplete), else True.
+    """
+    top = float(n - 1)
+    last = n - 2
+    for g in range(e.shape[0]):
+        for c in range(e.shape[1]):
+            x = e[g, c] * gx[g, c] + s
+            if 0.0 <= x < top:
+                i = int(x)
+            elif x >= top:
+                x, i = top, last
+            elif x < 0.0:
+                x, i = 0.0, 0
+            else:
+                return False
+            y = ec[g, c] * gy[g, c] + s
+            if 0.0 <= y < top:
+                j = int(y)
+            elif y >= top:
+                y, j = top, last
+            elif y < 0.0:
+                y, j = 0.0, 0
+            else:
+                return False
+            fx = x - i
+            fy = y - j
+            k = i * n + j
+            f00 = flat[k]
+            if anti[k]:
+                if fx + fy <= 1.0:
+                    v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
+                else:
+                    f11 = flat[k + n + 1]
+                    v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
+            elif fx >= fy:
+                f10 = flat[k + n]
+                v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
+            else:
+                f01 = flat[k + 1]
+                v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
+            out[g, c] = ku[g, c] * v
+    return True
+
+
+@numba.njit(cache=True)
+def mr_deliver(
+    u: np.ndarray,
+    v: np.ndarray,
+    current: np.ndarray,
+    params: np.ndarray,
+    force: np.ndarray,
+) -> None:
+    """One step of G cars' MR dampers: inverse model, limit, coil lag, device force.
+
+    Args:
+        u: demanded forces, (G, 4), N.
+        v: extension rates, (G, 4), m/s.
+        current: coil currents, (G, 4), A (read, then overwritten by the new ones).
+        params: per car ``c0_off, c0_per_amp, fy_off, fy_per_amp, 1 / v0, i_max,
+            exp(-dt / tau)``, (G, 7).
+        force: delivered forces, (G, 4), N (written).
+    """
+    for g in range(u.shape[0]):
+        c0_off, c0_amp = params[g, 0], params[g, 1]
+        fy_off, fy_amp = params[g, 2], params[g, 3]
+        inv_v0, i_max, decay = params[g, 4], params[g, 5], params[g, 6]
+        for c in range(u.shape[1]):
+            ug, vg = u[g, c], v[g, c]
+            if vg > 0.0:
+                shape = math.tanh(vg * inv_v0)
+                a0 = c0_off * vg + fy_off * shape
+                a1 = c0_amp * vg + fy_amp * shape
+                command = (-ug - a0) / a1 if -ug > a0 and a1 > 1e-9 else 0.0
+            elif vg < 0.0:
+                shape = math.tanh(-vg * inv_v0)
+                a0 = -c0_off * vg + fy_off * shape
+                a1 = -c0_amp * vg + fy_amp * shape
+                command = (ug - a0) / a1 if ug > a0 and a1 > 1e-9 else 0.0
+            else:
+                a0 = a1 = command = 0.0
+            if command > i_max:
+                command = i_max
+            i_new = command + (current[g, c] - command) * decay
+            current[g, c] = i_new
+            f = a0 + i_new * a1
+            force[g, c] = -f if vg > 0.0 else f
+
+
+# --------------------------------------------------------------------------- plants
+
+
+@numba.njit(cache=True)
+def linear_advance(
+    gemv: int,
+    ilp64: bool,
+    prev: np.ndarray,
+    force: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    group: np.ndarray,
+    maps: np.ndarray,
+    t_maps: np.ndarray,
+    tb_maps: np.ndarray,
+    wheels: np.ndarray,
+    z: np.ndarray,
+    out: np.ndarray,
+    obs: np.ndarray,
+) -> None:
+    """One step of N linear cars, as each :class:`LinearCar` steps and observes.
+
+    Args:
+        gemv, ilp64: :func:`natives`' BLAS function and its integer width.
+        prev: the state before the step, rows ``[s (14), x'' (7)]``, (N, 21).
+        force: damper forces held over the step, (N, 4), N.
+        start, end: road heights at the step's ends, (N, 4), m.
+        group: each car's vehicle, (N,) indices into the maps.
+        maps: step matrices ``W`` of ``[s', x''] = W [s; U; Q; Q+]``, (G, 21, 26).
+        t_maps: extension matrices ``T``, (G, 4, 7).
+        tb_maps: body-corner matrices, (G, 4, 7).
+        wheels: the wheel coordinates' indices, (4,).
+        z: scratch, (N, 26).
+        out: the state after the step, (N, 21) (written).
+        obs: the packed observations after the step, (N, 34) (written; the
+            layout of :data:`controllers.base.OBSERVATION_LAYOUT`).
+    """
+    for c in range(prev.shape[0]):
+        zc = z[c]
+        for k in range(14):
+            zc[k] = prev[c, k]
+        for k in range(4):
+            zc[14 + k] = force[c, k]
+            zc[18 + k] = start[c, k]
+            zc[22 + k] = end[c, k]
+        g = group[c]
+        row = out[c]
+        _gemv(gemv, ilp64, maps[g], zc, row)
+        o = obs[c]
+        x, xdot, acc = row[:7], row[7:14], row[14:21]
+        _gemv(gemv, ilp64, t_maps[g], x, o[0:4])
+        _gemv(gemv, ilp64, t_maps[g], xdot, o[4:8])
+        _gemv(gemv, ilp64, tb_maps[g], xdot, o[8:12])
+        for k in range(4):
+            o[12 + k] = xdot[wheels[k]]
+        _gemv(gemv, ilp64, tb_maps[g], acc, o[16:20])
+        for k in range(7):
+            o[20 + k] = x[k]
+            o[27 + k] = xdot[k]
+
+
+@numba.njit(cache=True)
+def mujoco_advance(
+    step: int,
+    gemv: int,
+    ilp64: bool,
+    addresses: np.ndarray,
+    sizes: np.ndarray,
+    alive: np.ndarray,
+    ctrl_at: np.ndarray,
+    ctrl: np.ndarray,
+    mocap_at: np.ndarray,
+    mocap: np.ndarray,
+    obs_maps: np.ndarray,
+    template: np.ndarray,
+    out: np.ndarray,
+    obs: np.ndarray,
+) -> None:
+    """One ``mj_step`` of each live car, as :meth:`MujocoCar.advance` and ``observe``.
+
+    Args:
+        step, gemv, ilp64: :func:`natives`' addresses and the BLAS integer width.
+        addresses: per car the ``mjModel *``, ``mjData *``, and its ``ctrl``,
+            ``mocap_pos``, ``qpos``, ``qvel``, ``qacc`` arrays', (N, 7).
+        sizes: ``nu``, ``3 nmocap``, ``nq``, ``nv``.
+        alive: the cars to step, (N,).
+        ctrl_at, ctrl: which ``ctrl`` entries to set, (N, K), and their values.
+        mocap_at, mocap: which ``mocap_pos`` entries to set, (N, 4), and their values.
+        obs_maps: each template's observation matrix, (T, 34, nq + 2 nv + 1).
+        template: each car's, (N,).
+        out: the record rows ``[qpos, qvel, qacc, 1]`` after the step, (N, width)
+            (written, the last column left as it is).
+        obs: the packed observations after the step, (N, 34) (written).
+    """
+    nu, nm, nq, nv = sizes[0], sizes[1], sizes[2], sizes[3]
+    for c in range(addresses.shape[0]):
+        if not alive[c]:
+            continue
+        a = addresses[c]
+        d_ctrl = numba.carray(_doubles(a[2]), nu)
+        for k in range(ctrl_at.shape[1]):
+            d_ctrl[ctrl_at[c, k]] = ctrl[c, k]
+        d_mocap = numba.carray(_doubles(a[3]), nm)
+        for k in range(mocap_at.shape[1]):
+            d_mocap[mocap_at[c, k]] = mocap[c, k]
+        _call(step, (a[0], a[1]))
+        row = out[c]
+        qpos = numba.carray(_doubles(a[4]), nq)
+        qvel = numba.carray(_doubles(a[5]), nv)
+        qacc = numba.carray(_doubles(a[6]), nv)
+        for k in range(nq):
+            row[k] = qpos[k]
+        for k in range(nv):
+            row[nq + k] = qvel[k]
+            row[nq + nv + k] = qacc[k]
+        _gemv(gemv, ilp64, obs_maps[template[c]], row, obs[c])
