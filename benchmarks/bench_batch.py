@@ -11,6 +11,9 @@ Figures (one JSON line):
 
 * ``car_steps_per_s_per_core``: per engine, for N = 1, 64, 1024 (``lumped``
   runs car by car inside the batch: its rate does not grow with N);
+* ``kernel_load_s``: the batch's first calls in the process (numba's import
+  and the load of its cached kernels, once a process), made before any timing
+  and so out of every rate, like the set-up;
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
 * ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (best
   of two, the set-up of its ``MjData`` taken out) over a bare loop of
@@ -24,11 +27,13 @@ Figures (one JSON line):
 * ``max_rel_diff_batch_vs_single``: over a mixed batch (every controller,
   every damper mode, three roads, two vehicles), the largest difference of
   any trajectory field from the single run over that field's largest
-  magnitude; per engine, and on ``linear`` without the MR coil current;
+  magnitude; per engine, and on ``linear`` without the MR coil current
+  (0.0 everywhere where the batch's kernels call numpy's own BLAS ``dgemv``,
+  ``sim.batch.kernels``; floors: 0.0 on MuJoCo, 1e-12 on linear);
 * ``peak_mib``: the Python heap's peak (``tracemalloc``) for 64 linear cars
   of 10 s, full trajectories and metrics only, and what that makes per car.
 
-Run: ``python benchmarks/bench_batch.py`` (about 40 s on 2 cores).
+Run: ``python benchmarks/bench_batch.py`` (about 55 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -130,6 +135,17 @@ def _wall(engine: str, n: int, duration: float) -> float:
     return wall
 
 
+def _load_kernels() -> float:
+    """CPU seconds of the batch's first calls in this process: numba's import and its
+    cached kernels' load (``sim.batch.kernels``; a compile where the cache is cold), out
+    of every rate as the set-up is. One and two cars: both array layouts the kernels see."""
+    t0 = _clock()
+    for engine in ("linear", "mujoco"):
+        for n in (1, 2):
+            batch_metrics([_paper(engine, 0.01)] * n)
+    return _clock() - t0
+
+
 def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, float]]]:
     """Car-steps per second in the steady state, and the set-up time of each batch, s.
 
@@ -190,6 +206,7 @@ def _peak_mib(n: int = 64, duration: float = 10.0) -> dict[str, float]:
 def main() -> dict:
     """Run the benchmark; return (and print) the result."""
     start = time.perf_counter()
+    kernel_load = _load_kernels()
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
     # The machine's load moves between measurements: the bare loop is timed
     # before and after the batches, and the best of all counts.
@@ -208,6 +225,7 @@ def main() -> dict:
             e: {str(n): round(v) for n, v in d.items()} for e, d in throughput.items()
         },
         "batch_setup_s": {e: {str(n): round(v, 3) for n, v in d.items()} for e, d in setup.items()},
+        "kernel_load_s": round(kernel_load, 3),
         "linear_us_per_car_step": round(linear_us, 3),
         "mujoco_us_per_car_step": round(mujoco_us, 2),
         "bare_mj_step_us": round(bare, 2),

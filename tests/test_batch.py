@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,7 +14,9 @@ from controllers.fuzzy import FuzzyController
 from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
-from sim.batch import StackedMR, batch_metrics, lockstep_groups, simulate_batch
+from sim.batch import StackedMR, batch_metrics, kernels, lockstep_groups, loop, simulate_batch
+from sim.batch.running import _RunningMetrics
+from sim.batch.stacked import _StackedFuzzy
 from sim.metrics import TrajectoryMetrics, trajectory_metrics
 from sim.runner import SimulationDiverged
 from sim.scenario import Scenario, simulate
@@ -97,13 +104,14 @@ def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_linear_batch_equals_single_runs_to_1e12():
-    # Stacked matrix products sum in another order than the single run's
-    # matrix-vector products: rounding (1e-16) carried by a stable system.
+    # Each car's matrix-vector products go through the BLAS dgemv numpy's own
+    # dot calls (sim.batch.kernels), the controllers and dampers through the
+    # scalar paths' arithmetic: bit for bit where that dgemv is found (here).
+    # The bound is 1e-12 for every field, the MR coil current included: the
+    # current (demand - a0) / a1 with a1 proportional to |d'| amplifies any
+    # rounding of the extension rate near d' = 0 (4e-11 with stacked products).
     scenarios = _mixed("linear", duration=2.0)
     batch = simulate_batch(scenarios)
-    # The MR coil current is the inverse model's (demand - a0) / a1 with a1
-    # proportional to |d'|: near d' = 0 it amplifies the extension rate's
-    # rounding (measured 3.8e-11); it is held to 1e-9, every other field to 1e-12.
     worst = {}
     for s, traj in zip(scenarios, batch, strict=True):
         single = simulate(s)
@@ -112,8 +120,86 @@ def test_linear_batch_equals_single_runs_to_1e12():
             np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
             if not np.isnan(b).all():
                 worst[name] = max(worst.get(name, 0.0), _max_rel(a, b))
-    assert worst.pop("current") <= 1e-9
     assert max(worst.values()) <= 1e-12, worst
+    if kernels.natives() is not None:
+        assert max(worst.values()) == 0.0, worst
+
+
+def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
+    # Without the native calls (another BLAS): MuJoCo steps car by car in
+    # Python (bit for bit still), the linear plant as one stacked product per
+    # vehicle (rounding: 1e-12, its MR current 1e-9, see the test above).
+    scenarios = _mixed("mujoco", duration=0.3)[:6]
+    compiled = simulate_batch(scenarios)
+    linear = _mixed("linear", duration=1.0)
+    compiled_linear = simulate_batch(linear)
+    monkeypatch.setattr(kernels, "natives", lambda: None)
+    for a, b in zip(simulate_batch(scenarios), compiled, strict=True):
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for a, b in zip(simulate_batch(linear), compiled_linear, strict=True):
+        for name in FIELDS:
+            x, y = getattr(a, name), getattr(b, name)
+            if not np.isnan(y).all():
+                assert _max_rel(x, y) <= (1e-9 if name == "current" else 1e-12), name
+
+
+def test_blocks_and_short_windows_change_nothing(monkeypatch):
+    # MuJoCo cars run in blocks, metrics-only batches in windows of fewer
+    # steps for many cars: a block of 3 cars and windows of 7 steps (settle
+    # inside a window) give the same metrics as one block and long windows.
+    scenarios = _mixed("mujoco", duration=0.3)[:7]
+    whole = batch_metrics(scenarios, settle=0.1)
+    trajectories = simulate_batch(scenarios)
+    monkeypatch.setattr(loop, "MUJOCO_BLOCK", 3)
+    monkeypatch.setattr(loop, "CHUNK_CAR_STEPS", 50)
+    for a, b in zip(batch_metrics(scenarios, settle=0.1), whole, strict=True):
+        for key, value in b.flat().items():
+            if isinstance(value, float):
+                assert a.flat()[key] == pytest.approx(value, rel=1e-12, abs=1e-300), key
+            else:
+                assert a.flat()[key] == value, key
+    for a, b in zip(simulate_batch(scenarios), trajectories, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_compiled_fold_equals_numpy_reference():
+    # The compiled fold against the plain numpy/scipy one, window by window,
+    # with the metric window starting inside the second one: the same terms
+    # summed in the same order but for numpy's pairwise sums (1e-13).
+    rng = np.random.default_rng(5)
+    vehicles = [VehicleParams.paper()] * 3
+    settle = np.array([0.0, 0.012, 0.03])
+    fast, ref = (_RunningMetrics(vehicles, 1000.0, settle) for _ in range(2))
+    for w in range(4):
+        t = (np.arange(10) + 10 * w) * 0.001
+        sig = {k: rng.normal(size=(10, 3)) for k in ("acc", "pitch", "roll")}
+        sig |= {k: rng.normal(scale=0.05, size=(10, 3, 4))
+                for k in ("ext", "ext_rate", "tyre", "force", "tyre_force")}  # fmt: skip
+        sig["tyre_force"] = 3000.0 + 5000.0 * sig["tyre_force"] * 10  # some at or below 0
+        sig["ext"][2, 1, 0] = 0.5  # a stop hit
+        fast.add(t, sig)
+        ref.add_reference(t, sig)
+    np.testing.assert_array_equal(fast.count, ref.count)
+    for key in ref.sums:
+        np.testing.assert_allclose(fast.sums[key], ref.sums[key], rtol=1e-13, atol=0, err_msg=key)
+    for key in ref.peaks:
+        np.testing.assert_array_equal(fast.peaks[key], ref.peaks[key])
+    np.testing.assert_allclose(fast.zi, ref.zi, rtol=1e-13, atol=1e-300)
+
+
+def test_numba_is_imported_by_the_batch_only():
+    # numba's import and its kernels' load cost about 0.45 s a process: the
+    # command line and single runs never pay it.
+    code = (
+        "import sys, sim, sim.cli, controllers.fuzzy, models.damper, sim.batch\n"
+        "from sim.scenario import Scenario, simulate\n"
+        "simulate(Scenario(duration=0.05, settle=0.0))\n"
+        "assert 'numba' not in sys.modules\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    env = os.environ | {"PYTHONPATH": str(root)}
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=root, env=env)
 
 
 @pytest.mark.parametrize("engine", ["linear", "mujoco", "lumped"])
@@ -164,11 +250,33 @@ def test_stacked_fuzzy_equals_scalar_path():
         ctl.force(np.full((2, 4), np.nan), ec[:2])
 
 
+def test_compiled_fuzzy_equals_scalar_path():
+    # The batch's compiled surface lookup (sim.batch.kernels.fuzzy_force), with
+    # each car's own scale factors, against every car's scalar path: bit for bit.
+    rng = np.random.default_rng(8)
+    paper = FuzzyController.paper()
+    ctls = [FuzzyController(paper.ke * f, paper.kec / f, paper.ku * f) for f in (0.5, 1.0, 2.0)]
+    stacked = _StackedFuzzy(ctls)
+    for _ in range(300):
+        obs = np.zeros((3, 34))
+        obs[:, 0:4] = rng.uniform(-1.3, 1.3, (3, 4)) * 0.08  # ext, some saturated
+        obs[:, 4:8] = rng.uniform(-1.3, 1.3, (3, 4)) * 1.5  # ext_rate
+        u = stacked.command(0.0, obs, np.zeros((3, 4)))
+        for i, c in enumerate(ctls):
+            np.testing.assert_array_equal(u[i], c.force(obs[i, 0:4], obs[i, 4:8]))
+    obs[1, 2] = np.nan
+    with pytest.raises(ValueError, match="not a number"):
+        stacked.command(0.0, obs, np.zeros((3, 4)))
+
+
 def test_stacked_mr_equals_scalar_damper_over_a_sequence():
+    # The compiled damper is the scalar path's arithmetic with the C library's
+    # tanh (math.tanh): bit for bit; its numpy form (numpy.tanh) to rounding.
     rng = np.random.default_rng(11)
     params = [MRDamperParams(), MRDamperParams(tau=0.0), MRDamperParams(c0_off=50.0, v0=0.05)]
     singles = [MRDamperMode(MRDamper(p)) for p in params]
     stacked = StackedMR([MRDamperMode(MRDamper(p)) for p in params])
+    reference = StackedMR([MRDamperMode(MRDamper(p)) for p in params])
     for _ in range(200):
         u = rng.normal(0.0, 600.0, (3, 4))
         v = rng.normal(0.0, 0.3, (3, 4))
@@ -178,6 +286,9 @@ def test_stacked_mr_equals_scalar_damper_over_a_sequence():
             f, c = d.deliver(u[i], v[i], 0.001)
             np.testing.assert_array_equal(force[i], f)
             np.testing.assert_array_equal(current[i], c)
+        ref_force, ref_current = reference.deliver_reference(u, v, 0.001)
+        np.testing.assert_allclose(ref_force, force, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(ref_current, current, rtol=1e-9, atol=1e-12)
 
 
 def test_a_diverging_car_fails_alone():

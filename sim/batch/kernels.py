@@ -42,7 +42,7 @@ from numba.extending import intrinsic
 
 
 @intrinsic
-def _call(typingctx, fn, args):  # noqa: ARG001 (numba's signature)
+def _call(typingctx, fn, args):
     """Call the C function at address ``fn`` (returning void) with the scalars ``args``.
 
     The address is an argument, not a constant, so the compiled code caches
@@ -60,13 +60,23 @@ def _call(typingctx, fn, args):  # noqa: ARG001 (numba's signature)
 
 
 @intrinsic
-def _doubles(typingctx, address):  # noqa: ARG001
+def _doubles(typingctx, address):
     """The ``double *`` at an integer address (for :func:`numba.carray`)."""
 
     def codegen(context, builder, signature, llargs):
         return builder.inttoptr(llargs[0], ir.DoubleType().as_pointer())
 
     return types.CPointer(types.float64)(address), codegen
+
+
+@intrinsic
+def _ints(typingctx, address):
+    """The ``int *`` at an integer address (for :func:`numba.carray`)."""
+
+    def codegen(context, builder, signature, llargs):
+        return builder.inttoptr(llargs[0], ir.IntType(32).as_pointer())
+
+    return types.CPointer(types.int32)(address), codegen
 
 
 _ROW_MAJOR, _NO_TRANS = np.int32(101), np.int32(111)  # CBLAS enums
@@ -76,12 +86,13 @@ _ROW_MAJOR, _NO_TRANS = np.int32(101), np.int32(111)  # CBLAS enums
 def _gemv(gemv: int, ilp64: bool, a: np.ndarray, x: np.ndarray, y: np.ndarray) -> None:
     """``y = a @ x`` by the BLAS call numpy's ``dot`` makes for a C-ordered ``a`` (m, n)."""
     m, n = a.shape
-    if ilp64:
-        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int64(m), np.int64(n), 1.0, a.ctypes.data,
-                     np.int64(n), x.ctypes.data, np.int64(1), 0.0, y.ctypes.data, np.int64(1)))
+    pa, px, py = a.ctypes.data, x.ctypes.data, y.ctypes.data
+    if ilp64:  # the library's integers: 64-bit (scipy-openblas64) or 32-bit
+        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int64(m), np.int64(n), 1.0, pa, np.int64(n), px,
+                     np.int64(1), 0.0, py, np.int64(1)))  # fmt: skip
     else:
-        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int32(m), np.int32(n), 1.0, a.ctypes.data,
-                     np.int32(n), x.ctypes.data, np.int32(1), 0.0, y.ctypes.data, np.int32(1)))
+        _call(gemv, (_ROW_MAJOR, _NO_TRANS, np.int32(m), np.int32(n), 1.0, pa, np.int32(n), px,
+                     np.int32(1), 0.0, py, np.int32(1)))  # fmt: skip
 
 
 @functools.cache
@@ -270,6 +281,7 @@ def linear_advance(
     t_maps: np.ndarray,
     tb_maps: np.ndarray,
     wheels: np.ndarray,
+    body: bool,
     z: np.ndarray,
     out: np.ndarray,
     obs: np.ndarray,
@@ -286,6 +298,8 @@ def linear_advance(
         t_maps: extension matrices ``T``, (G, 4, 7).
         tb_maps: body-corner matrices, (G, 4, 7).
         wheels: the wheel coordinates' indices, (4,).
+        body: observe the body-corner velocities and accelerations too (two
+            products a car; False leaves them as they are: no controller reads them).
         z: scratch, (N, 26).
         out: the state after the step, (N, 21) (written).
         obs: the packed observations after the step, (N, 34) (written; the
@@ -306,10 +320,11 @@ def linear_advance(
         x, xdot, acc = row[:7], row[7:14], row[14:21]
         _gemv(gemv, ilp64, t_maps[g], x, o[0:4])
         _gemv(gemv, ilp64, t_maps[g], xdot, o[4:8])
-        _gemv(gemv, ilp64, tb_maps[g], xdot, o[8:12])
+        if body:
+            _gemv(gemv, ilp64, tb_maps[g], xdot, o[8:12])
+            _gemv(gemv, ilp64, tb_maps[g], acc, o[16:20])
         for k in range(4):
             o[12 + k] = xdot[wheels[k]]
-        _gemv(gemv, ilp64, tb_maps[g], acc, o[16:20])
         for k in range(7):
             o[20 + k] = x[k]
             o[27 + k] = xdot[k]
@@ -370,3 +385,102 @@ def mujoco_advance(
             row[nq + k] = qvel[k]
             row[nq + nv + k] = qacc[k]
         _gemv(gemv, ilp64, obs_maps[template[c]], row, obs[c])
+
+
+@numba.njit(cache=True)
+def mujoco_warned(counters: np.ndarray, kinds: np.ndarray, out: np.ndarray) -> None:
+    """Which cars' MuJoCo counted a warning of ``kinds`` (``out``, (N,), written).
+
+    Args:
+        counters: per car the address of ``MjData.warning.number`` (``mjWarningStat``
+            pairs of ints: ``lastinfo``, ``number``; its address is ``number``'s), (N,).
+        kinds: the ``mjtWarning`` values that mean "unstable", (K,).
+        out: whether any of them is non-zero, (N,) (written).
+    """
+    for c in range(counters.shape[0]):
+        stats = numba.carray(_ints(counters[c]), 2 * (kinds.max() + 1))
+        warned = False
+        for k in kinds:
+            if stats[2 * k] != 0:
+                warned = True
+        out[c] = warned
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+@numba.njit(cache=True)
+def fold_metrics(
+    t: np.ndarray,
+    settle: np.ndarray,
+    sos: np.ndarray,
+    zi: np.ndarray,
+    acc: np.ndarray,
+    pitch: np.ndarray,
+    roll: np.ndarray,
+    ext: np.ndarray,
+    ext_rate: np.ndarray,
+    tyre: np.ndarray,
+    force: np.ndarray,
+    tyre_force: np.ndarray,
+    static: np.ndarray,
+    bump: np.ndarray,
+    rebound: np.ndarray,
+    count: np.ndarray,
+    per_car: np.ndarray,
+    per_corner: np.ndarray,
+    peak_acc: np.ndarray,
+    peak_ext: np.ndarray,
+) -> None:
+    """Fold a window of N cars' signals into their running sums (``_RunningMetrics``).
+
+    Args:
+        t: the window's times, (m,), s; a car's sample counts from ``settle``.
+        settle: each car's metric window start, (N,), s.
+        sos: the ISO 2631 Wk filter's second-order sections, (S, 6).
+        zi: each car's filter state, (N, S, 2) (carried on): every sample is
+            filtered, counted or not, as ``scipy.signal.sosfilt`` does (its
+            transposed direct form II, section by section).
+        acc, pitch, roll: heave, pitch and roll accelerations, (m, N).
+        ext, ext_rate, tyre, force, tyre_force: suspension extension and rate,
+            tyre deflection, damper force, total tyre force, (m, N, 4).
+        static: static tyre loads, (N, 4), N.
+        bump, rebound: travel to the stops, (N,), m.
+        count: samples counted per car, (N,) (added to).
+        per_car: sums of acc^2, wk^2, wk^4, pitch^2, roll^2, (N, 5) (added to).
+        per_corner: sums of ext^2, tyre^2, (tyre_force - static)^2, force^2,
+            force * ext_rate, tyre_force <= 0, stop contact, (N, 7, 4) (added to).
+        peak_acc, peak_ext: largest ``|acc|``, ``|ext|``, (N,), (N, 4) (raised).
+    """
+    for i in range(t.shape[0]):
+        for c in range(acc.shape[1]):
+            a = acc[i, c]
+            w = a
+            for k in range(sos.shape[0]):
+                y = sos[k, 0] * w + zi[c, k, 0]
+                zi[c, k, 0] = sos[k, 1] * w - sos[k, 4] * y + zi[c, k, 1]
+                zi[c, k, 1] = sos[k, 2] * w - sos[k, 5] * y
+                w = y
+            if not t[i] >= settle[c] - 1e-12:
+                continue
+            count[c] += 1.0
+            w2 = w * w
+            per_car[c, 0] += a * a
+            per_car[c, 1] += w2
+            per_car[c, 2] += w2 * w2
+            per_car[c, 3] += pitch[i, c] * pitch[i, c]
+            per_car[c, 4] += roll[i, c] * roll[i, c]
+            peak_acc[c] = max(peak_acc[c], abs(a))
+            for k in range(4):
+                e, f, tf = ext[i, c, k], force[i, c, k], tyre_force[i, c, k]
+                load = tf - static[c, k]
+                per_corner[c, 0, k] += e * e
+                per_corner[c, 1, k] += tyre[i, c, k] * tyre[i, c, k]
+                per_corner[c, 2, k] += load * load
+                per_corner[c, 3, k] += f * f
+                per_corner[c, 4, k] += f * ext_rate[i, c, k]
+                if tf <= 0.0:
+                    per_corner[c, 5, k] += 1.0
+                if e < -bump[c] or e > rebound[c]:
+                    per_corner[c, 6, k] += 1.0
+                peak_ext[c, k] = max(peak_ext[c, k], abs(e))

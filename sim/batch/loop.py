@@ -21,6 +21,7 @@ from sim.batch.stacked import (
     _damper_key,
     _groups,
     _index,
+    _reads_body,
     _stacked_controller,
     _stacked_damper,
 )
@@ -53,15 +54,26 @@ def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) ->
     return list(out.values())
 
 
-def _heights(roads: Sequence[Any], t: np.ndarray) -> np.ndarray:
-    """Road heights of every car at times ``t``: shape (len(t), N, 4).
-
-    Each distinct road object is evaluated once; its cars' columns are a gather.
-    """
+def _road_index(roads: Sequence[Any]) -> tuple[list[Any], np.ndarray]:
+    """The distinct road objects, first-seen order, and each car's index into them."""
     first: dict[int, int] = {}
     index = np.array([first.setdefault(id(road), len(first)) for road in roads])
-    unique = list({id(road): road for road in roads}.values())
+    return list({id(road): road for road in roads}.values()), index
+
+
+def _heights(unique: Sequence[Any], index: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Road heights of every car at times ``t``, (len(t), N, 4): each distinct road
+    (:func:`_road_index`) evaluated once, its cars' columns a gather (one road: a
+    read-only broadcast view, no copy)."""
+    if len(unique) == 1:
+        return np.broadcast_to(unique[0].heights(t)[:, None], (len(t), len(index), 4))
     return np.take(np.stack([road.heights(t) for road in unique], axis=1), index, axis=1)
+
+
+def _finite_cars(q: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Whether every height of each car in ``q`` (T, N, 4) is finite, (N,), tested once a road."""
+    first = np.unique(index, return_index=True)[1]  # a car of each distinct road
+    return np.isfinite(q[:, first]).all(axis=(0, 2))[index]
 
 
 def _run(
@@ -96,6 +108,8 @@ def _run(
             s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
             for s, c in zip(scenarios, controllers, strict=True)
         ]
+    if hasattr(plant, "observe_body"):
+        plant.observe_body = _reads_body(controllers)
     ctl_groups = [
         (_index(idx, count), _stacked_controller([controllers[i] for i in idx]))
         for idx in _groups(controllers, _controller_key)
@@ -115,6 +129,7 @@ def _run(
         if key not in made:
             made[key] = s.make_road()
         roads.append(made[key])
+    distinct = _road_index(roads)
     times = np.arange(n + 1) * dt
     t_list = times.tolist()
     # Metrics only: a window of steps small enough that the record stays in cache.
@@ -132,8 +147,6 @@ def _run(
     for _, d in dmp_groups:
         d.reset()
     u_cmd = np.zeros((count, 4))
-    force = np.zeros((count, 4))
-    current = np.full((count, 4), np.nan)
     logs = np.empty((3, window, count, 4))  # force_cmd, force, current
     roads_full = None
     acc = None
@@ -148,11 +161,11 @@ def _run(
             hi = min(n, lo + window)
             if lo:
                 plant.restart()
-            q = _heights(roads, times[lo : hi + 1])
-            q_mid = _heights(roads, times[lo:hi] + dt / 2)
+            q = _heights(*distinct, times[lo : hi + 1])
+            q_mid = _heights(*distinct, times[lo:hi] + dt / 2)
             if roads_full is None and not metrics:
                 roads_full = q
-            suspect = ~np.isfinite(q).all(axis=(0, 2)) | ~np.isfinite(q_mid).all(axis=(0, 2))
+            suspect = ~(_finite_cars(q, distinct[1]) & _finite_cars(q_mid, distinct[1]))
             for i in np.flatnonzero(alive & suspect):
                 bad = ~(np.isfinite(q[:, i]).all(axis=1))
                 bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
@@ -177,24 +190,32 @@ def _run(
                         obs[~alive] = 0.0
                     for idx, c in ctl_groups:
                         u_cmd[idx] = c.command(t_list[k], obs[idx], q[j][idx])
+                force, current = logs[1, j], logs[2, j]  # written in place: the step's log
+                logs[0, j] = u_cmd
                 for idx, d in dmp_groups:
                     f, cur = d.deliver(u_cmd[idx], obs[idx, 4:8], dt)
                     force[idx] = f
-                    if cur is not None:
-                        current[idx] = cur
-                logs[0, j], logs[1, j], logs[2, j] = u_cmd, force, current
+                    current[idx] = np.nan if cur is None else cur
                 check = k % CHECK_EVERY == 0
                 if check:  # as the single runner: the state before the step, warnings after
-                    before = obs.copy()
-                    ext, x = before[:, _OBS["ext"]], before[:, _OBS["x"]]
-                    ok = (
-                        (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
-                        & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
-                        & (np.abs(force).max(axis=1) < math.inf)
-                    )
+                    # One test of all cars first (NaN fails it too); car by car only if it
+                    # trips, or always where the plant may warn (MuJoCo: its state is kept).
+                    ok = ext = x = None
+                    if not plant.quiet or not (
+                        np.abs(obs[:, _OBS["ext"]]).max() < RUNAWAY_EXTENSION
+                        and np.abs(obs[:, _OBS["x"]]).max() < RUNAWAY_ANGLE
+                        and np.abs(force).max() < math.inf
+                    ):
+                        ext, x = obs[:, _OBS["ext"]].copy(), obs[:, _OBS["x"]].copy()
+                        ok = (
+                            (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
+                            & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
+                            & (np.abs(force).max(axis=1) < math.inf)
+                        )
                 plant.advance(j, force, q[j], q_mid[j], q[j + 1])
-                if check:
-                    for i in np.flatnonzero(alive & ~ok if plant.quiet else alive):
+                if check and ok is not None:
+                    suspects = ~ok if plant.quiet else ~ok | plant.warned()
+                    for i in np.flatnonzero(alive & suspects):
                         warned = plant.warnings(i)
                         if ok[i] and not warned:
                             continue
@@ -368,8 +389,9 @@ def _dispatch(
             block = MUJOCO_BLOCK if eng == "mujoco" else len(group)
             shared: dict[str, dict] = {"templates": {}, "roads": {}}
             for lo in range(0, len(group), block):
-                out += _run(group[lo : lo + block], eng, metrics=metrics, shared=shared,
-                            settle=None if group_settle is None else group_settle[lo : lo + block])  # fmt: skip
+                part = None if group_settle is None else group_settle[lo : lo + block]
+                out += _run(group[lo : lo + block], eng, metrics=metrics, settle=part,
+                            shared=shared)  # fmt: skip
         except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own
             if not metrics or len(group) == 1:
                 out = [exc] * len(group)

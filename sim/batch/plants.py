@@ -107,6 +107,7 @@ class _MujocoBatch:
         if not self.native:
             return
         self._natives = found
+        self._kernel = kernels.mujoco_advance
         template = np.empty(self.n, dtype=np.int64)
         for g, idx in enumerate(self.template_groups):
             template[idx] = g
@@ -132,6 +133,9 @@ class _MujocoBatch:
         )  # z of each road pad in the flat (nmocap, 3) mocap_pos
         self._flat = np.array([c._flat_base for c in self.cars])
         self._base = np.array([c._road_base for c in self.cars])
+        self._counters = np.array([d.warning.number.ctypes.data for d in self.datas], np.uint64)
+        if self.datas[0].warning.number.strides != (8,):  # not (lastinfo, number) int pairs
+            self.native = False
 
     def reset(self, steps: int) -> None:
         """The design pose at rest (as :meth:`MujocoCar.reset`) and a record of ``steps``."""
@@ -180,7 +184,7 @@ class _MujocoBatch:
         if not self._flat.all():  # heights + base, as MujocoCar's (mid itself where the base is 0)
             mocap = np.where(self._flat[:, None], mid, mid + self._base)
         gemv, ilp64, step = self._natives
-        _kernels().mujoco_advance(
+        self._kernel(
             step, gemv, ilp64, self._addresses, self._sizes, self.alive, self._ctrl_at, ctrl,
             self._mocap_at, mocap, self._obs_maps, self._template, self.rows[j + 1], self.obs,
         )  # fmt: skip
@@ -211,6 +215,14 @@ class _MujocoBatch:
         if any(stat.number for stat in self._stats[i]):
             return "MuJoCo reported unstable accelerations"
         return ""
+
+    def warned(self) -> np.ndarray:
+        """Whether each car's MuJoCo has counted an "unstable" warning, (N,)."""
+        if not self.native:
+            return np.array([bool(self.warnings(i)) for i in range(self.n)])
+        out = np.empty(self.n, dtype=bool)
+        _kernels().mujoco_warned(self._counters, np.array(self._kinds, dtype=np.int64), out)
+        return out
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
@@ -284,6 +296,7 @@ class _LinearBatch:
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
+        self.observe_body = True  # False: no controller reads body_vel, body_acc (not computed)
         kernels = _kernels()
         self._natives = kernels.natives()
         self.native = (
@@ -292,6 +305,7 @@ class _LinearBatch:
             and all(kernels.gemv_matches_numpy(a) for trio in maps for a in trio)
         )
         if self.native:
+            self._kernel = kernels.linear_advance
             self._group = group
             self._maps = [np.stack([trio[k] for trio in maps]) for k in range(3)]
             self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
@@ -311,9 +325,9 @@ class _LinearBatch:
         if not self.native:
             self._advance_numpy(j, force, start, end)
             return
-        _kernels().linear_advance(
+        self._kernel(
             self._natives[0], self._natives[1], self.rows[j], force, start, end, self._group,
-            *self._maps, self._wheels, self._z, self.rows[j + 1], self.obs,
+            *self._maps, self._wheels, self.observe_body, self._z, self.rows[j + 1], self.obs,
         )  # fmt: skip
 
     def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
@@ -334,6 +348,10 @@ class _LinearBatch:
 
     def warnings(self, i: int) -> str:
         return ""
+
+    def warned(self) -> np.ndarray:
+        """Never: (N,) False."""
+        return np.zeros(self.n, dtype=bool)
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""

@@ -15,6 +15,11 @@ from sim.metrics import TrajectoryMetrics, comfort_band, wk_sos
 
 # --------------------------------------------------------------------------- metrics
 
+_PER_CAR = ("acc2", "wk2", "wk4", "pitch2", "roll2")
+"""Running sums per car: of squares of the body accelerations, and of Wk's fourth power."""
+_PER_CORNER = ("ext2_4", "tyre2_4", "load2_4", "force2_4", "power_4", "off_4", "stop_4")
+"""Running sums per corner: squares, the damper power, the validity counts."""
+
 
 class _RunningMetrics:
     """:func:`sim.metrics.trajectory_metrics` of N cars from windows of their record,
@@ -29,21 +34,43 @@ class _RunningMetrics:
         n = len(vehicles)
         self.fs, self.settle = fs, settle
         self.sos = wk_sos(fs)
-        self.zi = np.zeros((self.sos.shape[0], 2, n))  # the filter runs along axis 0
-        self.static = np.array([FullCarLinear(v).static_loads()[1] for v in vehicles])
+        self.zi = np.zeros((n, self.sos.shape[0], 2))  # the Wk filter's state per car
+        loads = {v: FullCarLinear(v).static_loads()[1] for v in set(vehicles)}
+        self.static = np.array([loads[v] for v in vehicles])  # (N, 4), N
         self.bump = np.array([v.bump_travel for v in vehicles])[:, None]  # (N, 1)
         self.rebound = np.array([v.rebound_travel for v in vehicles])[:, None]
         self.count = np.zeros(n)
-        self.sums = {
-            k: np.zeros((n, 4) if k.endswith("_4") else n)
-            for k in ("acc2", "wk2", "wk4", "pitch2", "roll2", "ext2_4", "tyre2_4", "load2_4",
-                      "force2_4", "power_4", "off_4", "stop_4")
-        }  # fmt: skip
-        self.peaks = {"acc": np.zeros(n), "ext_4": np.zeros((n, 4))}
+        # The sums by name, views of two arrays the compiled fold writes (sim.batch.kernels).
+        self._per_car, self._per_corner = np.zeros((n, len(_PER_CAR))), np.zeros((n, 7, 4))
+        self.sums = {k: self._per_car[:, i] for i, k in enumerate(_PER_CAR)} | {
+            k: self._per_corner[:, i] for i, k in enumerate(_PER_CORNER)
+        }
+        self._peak_acc, self._peak_ext = np.zeros(n), np.zeros((n, 4))
+        self.peaks = {"acc": self._peak_acc, "ext_4": self._peak_ext}
+        from sim.batch.kernels import fold_metrics  # numba: only here, not on import
+
+        self._fold = fold_metrics
 
     def add(self, t: np.ndarray, sig: dict[str, np.ndarray]) -> None:
-        """One window: ``t`` (m,), signals (m, N) or (m, N, 4), step by step down axis 0."""
-        wk, self.zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=0, zi=self.zi)
+        """One window: ``t`` (m,), signals (m, N) or (m, N, 4), step by step down axis 0.
+
+        One compiled pass (:func:`sim.batch.kernels.fold_metrics`): the Wk
+        filter, the sums, counts and peaks; equal to :meth:`add_reference` to
+        rounding (the same terms, summed in the same order but for numpy's
+        pairwise sums; scipy's filter, compiled, may fuse its multiply-adds).
+        """
+        self._fold(
+            t, self.settle, self.sos, self.zi, sig["acc"], sig["pitch"], sig["roll"], sig["ext"],
+            sig["ext_rate"], sig["tyre"], sig["force"], sig["tyre_force"], self.static,
+            self.bump[:, 0], self.rebound[:, 0], self.count, self._per_car, self._per_corner,
+            self._peak_acc, self._peak_ext,
+        )  # fmt: skip
+
+    def add_reference(self, t: np.ndarray, sig: dict[str, np.ndarray]) -> None:
+        """:meth:`add` in numpy and scipy (the plain form the compiled fold is tested against)."""
+        zi = np.ascontiguousarray(self.zi.transpose(1, 2, 0))  # (S, 2, N): axis 0 filtered
+        wk, zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=0, zi=zi)
+        self.zi[:] = zi.transpose(2, 0, 1)
         w = (t[:, None] >= self.settle[None, :] - 1e-12).astype(float)  # (m, N)
         if not w.any():
             return
@@ -91,8 +118,8 @@ class _RunningMetrics:
         s["load2_4"] += squares(load)
         s["force2_4"] += squares(sig["force"])
         s["power_4"] += total(sig["force"] * sig["ext_rate"])
-        self.peaks["acc"] = np.maximum(self.peaks["acc"], peak(np.abs(sig["acc"])))
-        self.peaks["ext_4"] = np.maximum(self.peaks["ext_4"], peak(np.abs(ext)))
+        np.maximum(self._peak_acc, peak(np.abs(sig["acc"])), out=self._peak_acc)
+        np.maximum(self._peak_ext, peak(np.abs(ext)), out=self._peak_ext)
 
     def result(self, i: int, t_end: float) -> TrajectoryMetrics:
         from models.conventions import CORNERS

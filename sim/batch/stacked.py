@@ -35,6 +35,7 @@ STACKED_OPTIONS: dict[type, tuple[str, ...]] = {
 """Controllers whose ``command`` broadcasts over (N, 4), and the attributes a batch stacks."""
 
 _OBS = OBSERVATION_LAYOUT  # one packed observation row per car: (N, 34)
+_EXT, _EXT_RATE = _OBS["ext"], _OBS["ext_rate"]
 _N_OBS = OBSERVATION_PACKED_SIZE
 
 
@@ -92,16 +93,17 @@ class _StackedFuzzy(_StackedController):
         self._g = [np.ascontiguousarray(np.broadcast_to(getattr(obj, k), shape))
                    for k in ("_gx", "_gy", "_ku")]  # fmt: skip
         surface = obj.surface
-        self._table = (np.ascontiguousarray(surface.table).ravel(),
-                       np.ascontiguousarray(surface.anti).ravel().view(np.uint8),
-                       float(surface.scale), int(surface.n))  # fmt: skip
+        self._args = (*self._g, np.ascontiguousarray(surface.table).ravel(),
+                      np.ascontiguousarray(surface.anti).ravel().view(np.uint8),
+                      float(surface.scale), int(surface.n))  # fmt: skip
+        from sim.batch.kernels import fuzzy_force  # numba: only here, not on import
+
+        self._kernel = fuzzy_force
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
-        from sim.batch.kernels import fuzzy_force
-
-        e, ec = obs[:, _OBS["ext"]], obs[:, _OBS["ext_rate"]]
+        e, ec = obs[:, _EXT], obs[:, _EXT_RATE]
         out = np.empty((self.n, 4))
-        if not fuzzy_force(e, ec, *self._g, *self._table, out):
+        if not self._kernel(e, ec, *self._args, out):
             raise ValueError(f"fuzzy controller input is not a number: e = {e}, ec = {ec}")
         return out
 
@@ -114,6 +116,12 @@ def _stacked_controller(controllers: Sequence[Any]) -> Any:
     if kind in STACKED_OPTIONS:
         return _StackedController(controllers)
     return _PerCarController(controllers)
+
+
+def _reads_body(controllers: Sequence[Any]) -> bool:
+    """Whether a controller may read the body-corner velocities or accelerations: all
+    but :class:`FuzzyController`, whose ``command`` reads ``ext`` and ``ext_rate`` only."""
+    return any(type(c) is not FuzzyController for c in controllers)
 
 
 class _PerCarController:
@@ -166,6 +174,9 @@ class StackedMR:
         )  # fmt: skip
         self.tau = [p.tau for p in params]
         self._dt = -1.0
+        from sim.batch.kernels import mr_deliver  # numba: only here, not on import
+
+        self._kernel = mr_deliver
         self.reset()
 
     def reset(self) -> None:
@@ -181,12 +192,11 @@ class StackedMR:
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Forces and the new coil currents, each (G, 4), for demands ``u`` (N) at rates ``v``
         (m/s), (G, 4); ``current`` is a new array each call (it is logged)."""
-        from sim.batch.kernels import mr_deliver
-
-        self._decay(dt)
+        if dt != self._dt:
+            self._decay(dt)
         force = np.empty(u.shape)
         self.current = self.current.copy()
-        mr_deliver(u, v, self.current, self.params, force)
+        self._kernel(u, v, self.current, self.params, force)
         return force, self.current
 
     def deliver_reference(
@@ -194,9 +204,7 @@ class StackedMR:
     ) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`deliver` on numpy arrays (``numpy.tanh``: equal to rounding)."""
         decay = self._decay(dt)[:, None]
-        c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = (
-            self.params[:, k, None] for k in range(6)
-        )
+        c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = (self.params[:, k, None] for k in range(6))
         w = np.abs(v)
         shape = np.tanh(w * inv_v0)
         a0 = c0_off * w + fy_off * shape
