@@ -14,7 +14,15 @@ from controllers.fuzzy import FuzzyController
 from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
-from sim.batch import StackedMR, batch_metrics, kernels, lockstep_groups, loop, simulate_batch
+from sim.batch import (
+    StackedMR,
+    batch_metrics,
+    kernels,
+    lockstep_groups,
+    loop,
+    plants,
+    simulate_batch,
+)
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import _StackedFuzzy
 from sim.metrics import TrajectoryMetrics, trajectory_metrics
@@ -161,6 +169,59 @@ def test_blocks_and_short_windows_change_nothing(monkeypatch):
                 assert a.flat()[key] == value, key
     for a, b in zip(simulate_batch(scenarios), trajectories, strict=True):
         np.testing.assert_array_equal(a.x, b.x)
+
+
+def _fuzzy_mr(duration: float) -> list[Scenario]:
+    """The paper's loop (fuzzy controller, MR damper) on several roads, vehicles, gains."""
+    mixed = _mixed("mujoco", duration=duration)
+    base = mixed[0]
+    paper = FuzzyController.paper()
+    return [
+        base,
+        base.replace(name="iso", road=mixed[1].road),
+        base.replace(name="heavy", vehicle=mixed[4].vehicle, road=mixed[3].road),
+        base.replace(name="gains", controller_options={"ke": list(paper.ke * 1.5),
+                     "kec": list(paper.kec * 0.7), "ku": list(paper.ku * 2.0)}),
+        base.replace(name="rough", road=mixed[-1].road),
+    ]  # fmt: skip
+
+
+def test_fused_window_equals_single_runs(monkeypatch):
+    # A batch of only fuzzy + MR cars on MuJoCo runs each window in one compiled
+    # call, car after car: still each car's single run, bit for bit.
+    calls = []
+    run_window = plants._MujocoBatch.run_window
+
+    def counted(self: plants._MujocoBatch, *args: object, **kwargs: object) -> object:
+        calls.append(1)
+        return run_window(self, *args, **kwargs)
+
+    monkeypatch.setattr(plants._MujocoBatch, "run_window", counted)
+    scenarios = _fuzzy_mr(0.4)
+    for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
+        single = simulate(s)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
+                                          err_msg=f"{s.name}: {name}")  # fmt: skip
+    assert calls
+
+
+def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch):
+    # A runaway limit tight enough to stop some cars: the compiled window stops
+    # them where the lockstep loop does, with its message; the others run on.
+    scenarios = _fuzzy_mr(0.3)
+    monkeypatch.setattr(loop, "RUNAWAY_EXTENSION", 0.03)
+    fused = simulate_batch(scenarios, errors="return")
+    monkeypatch.setattr(plants._MujocoBatch, "fusable", lambda self, c, d: False)
+    plain = simulate_batch(scenarios, errors="return")
+    assert any(isinstance(r, SimulationDiverged) for r in plain)
+    assert not all(isinstance(r, SimulationDiverged) for r in plain)
+    for a, b in zip(fused, plain, strict=True):
+        assert type(a) is type(b)
+        if isinstance(b, Exception):
+            assert str(a) == str(b)
+        else:
+            np.testing.assert_array_equal(a.x, b.x)
 
 
 def test_compiled_fold_equals_numpy_reference():

@@ -150,6 +150,51 @@ def gemv_matches_numpy(a: np.ndarray) -> bool:
 # --------------------------------------------------------------------------- controller, damper
 
 
+@numba.njit(cache=True, inline="always")
+def _fuzzy_corner(
+    e: float, ec: float, gx: float, gy: float, ku: float, flat: np.ndarray, anti: np.ndarray,
+    s: float, n: int,
+) -> tuple[bool, float]:  # fmt: skip
+    """One corner of :meth:`FuzzyController.force`'s scalar path: (input is a number, force)."""
+    top = float(n - 1)
+    last = n - 2
+    x = e * gx + s
+    if 0.0 <= x < top:
+        i = int(x)
+    elif x >= top:
+        x, i = top, last
+    elif x < 0.0:
+        x, i = 0.0, 0
+    else:
+        return False, 0.0
+    y = ec * gy + s
+    if 0.0 <= y < top:
+        j = int(y)
+    elif y >= top:
+        y, j = top, last
+    elif y < 0.0:
+        y, j = 0.0, 0
+    else:
+        return False, 0.0
+    fx = x - i
+    fy = y - j
+    k = i * n + j
+    f00 = flat[k]
+    if anti[k]:
+        if fx + fy <= 1.0:
+            v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
+        else:
+            f11 = flat[k + n + 1]
+            v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
+    elif fx >= fy:
+        f10 = flat[k + n]
+        v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
+    else:
+        f01 = flat[k + 1]
+        v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
+    return True, ku * v
+
+
 @numba.njit(cache=True)
 def fuzzy_force(
     e: np.ndarray,
@@ -179,46 +224,38 @@ def fuzzy_force(
     Returns:
         False where an input is NaN (``out`` then incomplete), else True.
     """
-    top = float(n - 1)
-    last = n - 2
     for g in range(e.shape[0]):
         for c in range(e.shape[1]):
-            x = e[g, c] * gx[g, c] + s
-            if 0.0 <= x < top:
-                i = int(x)
-            elif x >= top:
-                x, i = top, last
-            elif x < 0.0:
-                x, i = 0.0, 0
-            else:
+            ok, out[g, c] = _fuzzy_corner(
+                e[g, c], ec[g, c], gx[g, c], gy[g, c], ku[g, c], flat, anti, s, n
+            )
+            if not ok:
                 return False
-            y = ec[g, c] * gy[g, c] + s
-            if 0.0 <= y < top:
-                j = int(y)
-            elif y >= top:
-                y, j = top, last
-            elif y < 0.0:
-                y, j = 0.0, 0
-            else:
-                return False
-            fx = x - i
-            fy = y - j
-            k = i * n + j
-            f00 = flat[k]
-            if anti[k]:
-                if fx + fy <= 1.0:
-                    v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
-                else:
-                    f11 = flat[k + n + 1]
-                    v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
-            elif fx >= fy:
-                f10 = flat[k + n]
-                v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
-            else:
-                f01 = flat[k + 1]
-                v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
-            out[g, c] = ku[g, c] * v
     return True
+
+
+@numba.njit(cache=True, inline="always")
+def _mr_corner(u: float, v: float, i_now: float, p: np.ndarray) -> tuple[float, float]:
+    """One corner of :meth:`MRDamperMode.deliver`: (force, new current); ``p`` as
+    :func:`mr_deliver`'s ``params`` row."""
+    c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max, decay = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    if v > 0.0:
+        shape = math.tanh(v * inv_v0)
+        a0 = c0_off * v + fy_off * shape
+        a1 = c0_amp * v + fy_amp * shape
+        command = (-u - a0) / a1 if -u > a0 and a1 > 1e-9 else 0.0
+    elif v < 0.0:
+        shape = math.tanh(-v * inv_v0)
+        a0 = -c0_off * v + fy_off * shape
+        a1 = -c0_amp * v + fy_amp * shape
+        command = (u - a0) / a1 if u > a0 and a1 > 1e-9 else 0.0
+    else:
+        a0 = a1 = command = 0.0
+    if command > i_max:
+        command = i_max
+    i_new = command + (i_now - command) * decay
+    f = a0 + i_new * a1
+    return (-f if v > 0.0 else f), i_new
 
 
 @numba.njit(cache=True)
@@ -240,29 +277,8 @@ def mr_deliver(
         force: delivered forces, (G, 4), N (written).
     """
     for g in range(u.shape[0]):
-        c0_off, c0_amp = params[g, 0], params[g, 1]
-        fy_off, fy_amp = params[g, 2], params[g, 3]
-        inv_v0, i_max, decay = params[g, 4], params[g, 5], params[g, 6]
         for c in range(u.shape[1]):
-            ug, vg = u[g, c], v[g, c]
-            if vg > 0.0:
-                shape = math.tanh(vg * inv_v0)
-                a0 = c0_off * vg + fy_off * shape
-                a1 = c0_amp * vg + fy_amp * shape
-                command = (-ug - a0) / a1 if -ug > a0 and a1 > 1e-9 else 0.0
-            elif vg < 0.0:
-                shape = math.tanh(-vg * inv_v0)
-                a0 = -c0_off * vg + fy_off * shape
-                a1 = -c0_amp * vg + fy_amp * shape
-                command = (ug - a0) / a1 if ug > a0 and a1 > 1e-9 else 0.0
-            else:
-                a0 = a1 = command = 0.0
-            if command > i_max:
-                command = i_max
-            i_new = command + (current[g, c] - command) * decay
-            current[g, c] = i_new
-            f = a0 + i_new * a1
-            force[g, c] = -f if vg > 0.0 else f
+            force[g, c], current[g, c] = _mr_corner(u[g, c], v[g, c], current[g, c], params[g])
 
 
 # --------------------------------------------------------------------------- plants
@@ -363,28 +379,146 @@ def mujoco_advance(
             (written, the last column left as it is).
         obs: the packed observations after the step, (N, 34) (written).
     """
-    nu, nm, nq, nv = sizes[0], sizes[1], sizes[2], sizes[3]
     for c in range(addresses.shape[0]):
+        if alive[c]:
+            _mujoco_step(step, gemv, ilp64, addresses[c], sizes, ctrl_at[c], ctrl[c],
+                         mocap_at[c], mocap[c], obs_maps[template[c]], out[c], obs[c])  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _mujoco_step(
+    step: int, gemv: int, ilp64: bool, a: np.ndarray, sizes: np.ndarray, ctrl_at: np.ndarray,
+    ctrl: np.ndarray, mocap_at: np.ndarray, mocap: np.ndarray, obs_map: np.ndarray,
+    row: np.ndarray, obs: np.ndarray,
+) -> None:  # fmt: skip
+    """One car's step of :func:`mujoco_advance` (its arguments' rows)."""
+    nu, nm, nq, nv = sizes[0], sizes[1], sizes[2], sizes[3]
+    d_ctrl = numba.carray(_doubles(a[2]), nu)
+    for k in range(ctrl_at.shape[0]):
+        d_ctrl[ctrl_at[k]] = ctrl[k]
+    d_mocap = numba.carray(_doubles(a[3]), nm)
+    for k in range(mocap_at.shape[0]):
+        d_mocap[mocap_at[k]] = mocap[k]
+    _call(step, (a[0], a[1]))
+    qpos = numba.carray(_doubles(a[4]), nq)
+    qvel = numba.carray(_doubles(a[5]), nv)
+    qacc = numba.carray(_doubles(a[6]), nv)
+    for k in range(nq):
+        row[k] = qpos[k]
+    for k in range(nv):
+        row[nq + k] = qvel[k]
+        row[nq + nv + k] = qacc[k]
+    _gemv(gemv, ilp64, obs_map, row, obs)
+
+
+@numba.njit(cache=True)
+def mujoco_fuzzy_mr_window(
+    natives: tuple[int, bool, int],
+    addresses: np.ndarray,
+    sizes: np.ndarray,
+    ctrl_at: np.ndarray,
+    mocap_at: np.ndarray,
+    flat: np.ndarray,
+    base: np.ndarray,
+    obs_maps: np.ndarray,
+    template: np.ndarray,
+    counters: np.ndarray,
+    kinds: np.ndarray,
+    fuzzy: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int],
+    mr: np.ndarray,
+    timing: tuple[int, int, int, float, float],
+    q_mid: np.ndarray,
+    alive: np.ndarray,
+    u_cmd: np.ndarray,
+    current: np.ndarray,
+    rows: np.ndarray,
+    obs: np.ndarray,
+    logs: np.ndarray,
+    stopped: np.ndarray,
+    before: np.ndarray,
+) -> None:
+    """A window of steps of N MuJoCo cars under the fuzzy controller and MR dampers,
+    car after car (each car's ``MjData`` stays in cache over its window).
+
+    Every step is the lockstep loop's (``sim.batch.loop``) for that car: the
+    controller every ``every`` steps (:func:`fuzzy_force`'s arithmetic), the
+    damper (:func:`mr_deliver`'s), the runaway test every ``check`` steps
+    before the step and MuJoCo's warnings after it, then :func:`mujoco_advance`'s
+    step. A car whose observation is not finite at a control step, or that
+    fails a test, stops there: ``stopped`` says where and why, ``before`` holds
+    its observation before that step, and the loop words the error.
+
+    Args:
+        natives: :func:`natives`' ``dgemv`` address, integer width, ``mj_step`` address.
+        addresses, sizes, ctrl_at, mocap_at, obs_maps, template: as :func:`mujoco_advance`.
+        flat, base: per car, whether the road pads' base height is zero, and it, (N,), (N, 4).
+        counters, kinds: as :func:`mujoco_warned`.
+        fuzzy: ``gx, gy, ku`` (N, 4), the table and its flags, ``s``, ``n`` (:func:`fuzzy_force`).
+        mr: the dampers' parameters, (N, 7) (:func:`mr_deliver`).
+        timing: the window's first step index, the control and check periods in
+            steps, and the runaway limits of the extension (m) and the angles (rad).
+        q_mid: the road at each step's middle, (m, N, 4), m.
+        alive: the cars to step, (N,).
+        u_cmd, current: the held command (N) and the coil currents (A), (N, 4) (carried on).
+        rows: the record window, (m + 1, N, width) (rows 1 .. m written).
+        obs: the packed observations, (N, 34) (carried on).
+        logs: command, force, current per step, (3, m, N, 4) (written).
+        stopped: per car ``(step in the window, why)``, ``why`` 0 (ran through),
+            1 (not finite at a control step), 2 (a runaway or a warning), (N, 2).
+        before: the observation before the stopping step, (N, 34).
+    """
+    gemv, ilp64, step = natives
+    k0, every, check, limit_ext, limit_angle = timing
+    gx, gy, ku, table, anti, s, n = fuzzy
+    m = q_mid.shape[0]
+    mocap = np.empty(4)
+    for c in range(alive.shape[0]):
+        stopped[c, 0], stopped[c, 1] = 0, 0
         if not alive[c]:
             continue
-        a = addresses[c]
-        d_ctrl = numba.carray(_doubles(a[2]), nu)
-        for k in range(ctrl_at.shape[1]):
-            d_ctrl[ctrl_at[c, k]] = ctrl[c, k]
-        d_mocap = numba.carray(_doubles(a[3]), nm)
-        for k in range(mocap_at.shape[1]):
-            d_mocap[mocap_at[c, k]] = mocap[c, k]
-        _call(step, (a[0], a[1]))
-        row = out[c]
-        qpos = numba.carray(_doubles(a[4]), nq)
-        qvel = numba.carray(_doubles(a[5]), nv)
-        qacc = numba.carray(_doubles(a[6]), nv)
-        for k in range(nq):
-            row[k] = qpos[k]
-        for k in range(nv):
-            row[nq + k] = qvel[k]
-            row[nq + nv + k] = qacc[k]
-        _gemv(gemv, ilp64, obs_maps[template[c]], row, obs[c])
+        o = obs[c]
+        for j in range(m):
+            k = k0 + j
+            if k % every == 0:
+                finite = True
+                for i in range(o.shape[0]):
+                    if not math.isfinite(o[i]):
+                        finite = False
+                if not finite:
+                    stopped[c, 0], stopped[c, 1] = j, 1
+                    break
+                for i in range(4):
+                    _, u_cmd[c, i] = _fuzzy_corner(
+                        o[i], o[4 + i], gx[c, i], gy[c, i], ku[c, i], table, anti, s, n
+                    )
+            ok = True
+            for i in range(4):
+                f, cur = _mr_corner(u_cmd[c, i], o[4 + i], current[c, i], mr[c])
+                current[c, i] = cur
+                logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, cur
+                if not abs(f) < math.inf:
+                    ok = False
+            test = k % check == 0
+            if test:
+                for i in range(4):
+                    if not abs(o[i]) < limit_ext:
+                        ok = False
+                for i in range(20, 27):
+                    if not abs(o[i]) < limit_angle:
+                        ok = False
+                before[c] = o
+            for i in range(4):
+                mocap[i] = q_mid[j, c, i] if flat[c] else q_mid[j, c, i] + base[c, i]
+            _mujoco_step(step, gemv, ilp64, addresses[c], sizes, ctrl_at[c], logs[1, j, c],
+                         mocap_at[c], mocap, obs_maps[template[c]], rows[j + 1, c], o)  # fmt: skip
+            if test:
+                stats = numba.carray(_ints(counters[c]), 2 * (kinds.max() + 1))
+                for kind in kinds:
+                    if stats[2 * kind] != 0:
+                        ok = False
+                if not ok:
+                    stopped[c, 0], stopped[c, 1] = j, 2
+                    break
 
 
 @numba.njit(cache=True)

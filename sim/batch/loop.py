@@ -88,7 +88,8 @@ def _run(
 ) -> list[Any]:
     """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car.
 
-    ``shared`` holds what the blocks of one group reuse: MuJoCo models and roads.
+    ``shared`` holds what the blocks of one group reuse, one block after the
+    other: MuJoCo models, their ``MjData`` and the roads.
     """
     first = scenarios[0]
     dt = first.timestep
@@ -98,10 +99,9 @@ def _run(
     for v in set(vehicles):
         check_timestep(v, dt)
     count = len(scenarios)
-    shared = {"templates": {}, "roads": {}} if shared is None else shared
-    plant = _make_plant(
-        engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt, shared["templates"]
-    )
+    shared = {"templates": {}, "datas": {}, "roads": {}} if shared is None else shared
+    plants = [(s.vehicle, s.topology == "parallel") for s in scenarios]
+    plant = _make_plant(engine, plants, dt, shared["templates"], shared["datas"])
     controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
     if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
         dampers = [
@@ -141,6 +141,13 @@ def _run(
         errors[i] = error
         alive[i] = False
 
+    # One fuzzy controller and MR damper group of all cars on MuJoCo (the paper's
+    # loop): each window in one compiled call, car after car (_MujocoBatch.run_window).
+    fused = (
+        len(ctl_groups) == 1 and len(dmp_groups) == 1
+        and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
+        and getattr(plant, "fusable", lambda c, d: False)(ctl_groups[0][1], dmp_groups[0][1])
+    )  # fmt: skip
     plant.reset(window)
     for _, c in ctl_groups:
         c.reset()
@@ -174,7 +181,29 @@ def _run(
                     kill(i, UserError(f"road height is not finite (NaN or infinite) at "
                                       f"t = {times[lo + at]:.3f} s"))  # fmt: skip
             obs = plant.obs
-            for k in range(lo, hi):
+            if fused:  # the whole window in one call, car after car
+                stopped, before = plant.run_window(
+                    ctl_groups[0][1], dmp_groups[0][1], first=lo, every=every, check=CHECK_EVERY,
+                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q_mid=q_mid, u_cmd=u_cmd,
+                    logs=logs,
+                )  # fmt: skip
+                for i in np.flatnonzero(stopped[:, 1]):
+                    j, why = stopped[i]
+                    o = obs[i] if why == 1 else before[i]
+                    x, ext = o[_OBS["x"]], o[_OBS["ext"]]
+                    if why == 1:  # not finite at a control step, as below
+                        problem = _divergence(t_list[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS],
+                                              u_cmd[i], modes[i])  # fmt: skip
+                        kill(i, SimulationDiverged(problem or "the state became NaN"))
+                        continue
+                    problem = _divergence(
+                        times[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS], logs[1, j, i], modes[i]
+                    ) or (
+                        f"simulation diverged at t = {times[lo + j]:.3f} s: {plant.warnings(i)}; "
+                        "likely cause: timestep too coarse or forces too large"
+                    )  # fmt: skip
+                    kill(i, SimulationDiverged(problem))
+            for k in range(lo, hi if not fused else lo):
                 j = k - lo
                 if k % every == 0:
                     if not alive.all():
@@ -305,16 +334,22 @@ def _tyre_forces(
     plant: Any, groups: list[Any], r: dict[str, np.ndarray], q: np.ndarray, m: int, dt: float
 ) -> np.ndarray:
     """The window's total tyre forces, (m, N, 4), N: each plant's ``element_forces`` on
-    all its cars' rows at once (elementwise: the single run's numbers)."""
+    all its cars' rows at once (elementwise: the single run's numbers).
+
+    The tyre force is a function of the wheels and the road only; the extension
+    enters the stop force, which the metrics do not read (they read the
+    extension itself): one row of it stands in, and its stop force is dropped.
+    """
     out = np.empty((m, q.shape[1], 4))
     rate = (q[1 : m + 1] - q[:m]) / dt
+    ext_row = r["ext"][:1, 0]
     for sel in groups:
         car = plant.cars[np.arange(q.shape[1])[sel][0]]
 
         def flat(a: np.ndarray, sel: Any = sel) -> np.ndarray:
             return a[:, sel].reshape(-1, a.shape[-1])
 
-        tyre = car.element_forces(flat(r["x"]), flat(r["xdot"]), flat(r["ext"]), flat(q[:m]),
+        tyre = car.element_forces(flat(r["x"]), flat(r["xdot"]), ext_row, flat(q[:m]),
                                   flat(rate))[0]  # fmt: skip
         out[:, sel] = tyre.reshape(m, -1, 4)
     return out
@@ -387,7 +422,7 @@ def _dispatch(
         try:
             out = []
             block = MUJOCO_BLOCK if eng == "mujoco" else len(group)
-            shared: dict[str, dict] = {"templates": {}, "roads": {}}
+            shared: dict[str, dict] = {"templates": {}, "datas": {}, "roads": {}}
             for lo in range(0, len(group), block):
                 part = None if group_settle is None else group_settle[lo : lo + block]
                 out += _run(group[lo : lo + block], eng, metrics=metrics, settle=part,

@@ -53,6 +53,9 @@ class _MujocoBatch:
         timestep: s.
         templates: ``MujocoCar`` per (vehicle, passive damping), shared between
             the blocks of one batch (building one compiles a model).
+        pool: ``MjData`` per template, shared between blocks that run one after
+            the other (each is reset to the design pose first; making one costs
+            about 1.5 ms and 14 MB of address space).
     """
 
     def __init__(
@@ -60,6 +63,7 @@ class _MujocoBatch:
         plants: Sequence[tuple[VehicleParams, bool]],
         timestep: float,
         templates: dict | None = None,
+        pool: dict | None = None,
     ) -> None:
         from sim.mujoco_engine import MujocoCar
 
@@ -71,7 +75,15 @@ class _MujocoBatch:
                 )
         self.cars = [templates[v, passive, timestep] for v, passive in plants]
         self.n = len(plants)
-        self.datas = [mujoco.MjData(car.model) for car in self.cars]
+        pool = {} if pool is None else pool
+        taken: dict[int, int] = {}
+        self.datas = []
+        for car in self.cars:
+            free = pool.setdefault(id(car), [])
+            k = taken[id(car)] = taken.get(id(car), -1) + 1
+            if k == len(free):
+                free.append(mujoco.MjData(car.model))
+            self.datas.append(free[k])
         car = self.cars[0]
         self.nq, self.nv = car.model.nq, car.model.nv
         self.width = self.nq + 2 * self.nv + 1  # a record row: [qpos, qvel, qacc, 1]
@@ -108,6 +120,7 @@ class _MujocoBatch:
             return
         self._natives = found
         self._kernel = kernels.mujoco_advance
+        self._window_kernel = kernels.mujoco_fuzzy_mr_window
         template = np.empty(self.n, dtype=np.int64)
         for g, idx in enumerate(self.template_groups):
             template[idx] = g
@@ -188,6 +201,53 @@ class _MujocoBatch:
             step, gemv, ilp64, self._addresses, self._sizes, self.alive, self._ctrl_at, ctrl,
             self._mocap_at, mocap, self._obs_maps, self._template, self.rows[j + 1], self.obs,
         )  # fmt: skip
+
+    def fusable(self, controller: Any, damper: Any) -> bool:
+        """Whether :meth:`run_window` can run these (one stacked controller and damper
+        for all cars): the fuzzy controller and the MR damper, no tyre damping."""
+        from sim.batch.stacked import StackedMR, _StackedFuzzy
+
+        return (
+            self.native and not self._tyre and type(controller) is _StackedFuzzy
+            and type(damper) is StackedMR
+        )  # fmt: skip
+
+    def run_window(
+        self, controller: Any, damper: Any, *, first: int, every: int, check: int,
+        limits: tuple[float, float], dt: float, q_mid: np.ndarray, u_cmd: np.ndarray,
+        logs: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """A window of the lockstep loop, car after car, in one compiled call
+        (:func:`sim.batch.kernels.mujoco_fuzzy_mr_window`; :meth:`fusable` cases).
+
+        Args:
+            controller, damper: the stacked fuzzy controller and MR damper of all cars.
+            first: the window's first step.
+            every, check: the control and runaway-test periods, steps.
+            limits: the runaway limits of the extension (m) and the angles (rad).
+            dt: the timestep, s.
+            q_mid: the road at each step's middle, (m, N, 4), m.
+            u_cmd: the held commands, (N, 4), N (carried on).
+            logs: command, force, current per step, (3, m, N, 4) (written).
+
+        Returns:
+            Per car ``(step in the window, why)`` (why: 0 ran through, 1 not finite
+            at a control step, 2 a runaway or a warning), (N, 2), and each car's
+            observation before that step, (N, 34).
+        """
+        damper._decay(dt)
+        stopped = np.zeros((self.n, 2), dtype=np.int64)
+        before = np.zeros_like(self.obs)
+        gx, gy, ku = controller._g
+        fuzzy = (gx, gy, ku, *controller._args[3:])
+        self._window_kernel(
+            self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
+            self._flat, self._base, self._obs_maps, self._template, self._counters,
+            np.array(self._kinds, dtype=np.int64), fuzzy, damper.params,
+            (first, every, check, *limits), q_mid, self.alive, u_cmd, damper.current,
+            self.rows, self.obs, logs, stopped, before,
+        )  # fmt: skip
+        return stopped, before
 
     def _advance_python(
         self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any
@@ -376,11 +436,12 @@ def _make_plant(
     plants: Sequence[tuple[VehicleParams, bool]],
     timestep: float,
     templates: dict | None = None,
+    pool: dict | None = None,
 ) -> Any:
     """The batch plant of ``engine`` for (vehicle, passive damping kept) per car
-    (``templates``: MuJoCo models shared between calls)."""
+    (``templates``, ``pool``: MuJoCo models and ``MjData`` shared between calls)."""
     if engine == "mujoco":
-        return _MujocoBatch(plants, timestep, templates)
+        return _MujocoBatch(plants, timestep, templates, pool)
     if engine == "linear":
         return _LinearBatch(plants, timestep)
     raise UserError(f"unknown engine {engine!r} for a batch (valid: {', '.join(ENGINES)})")
