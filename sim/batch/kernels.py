@@ -150,51 +150,6 @@ def gemv_matches_numpy(a: np.ndarray) -> bool:
 # --------------------------------------------------------------------------- controller, damper
 
 
-@numba.njit(cache=True, inline="always")
-def _fuzzy_corner(
-    e: float, ec: float, gx: float, gy: float, ku: float, flat: np.ndarray, anti: np.ndarray,
-    s: float, n: int,
-) -> tuple[bool, float]:  # fmt: skip
-    """One corner of :meth:`FuzzyController.force`'s scalar path: (input is a number, force)."""
-    top = float(n - 1)
-    last = n - 2
-    x = e * gx + s
-    if 0.0 <= x < top:
-        i = int(x)
-    elif x >= top:
-        x, i = top, last
-    elif x < 0.0:
-        x, i = 0.0, 0
-    else:
-        return False, 0.0
-    y = ec * gy + s
-    if 0.0 <= y < top:
-        j = int(y)
-    elif y >= top:
-        y, j = top, last
-    elif y < 0.0:
-        y, j = 0.0, 0
-    else:
-        return False, 0.0
-    fx = x - i
-    fy = y - j
-    k = i * n + j
-    f00 = flat[k]
-    if anti[k]:
-        if fx + fy <= 1.0:
-            v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
-        else:
-            f11 = flat[k + n + 1]
-            v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
-    elif fx >= fy:
-        f10 = flat[k + n]
-        v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
-    else:
-        f01 = flat[k + 1]
-        v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
-    return True, ku * v
-
-
 @numba.njit(cache=True)
 def fuzzy_force(
     e: np.ndarray,
@@ -224,38 +179,46 @@ def fuzzy_force(
     Returns:
         False where an input is NaN (``out`` then incomplete), else True.
     """
+    top = float(n - 1)
+    last = n - 2
     for g in range(e.shape[0]):
         for c in range(e.shape[1]):
-            ok, out[g, c] = _fuzzy_corner(
-                e[g, c], ec[g, c], gx[g, c], gy[g, c], ku[g, c], flat, anti, s, n
-            )
-            if not ok:
+            x = e[g, c] * gx[g, c] + s
+            if 0.0 <= x < top:
+                i = int(x)
+            elif x >= top:
+                x, i = top, last
+            elif x < 0.0:
+                x, i = 0.0, 0
+            else:
                 return False
+            y = ec[g, c] * gy[g, c] + s
+            if 0.0 <= y < top:
+                j = int(y)
+            elif y >= top:
+                y, j = top, last
+            elif y < 0.0:
+                y, j = 0.0, 0
+            else:
+                return False
+            fx = x - i
+            fy = y - j
+            k = i * n + j
+            f00 = flat[k]
+            if anti[k]:
+                if fx + fy <= 1.0:
+                    v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
+                else:
+                    f11 = flat[k + n + 1]
+                    v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
+            elif fx >= fy:
+                f10 = flat[k + n]
+                v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
+            else:
+                f01 = flat[k + 1]
+                v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
+            out[g, c] = ku[g, c] * v
     return True
-
-
-@numba.njit(cache=True, inline="always")
-def _mr_corner(u: float, v: float, i_now: float, p: np.ndarray) -> tuple[float, float]:
-    """One corner of :meth:`MRDamperMode.deliver`: (force, new current); ``p`` as
-    :func:`mr_deliver`'s ``params`` row."""
-    c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max, decay = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
-    if v > 0.0:
-        shape = math.tanh(v * inv_v0)
-        a0 = c0_off * v + fy_off * shape
-        a1 = c0_amp * v + fy_amp * shape
-        command = (-u - a0) / a1 if -u > a0 and a1 > 1e-9 else 0.0
-    elif v < 0.0:
-        shape = math.tanh(-v * inv_v0)
-        a0 = -c0_off * v + fy_off * shape
-        a1 = -c0_amp * v + fy_amp * shape
-        command = (u - a0) / a1 if u > a0 and a1 > 1e-9 else 0.0
-    else:
-        a0 = a1 = command = 0.0
-    if command > i_max:
-        command = i_max
-    i_new = command + (i_now - command) * decay
-    f = a0 + i_new * a1
-    return (-f if v > 0.0 else f), i_new
 
 
 @numba.njit(cache=True)
@@ -277,8 +240,29 @@ def mr_deliver(
         force: delivered forces, (G, 4), N (written).
     """
     for g in range(u.shape[0]):
+        c0_off, c0_amp = params[g, 0], params[g, 1]
+        fy_off, fy_amp = params[g, 2], params[g, 3]
+        inv_v0, i_max, decay = params[g, 4], params[g, 5], params[g, 6]
         for c in range(u.shape[1]):
-            force[g, c], current[g, c] = _mr_corner(u[g, c], v[g, c], current[g, c], params[g])
+            ug, vg = u[g, c], v[g, c]
+            if vg > 0.0:
+                shape = math.tanh(vg * inv_v0)
+                a0 = c0_off * vg + fy_off * shape
+                a1 = c0_amp * vg + fy_amp * shape
+                command = (-ug - a0) / a1 if -ug > a0 and a1 > 1e-9 else 0.0
+            elif vg < 0.0:
+                shape = math.tanh(-vg * inv_v0)
+                a0 = -c0_off * vg + fy_off * shape
+                a1 = -c0_amp * vg + fy_amp * shape
+                command = (ug - a0) / a1 if ug > a0 and a1 > 1e-9 else 0.0
+            else:
+                a0 = a1 = command = 0.0
+            if command > i_max:
+                command = i_max
+            i_new = command + (current[g, c] - command) * decay
+            current[g, c] = i_new
+            f = a0 + i_new * a1
+            force[g, c] = -f if vg > 0.0 else f
 
 
 # --------------------------------------------------------------------------- plants
@@ -487,16 +471,16 @@ def mujoco_fuzzy_mr_window(
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
-                for i in range(4):
-                    _, u_cmd[c, i] = _fuzzy_corner(
-                        o[i], o[4 + i], gx[c, i], gy[c, i], ku[c, i], table, anti, s, n
-                    )
+                one = slice(c, c + 1)  # this car, as a (1, 4) batch
+                fuzzy_force(obs[one, 0:4], obs[one, 4:8], gx[one], gy[one], ku[one], table,
+                            anti, s, n, u_cmd[one])  # fmt: skip
+            force = logs[1, j, c : c + 1]
+            mr_deliver(u_cmd[c : c + 1], obs[c : c + 1, 4:8], current[c : c + 1], mr[c : c + 1],
+                       force)  # fmt: skip
             ok = True
             for i in range(4):
-                f, cur = _mr_corner(u_cmd[c, i], o[4 + i], current[c, i], mr[c])
-                current[c, i] = cur
-                logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, cur
-                if not abs(f) < math.inf:
+                logs[0, j, c, i], logs[2, j, c, i] = u_cmd[c, i], current[c, i]
+                if not abs(force[0, i]) < math.inf:
                     ok = False
             test = k % check == 0
             if test:

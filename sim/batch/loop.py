@@ -340,11 +340,16 @@ def _tyre_forces(
     enters the stop force, which the metrics do not read (they read the
     extension itself): one row of it stands in, and its stop force is dropped.
     """
-    out = np.empty((m, q.shape[1], 4))
+    n = q.shape[1]
     rate = (q[1 : m + 1] - q[:m]) / dt
     ext_row = r["ext"][:1, 0]
+    if len(groups) == 1:  # one plant for all cars: its forces are the window's
+        x, xdot = r["x"].reshape(-1, 7), r["xdot"].reshape(-1, 7)
+        road, road_rate = q[:m].reshape(-1, 4), rate.reshape(-1, 4)
+        return plant.cars[0].element_forces(x, xdot, ext_row, road, road_rate)[0].reshape(m, n, 4)
+    out = np.empty((m, n, 4))
     for sel in groups:
-        car = plant.cars[np.arange(q.shape[1])[sel][0]]
+        car = plant.cars[np.arange(n)[sel][0]]
 
         def flat(a: np.ndarray, sel: Any = sel) -> np.ndarray:
             return a[:, sel].reshape(-1, a.shape[-1])
