@@ -1,14 +1,16 @@
 """Many cars at once: N scenarios advanced in lockstep, on the MuJoCo or the linear plant.
 
 :func:`simulate_batch` returns one :class:`sim.runner.Trajectory` per scenario,
-equal to :func:`sim.scenario.simulate` of that scenario alone: bit for bit on
-MuJoCo, to rounding (<= 1e-12 relative) on the linear plant (tested), the
-tyre and stop forces included (each plant's ``element_forces``, as the runner
-records them). The ``lumped`` engine runs car by car inside the batch, through
-its own single plant: equal by construction, not faster.
+equal to :func:`sim.scenario.simulate` of that scenario alone, bit for bit on
+both plants (tested), the tyre and stop forces included (each plant's
+``element_forces``, as the runner records them) and the MR coil current. The
+``lumped`` engine runs car by car inside the batch, through its own single
+plant: equal by construction, not faster.
 :func:`batch_metrics` runs the same loop but keeps only a short window of
-steps at a time and reduces it into running sums: about 0.2 MB a car whatever
-the duration (plus about 0.5 MB for each MuJoCo ``MjData``), against 5 MB a car
+steps at a time (:data:`CHUNK_STEPS`, fewer for many cars:
+``CHUNK_CAR_STEPS``, so the window stays in cache) and folds it into running
+sums: about 0.1 MB a car whatever the duration (plus about 0.5 MB for each
+MuJoCo ``MjData``, 64 of them reused block after block), against 5 MB a car
 for 10 s of full trajectories (``benchmarks/bench_batch.py``); it returns what
 :func:`sim.metrics.trajectory_metrics` would, the same typed
 :class:`sim.metrics.TrajectoryMetrics` (to 1e-12, tested; the validity shares
@@ -20,22 +22,37 @@ How a batch is grouped:
   step count and the control period; a call with several of these runs
   one lockstep loop per group (:func:`lockstep_groups`).
 * **Plant**: per car on MuJoCo (one ``MjModel`` per distinct vehicle and
-  topology, one ``MjData`` per car); stacked on the linear plant (one (21, 26)
-  step matrix per distinct vehicle and topology, all its cars in one product).
+  topology, one ``MjData`` per car), in blocks of ``MUJOCO_BLOCK`` (64) cars
+  that run their whole duration one block after the other (1024 ``MjData``
+  stepped in lockstep miss the cache: 20 % slower); stacked on the linear
+  plant (one state array of all cars).
 * **Controller**: by class and the options that select code (e.g. the
   skyhook ``variant``); the numeric options (gains, scale factors) are
   stacked to (G, 4) or (G, 1) and the controller's own ``command`` runs on
-  the stacked observation (numpy broadcasting: :data:`STACKED_OPTIONS`). A
-  controller without a stacked form (``lqr``, or any other object) runs car
-  by car, which is exact for every controller.
+  the stacked observation (numpy broadcasting: :data:`STACKED_OPTIONS`); the
+  fuzzy controller runs compiled. A controller without a stacked form
+  (``lqr``, or any other object) runs car by car, which is exact for every
+  controller.
 * **Damper**: by mode and topology; ``ideal`` and ``clipped`` are
-  elementwise, ``mr`` has a stacked form here (:class:`StackedMR`) with the
-  scalar path's arithmetic; topology ``replace``
+  elementwise, ``mr`` has a compiled stacked form here (:class:`StackedMR`)
+  with the scalar path's arithmetic; topology ``replace``
   (:class:`models.damper.ReplacingDamper`) stacks its demand ``u - c_s d'``
   in front of the stacked inner mode, grouped also by ``adds_to_passive``;
   any other damper object (a Bouc-Wen device file) runs car by car.
 
-Why MuJoCo steps in a Python loop over ``MjData`` rather than through
+The compiled parts (:mod:`sim.batch.kernels`, numba, imported by the batch
+only: about 0.45 s a process) are each their reference's operations in the
+same order: the fuzzy surface lookup and the MR damper (the C library's
+``tanh``, which ``math.tanh`` is; ``numpy.tanh`` differs in the last bit),
+each car's step and observation through MuJoCo's ``mj_step`` and the BLAS
+``dgemv`` that numpy's ``dot`` calls (found in numpy's own library and
+checked against ``dot`` at set-up; without it the plants fall back to a Python
+loop over the MuJoCo cars and one stacked product per linear vehicle, the
+latter equal to rounding: 2e-13, its MR current 4e-11). On MuJoCo a lockstep
+block of only fuzzy controllers and MR dampers runs each window in one call,
+car after car, so each ``MjData`` stays in cache over the window.
+
+Why MuJoCo steps in a loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves
 out ``qacc``; the trajectory's accelerations (and the ADD controllers'
 input) are MuJoCo's RK4 step-average ``qacc``, which ``(v1 - v0) / dt`` equals
@@ -45,17 +62,18 @@ bare ``mj_step`` loop; rollout's figures are in that benchmark too.
 
 The lumped engine (``sim/lumped_engine.py``) could join stacked by a plant
 class with the methods of :class:`_LinearBatch` (``reset``, ``advance``,
-``warnings``, ``signals``, ``recorded``, ``cars``) and a line in
+``warnings``, ``warned``, ``signals``, ``recorded``, ``cars``) and a line in
 :func:`_make_plant`: its nonlinear elements are elementwise on (N, 4) arrays;
 its RK4 stages would then be (N, 14) products, equal to the single run's only
 to rounding. Until then it runs car by car (:data:`BATCH_ENGINES`).
 """
 
 from sim.batch.loop import BATCH_ENGINES, batch_metrics, lockstep_groups, simulate_batch
-from sim.batch.stacked import CHUNK_STEPS, STACKED_OPTIONS, StackedMR
+from sim.batch.stacked import CHUNK_CAR_STEPS, CHUNK_STEPS, STACKED_OPTIONS, StackedMR
 
 __all__ = [
     "BATCH_ENGINES",
+    "CHUNK_CAR_STEPS",
     "CHUNK_STEPS",
     "STACKED_OPTIONS",
     "StackedMR",

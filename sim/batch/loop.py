@@ -480,7 +480,8 @@ def batch_metrics(
 ) -> list[TrajectoryMetrics | Exception]:
     """Metrics only of N scenarios in lockstep, without holding their trajectories.
 
-    Keeps :data:`CHUNK_STEPS` steps of each car at a time and reduces them
+    Keeps :data:`CHUNK_STEPS` steps of each car at a time (fewer for many
+    cars: at most ``CHUNK_CAR_STEPS`` car-steps) and reduces them
     into running sums: what a sweep or a tuning study needs. Each car's
     :class:`~sim.metrics.TrajectoryMetrics` (the same type, names and order)
     equals :func:`sim.metrics.trajectory_metrics` of its single run to about
