@@ -33,7 +33,8 @@ Figures (one JSON line):
 * ``peak_mib``: the Python heap's peak (``tracemalloc``) for 64 linear cars
   of 10 s, full trajectories and metrics only, and what that makes per car.
 
-Run: ``python benchmarks/bench_batch.py`` (about 55 s on 2 cores).
+Run: ``python benchmarks/bench_batch.py`` (about 40 s on 2 cores; 50 s when the
+kernels' cache is cold and numba compiles them first).
 """
 
 from __future__ import annotations

@@ -23,6 +23,13 @@ multiply-add, per CPU): the kernels call that same function with the same
 arguments, found by :func:`natives` in the library numpy loaded, and each plant
 checks at set-up that it gives numpy's bits (:func:`gemv_matches_numpy`);
 where it does not (another BLAS), the plant keeps its numpy path.
+
+The machine code is cached beside this file (``__pycache__``); where that
+folder is not writable numba compiles in memory, about 7 s a process. The
+kernels hold the GIL: MuJoCo's warning hook (a Python function) runs inside
+``mj_step`` as it does from the bindings; a MuJoCo *error* inside a compiled
+``mj_step`` (none for these models: it means an exhausted arena) would end
+the process instead of raising.
 """
 
 from __future__ import annotations
