@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from models.conventions import WHEEL_COORDS
+from models.elements import linear_tyre_force
 from models.errors import UserError
 from models.linear import body_corner_matrix
 from models.params import VehicleParams
@@ -353,6 +354,9 @@ class _LinearBatch:
             obs_map[_OBS["xdot"], 7:14] = np.eye(7)
             self.groups.append((_index(idx, self.n), car._step_map.T.copy(), obs_map.T.copy()))
         self.t_of = [car.linear.T for car in self.cars]
+        self._tyres = [(idx, self.cars[np.arange(self.n)[idx][0]],
+                        self.cars[np.arange(self.n)[idx][0]].linear.static_loads()[1])
+                       for idx, _, _ in self.groups]  # fmt: skip
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
@@ -412,6 +416,14 @@ class _LinearBatch:
     def warned(self) -> np.ndarray:
         """Never: (N,) False."""
         return np.zeros(self.n, dtype=bool)
+
+    def tyre_forces(self, defl: np.ndarray) -> np.ndarray:
+        """The tyre forces of :meth:`LinearCar.element_forces` from the deflections
+        ``q - x_wheel`` (m, N, 4), m: ``models.elements.linear_tyre_force``, (m, N, 4), N."""
+        out = np.empty(defl.shape)
+        for idx, car, static in self._tyres:
+            out[:, idx] = linear_tyre_force(defl[:, idx], static, car.params)
+        return out
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
