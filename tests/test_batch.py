@@ -186,6 +186,17 @@ def _fuzzy_mr(duration: float) -> list[Scenario]:
     ]  # fmt: skip
 
 
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_one_scenario_many_times_equals_its_single_run(engine):
+    # The same scenario object N times (one controller object shared where the
+    # batch only reads its options): every car is the single run.
+    fuzzy, lqr = _mixed(engine, duration=0.3)[0], _mixed(engine, duration=0.3)[8]
+    single = {s.name: simulate(s) for s in (fuzzy, lqr)}
+    for s, traj in zip([fuzzy, lqr] * 3, simulate_batch([fuzzy, lqr] * 3), strict=True):
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(traj, name), getattr(single[s.name], name))
+
+
 def test_fused_window_equals_single_runs(monkeypatch):
     # A batch of only fuzzy + MR cars on MuJoCo runs each window in one compiled
     # call, car after car: still each car's single run, bit for bit.

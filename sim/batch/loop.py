@@ -17,6 +17,7 @@ from sim.batch.stacked import (
     _OBS,
     CHUNK_CAR_STEPS,
     CHUNK_STEPS,
+    STACKED_OPTIONS,
     _controller_key,
     _damper_key,
     _groups,
@@ -76,6 +77,22 @@ def _finite_cars(q: np.ndarray, index: np.ndarray) -> np.ndarray:
     return np.isfinite(q[:, first]).all(axis=(0, 2))[index]
 
 
+def _controllers(scenarios: Sequence[Scenario]) -> list[Any]:
+    """One controller per scenario (:meth:`Scenario.make_controller`); a scenario object
+    given several times shares one where the batch stacks it (its options are read,
+    the object itself never steps: :class:`sim.batch.stacked._StackedController`)."""
+    made: dict[int, Any] = {}
+    out = []
+    for s in scenarios:
+        c = made.get(id(s))
+        if c is None:
+            c = s.make_controller()
+            if type(c) in STACKED_OPTIONS:
+                made[id(s)] = c
+        out.append(c)
+    return out
+
+
 def _run(
     scenarios: Sequence[Scenario],
     engine: str,
@@ -102,7 +119,7 @@ def _run(
     shared = {"templates": {}, "datas": {}, "roads": {}} if shared is None else shared
     plants = [(s.vehicle, s.topology == "parallel") for s in scenarios]
     plant = _make_plant(engine, plants, dt, shared["templates"], shared["datas"])
-    controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
+    controllers = _controllers(scenarios) if controllers is None else controllers
     if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
         dampers = [
             s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
