@@ -307,13 +307,13 @@ def linear_advance(
         wheels: the wheel coordinates' indices, (4,).
         body: observe the body-corner velocities and accelerations too (two
             products a car; False leaves them as they are: no controller reads them).
-        z: scratch, (N, 26).
+        z: scratch, (26,).
         out: the state after the step, (N, 21) (written).
         obs: the packed observations after the step, (N, 34) (written; the
             layout of :data:`controllers.base.OBSERVATION_LAYOUT`).
     """
+    zc = z  # one car's input at a time: it stays in the first cache level
     for c in range(prev.shape[0]):
-        zc = z[c]
         for k in range(14):
             zc[k] = prev[c, k]
         for k in range(4):

@@ -373,7 +373,7 @@ class _LinearBatch:
             self._group = group
             self._maps = [np.stack([trio[k] for trio in maps]) for k in range(3)]
             self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
-            self._z = np.empty((self.n, 26))
+            self._z = np.empty(26)
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
