@@ -15,15 +15,16 @@ from sim.batch.plants import _make_plant
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import (
     _OBS,
+    CHUNK_CAR_STEPS,
     CHUNK_STEPS,
     STACKED_OPTIONS,
     _controller_key,
     _damper_key,
     _groups,
     _index,
-    _PerCarController,
+    _reads_body,
+    _stacked_controller,
     _stacked_damper,
-    _StackedController,
 )
 from sim.metrics import TrajectoryMetrics
 from sim.runner import (
@@ -54,13 +55,41 @@ def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) ->
     return list(out.values())
 
 
-def _heights(roads: Sequence[Any], t: np.ndarray) -> np.ndarray:
-    """Road heights of every car at times ``t``: shape (len(t), N, 4)."""
-    out = np.empty((len(t), len(roads), 4))
+def _road_index(roads: Sequence[Any]) -> tuple[list[Any], np.ndarray]:
+    """The distinct road objects, first-seen order, and each car's index into them."""
     first: dict[int, int] = {}
-    for i, road in enumerate(roads):
-        j = first.setdefault(id(road), i)
-        out[:, i] = road.heights(t) if j == i else out[:, j]
+    index = np.array([first.setdefault(id(road), len(first)) for road in roads])
+    return list({id(road): road for road in roads}.values()), index
+
+
+def _heights(unique: Sequence[Any], index: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Road heights of every car at times ``t``, (len(t), N, 4): each distinct road
+    (:func:`_road_index`) evaluated once, its cars' columns a gather (one road: a
+    read-only broadcast view, no copy)."""
+    if len(unique) == 1:
+        return np.broadcast_to(unique[0].heights(t)[:, None], (len(t), len(index), 4))
+    return np.take(np.stack([road.heights(t) for road in unique], axis=1), index, axis=1)
+
+
+def _finite_cars(q: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Whether every height of each car in ``q`` (T, N, 4) is finite, (N,), tested once a road."""
+    first = np.unique(index, return_index=True)[1]  # a car of each distinct road
+    return np.isfinite(q[:, first]).all(axis=(0, 2))[index]
+
+
+def _controllers(scenarios: Sequence[Scenario]) -> list[Any]:
+    """One controller per scenario (:meth:`Scenario.make_controller`); a scenario object
+    given several times shares one where the batch stacks it (its options are read,
+    the object itself never steps: :class:`sim.batch.stacked._StackedController`)."""
+    made: dict[int, Any] = {}
+    out = []
+    for s in scenarios:
+        c = made.get(id(s))
+        if c is None:
+            c = s.make_controller()
+            if type(c) in STACKED_OPTIONS:
+                made[id(s)] = c
+        out.append(c)
     return out
 
 
@@ -72,8 +101,13 @@ def _run(
     settle: Sequence[float] | None,
     controllers: Sequence[Any] | None = None,
     dampers: Sequence[Any] | None = None,
+    shared: dict | None = None,
 ) -> list[Any]:
-    """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car."""
+    """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car.
+
+    ``shared`` holds what the blocks of one group reuse, one block after the
+    other: MuJoCo models, their ``MjData`` and the roads.
+    """
     first = scenarios[0]
     dt = first.timestep
     n = step_count(first.duration, dt)
@@ -82,38 +116,41 @@ def _run(
     for v in set(vehicles):
         check_timestep(v, dt)
     count = len(scenarios)
-    plant = _make_plant(engine, [(s.vehicle, s.topology == "parallel") for s in scenarios], dt)
-    controllers = [s.make_controller() for s in scenarios] if controllers is None else controllers
+    shared = {"templates": {}, "datas": {}, "roads": {}} if shared is None else shared
+    plants = [(s.vehicle, s.topology == "parallel") for s in scenarios]
+    plant = _make_plant(engine, plants, dt, shared["templates"], shared["datas"])
+    controllers = _controllers(scenarios) if controllers is None else controllers
     if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
         dampers = [
             s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
             for s, c in zip(scenarios, controllers, strict=True)
         ]
-    ctl_groups = []
-    for idx in _groups(controllers, _controller_key):
-        group = [controllers[i] for i in idx]
-        stacked = type(group[0]) in STACKED_OPTIONS
-        ctl_groups.append(
-            (_index(idx, count), (_StackedController if stacked else _PerCarController)(group))
-        )
+    if hasattr(plant, "observe_body"):
+        plant.observe_body = _reads_body(controllers)
+    ctl_groups = [
+        (_index(idx, count), _stacked_controller([controllers[i] for i in idx]))
+        for idx in _groups(controllers, _controller_key)
+    ]
     dmp_groups = [
-        (_index(idx, count), _stacked_damper([dampers[i] for i in idx], exact=plant.exact))
+        (_index(idx, count), _stacked_damper([dampers[i] for i in idx]))
         for idx in _groups(dampers, _damper_key)
     ]
     modes = [  # the divergence message's cause, as the single runner words it
         "passive" if s.controller == "passive" else str(getattr(d, "mode", ""))
         for s, d in zip(scenarios, dampers, strict=True)
     ]
-    made: dict[tuple, Any] = {}  # cars on the same road share one road object
+    made = shared["roads"]  # cars on the same road share one road object
     roads = []
     for s in scenarios:
         key = (repr(sorted(s.road.items())), s.vehicle, s.duration)
         if key not in made:
             made[key] = s.make_road()
         roads.append(made[key])
+    distinct = _road_index(roads)
     times = np.arange(n + 1) * dt
     t_list = times.tolist()
-    window = CHUNK_STEPS if metrics else n
+    # Metrics only: a window of steps small enough that the record stays in cache.
+    window = max(1, min(CHUNK_STEPS, CHUNK_CAR_STEPS // count)) if metrics else n
     errors: list[Exception | None] = [None] * count
     alive = plant.alive
 
@@ -121,14 +158,19 @@ def _run(
         errors[i] = error
         alive[i] = False
 
+    # One fuzzy controller and MR damper group of all cars on MuJoCo (the paper's
+    # loop): each window in one compiled call, car after car (_MujocoBatch.run_window).
+    fused = (
+        len(ctl_groups) == 1 and len(dmp_groups) == 1
+        and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
+        and getattr(plant, "fusable", lambda c, d: False)(ctl_groups[0][1], dmp_groups[0][1])
+    )  # fmt: skip
     plant.reset(window)
     for _, c in ctl_groups:
         c.reset()
     for _, d in dmp_groups:
         d.reset()
     u_cmd = np.zeros((count, 4))
-    force = np.zeros((count, 4))
-    current = np.full((count, 4), np.nan)
     logs = np.empty((3, window, count, 4))  # force_cmd, force, current
     roads_full = None
     acc = None
@@ -136,18 +178,18 @@ def _run(
         fs = 1.0 / float(times[1] - times[0])
         settles = np.array([s.settle for s in scenarios] if settle is None else settle, float)
         acc = _RunningMetrics(vehicles, fs, settles)
-        last: dict[str, np.ndarray] = {}
+        element_groups = [_index(idx, count) for idx in _groups(plant.cars, id)]
 
     with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
         for lo in range(0, n, window):
             hi = min(n, lo + window)
             if lo:
                 plant.restart()
-            q = _heights(roads, times[lo : hi + 1])
-            q_mid = _heights(roads, times[lo:hi] + dt / 2)
+            q = _heights(*distinct, times[lo : hi + 1])
+            q_mid = _heights(*distinct, times[lo:hi] + dt / 2)
             if roads_full is None and not metrics:
                 roads_full = q
-            suspect = ~np.isfinite(q).all(axis=(0, 2)) | ~np.isfinite(q_mid).all(axis=(0, 2))
+            suspect = ~(_finite_cars(q, distinct[1]) & _finite_cars(q_mid, distinct[1]))
             for i in np.flatnonzero(alive & suspect):
                 bad = ~(np.isfinite(q[:, i]).all(axis=1))
                 bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
@@ -156,7 +198,29 @@ def _run(
                     kill(i, UserError(f"road height is not finite (NaN or infinite) at "
                                       f"t = {times[lo + at]:.3f} s"))  # fmt: skip
             obs = plant.obs
-            for k in range(lo, hi):
+            if fused:  # the whole window in one call, car after car
+                stopped, before = plant.run_window(
+                    ctl_groups[0][1], dmp_groups[0][1], first=lo, every=every, check=CHECK_EVERY,
+                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q_mid=q_mid, u_cmd=u_cmd,
+                    logs=logs,
+                )  # fmt: skip
+                for i in np.flatnonzero(stopped[:, 1]):
+                    j, why = stopped[i]
+                    o = obs[i] if why == 1 else before[i]
+                    x, ext = o[_OBS["x"]], o[_OBS["ext"]]
+                    if why == 1:  # not finite at a control step, as below
+                        problem = _divergence(t_list[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS],
+                                              u_cmd[i], modes[i])  # fmt: skip
+                        kill(i, SimulationDiverged(problem or "the state became NaN"))
+                        continue
+                    problem = _divergence(
+                        times[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS], logs[1, j, i], modes[i]
+                    ) or (
+                        f"simulation diverged at t = {times[lo + j]:.3f} s: {plant.warnings(i)}; "
+                        "likely cause: timestep too coarse or forces too large"
+                    )  # fmt: skip
+                    kill(i, SimulationDiverged(problem))
+            for k in range(lo, hi if not fused else lo):
                 j = k - lo
                 if k % every == 0:
                     if not alive.all():
@@ -172,24 +236,32 @@ def _run(
                         obs[~alive] = 0.0
                     for idx, c in ctl_groups:
                         u_cmd[idx] = c.command(t_list[k], obs[idx], q[j][idx])
+                force, current = logs[1, j], logs[2, j]  # written in place: the step's log
+                logs[0, j] = u_cmd
                 for idx, d in dmp_groups:
                     f, cur = d.deliver(u_cmd[idx], obs[idx, 4:8], dt)
                     force[idx] = f
-                    if cur is not None:
-                        current[idx] = cur
-                logs[0, j], logs[1, j], logs[2, j] = u_cmd, force, current
+                    current[idx] = np.nan if cur is None else cur
                 check = k % CHECK_EVERY == 0
                 if check:  # as the single runner: the state before the step, warnings after
-                    before = obs.copy()
-                    ext, x = before[:, _OBS["ext"]], before[:, _OBS["x"]]
-                    ok = (
-                        (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
-                        & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
-                        & (np.abs(force).max(axis=1) < math.inf)
-                    )
+                    # One test of all cars first (NaN fails it too); car by car only if it
+                    # trips, or always where the plant may warn (MuJoCo: its state is kept).
+                    ok = ext = x = None
+                    if not plant.quiet or not (
+                        np.abs(obs[:, _OBS["ext"]]).max() < RUNAWAY_EXTENSION
+                        and np.abs(obs[:, _OBS["x"]]).max() < RUNAWAY_ANGLE
+                        and np.abs(force).max() < math.inf
+                    ):
+                        ext, x = obs[:, _OBS["ext"]].copy(), obs[:, _OBS["x"]].copy()
+                        ok = (
+                            (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
+                            & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
+                            & (np.abs(force).max(axis=1) < math.inf)
+                        )
                 plant.advance(j, force, q[j], q_mid[j], q[j + 1])
-                if check:
-                    for i in np.flatnonzero(alive & ~ok if plant.quiet else alive):
+                if check and ok is not None:
+                    suspects = ~ok if plant.quiet else ~ok | plant.warned()
+                    for i in np.flatnonzero(alive & suspects):
                         warned = plant.warnings(i)
                         if ok[i] and not warned:
                             continue
@@ -203,29 +275,26 @@ def _run(
                         kill(i, SimulationDiverged(problem))
             if metrics:
                 m = hi - lo
-                r = plant.signals(m)  # (N, m, ...) arrays
-                xddot = r["xddot"]
+                r = plant.signals(m)  # (m, N, ...) arrays
+                xddot, x = r["xddot"], r["x"]
                 sig = {
                     "acc": xddot[:, :, Coord.HEAVE],
                     "pitch": xddot[:, :, Coord.PITCH],
                     "roll": xddot[:, :, Coord.ROLL],
                     "ext": r["ext"],
                     "ext_rate": r["ext_rate"],
-                    "tyre": q[:m].transpose(1, 0, 2) - r["x"][:, :, WHEEL_COORDS],
-                    "force": logs[1, :m].transpose(1, 0, 2),
-                    "tyre_force": np.stack([
-                        plant.cars[i].element_forces(
-                            r["x"][i], r["xdot"][i], r["ext"][i], q[:m, i],
-                            (q[1 : m + 1, i] - q[:m, i]) / dt,
-                        )[0]
-                        for i in range(count)
-                    ]),
-                }  # fmt: skip
+                    "tyre": q[:m] - x[:, :, WHEEL_COORDS],
+                    "force": logs[1, :m],
+                }
+                sig["tyre_force"] = (
+                    plant.tyre_forces(sig["tyre"]) if hasattr(plant, "tyre_forces")
+                    else _tyre_forces(plant, element_groups, r, q, m, dt)
+                )  # fmt: skip
                 if not alive.all():  # a failed car's numbers are not summed into anything
                     for value in sig.values():
-                        value[~alive] = 0.0
+                        value[:, ~alive] = 0.0
                 acc.add(times[lo:hi], sig)
-                last = {i: (r["x"][i, -1], r["ext"][i, -1], q[m - 1, i]) for i in range(count)}
+                last = (x[-1].copy(), r["ext"][-1].copy(), q[m - 1].copy())
                 last_force = logs[1, m - 1].copy()
 
     results: list[Any] = []
@@ -234,7 +303,7 @@ def _run(
             results.append(errors[i])
             continue
         if metrics:
-            x_end, ext_end, q_end = last[i]
+            x_end, ext_end, q_end = last[0][i], last[1][i], last[2][i]
             final = _divergence(times[n - 1], x_end, ext_end, q_end - x_end[WHEEL_COORDS],
                                 last_force[i], modes[i])  # fmt: skip
             if final:
@@ -281,8 +350,43 @@ def _run(
     return results
 
 
+def _tyre_forces(
+    plant: Any, groups: list[Any], r: dict[str, np.ndarray], q: np.ndarray, m: int, dt: float
+) -> np.ndarray:
+    """The window's total tyre forces, (m, N, 4), N: each plant's ``element_forces`` on
+    all its cars' rows at once (elementwise: the single run's numbers).
+
+    The tyre force is a function of the wheels and the road only; the extension
+    enters the stop force, which the metrics do not read (they read the
+    extension itself): one row of it stands in, and its stop force is dropped.
+    """
+    n = q.shape[1]
+    rate = (q[1 : m + 1] - q[:m]) / dt
+    ext_row = r["ext"][:1, 0]
+    if len(groups) == 1:  # one plant for all cars: its forces are the window's
+        x, xdot = r["x"].reshape(-1, 7), r["xdot"].reshape(-1, 7)
+        road, road_rate = q[:m].reshape(-1, 4), rate.reshape(-1, 4)
+        return plant.cars[0].element_forces(x, xdot, ext_row, road, road_rate)[0].reshape(m, n, 4)
+    out = np.empty((m, n, 4))
+    for sel in groups:
+        car = plant.cars[np.arange(n)[sel][0]]
+
+        def flat(a: np.ndarray, sel: Any = sel) -> np.ndarray:
+            return a[:, sel].reshape(-1, a.shape[-1])
+
+        tyre = car.element_forces(flat(r["x"]), flat(r["xdot"]), ext_row, flat(q[:m]),
+                                  flat(rate))[0]  # fmt: skip
+        out[:, sel] = tyre.reshape(m, -1, 4)
+    return out
+
+
 BATCH_ENGINES = ("mujoco", "linear")
 """Engines with a lockstep batch plant; any other (``lumped``) runs car by car."""
+
+MUJOCO_BLOCK = 64
+"""MuJoCo cars stepped together: one after another, blocks of this many cars run
+their whole duration (each car's ``MjData`` stays in cache; 1024 cars in lockstep
+step about 20 % slower than one)."""
 
 
 def _single(
@@ -341,7 +445,13 @@ def _dispatch(
                 results[i] = r
             continue
         try:
-            out = _run(group, eng, metrics=metrics, settle=group_settle)
+            out = []
+            block = MUJOCO_BLOCK if eng == "mujoco" else len(group)
+            shared: dict[str, dict] = {"templates": {}, "datas": {}, "roads": {}}
+            for lo in range(0, len(group), block):
+                part = None if group_settle is None else group_settle[lo : lo + block]
+                out += _run(group[lo : lo + block], eng, metrics=metrics, settle=part,
+                            shared=shared)  # fmt: skip
         except Exception as exc:  # a group-wide failure (e.g. a bad timestep): each its own
             if not metrics or len(group) == 1:
                 out = [exc] * len(group)
@@ -390,7 +500,8 @@ def batch_metrics(
 ) -> list[TrajectoryMetrics | Exception]:
     """Metrics only of N scenarios in lockstep, without holding their trajectories.
 
-    Keeps :data:`CHUNK_STEPS` steps of each car at a time and reduces them
+    Keeps :data:`CHUNK_STEPS` steps of each car at a time (fewer for many
+    cars: at most ``CHUNK_CAR_STEPS`` car-steps) and reduces them
     into running sums: what a sweep or a tuning study needs. Each car's
     :class:`~sim.metrics.TrajectoryMetrics` (the same type, names and order)
     equals :func:`sim.metrics.trajectory_metrics` of its single run to about

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from models.conventions import WHEEL_COORDS
+from models.elements import linear_tyre_force
 from models.errors import UserError
 from models.linear import body_corner_matrix
 from models.params import VehicleParams
@@ -18,24 +19,72 @@ from sim.scenario import ENGINES
 # --------------------------------------------------------------------------- plants
 
 
+def _kernels() -> Any:
+    """:mod:`sim.batch.kernels` (numba: imported by the batch's hot path only)."""
+    from sim.batch import kernels
+
+    return kernels
+
+
+def _packed_layout_is_the_kernels() -> bool:
+    """The kernels write the packed observation in this order (``OBSERVATION_LAYOUT``)."""
+    order = [("ext", 4), ("ext_rate", 4), ("body_vel", 4), ("wheel_vel", 4), ("body_acc", 4),
+             ("x", 7), ("xdot", 7)]  # fmt: skip
+    at = 0
+    for name, size in order:
+        if _OBS[name] != slice(at, at + size):
+            return False
+        at += size
+    return at == _N_OBS
+
+
 class _MujocoBatch:
     """N MuJoCo cars: one ``MjModel`` per distinct vehicle, one ``MjData`` per car.
 
     Each car steps exactly as :class:`sim.mujoco_engine.MujocoCar` does (the
-    same control and mocap writes, ``mj_step``, the same observation product),
-    so its record is the single run's.
+    same control and mocap values, ``mj_step``, the same observation product),
+    so its record is the single run's. The step of all cars is one compiled
+    call (:func:`sim.batch.kernels.mujoco_advance`: MuJoCo's ``mj_step`` and the
+    BLAS ``dgemv`` numpy calls, through their C addresses); where those are not
+    found, or that ``dgemv`` does not give numpy's bits, a Python loop over the
+    cars (:meth:`_advance_python`), the same arithmetic.
+
+    Args:
+        plants: per car, its vehicle and whether the passive damper is kept.
+        timestep: s.
+        templates: ``MujocoCar`` per (vehicle, passive damping), shared between
+            the blocks of one batch (building one compiles a model).
+        pool: ``MjData`` per template, shared between blocks that run one after
+            the other (each is reset to the design pose first; making one costs
+            about 1.5 ms and 14 MB of address space).
     """
 
-    def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
+    def __init__(
+        self,
+        plants: Sequence[tuple[VehicleParams, bool]],
+        timestep: float,
+        templates: dict | None = None,
+        pool: dict | None = None,
+    ) -> None:
         from sim.mujoco_engine import MujocoCar
 
-        templates: dict[tuple[VehicleParams, bool], MujocoCar] = {}
+        templates = {} if templates is None else templates
         for v, passive in plants:
-            if (v, passive) not in templates:
-                templates[v, passive] = MujocoCar(v, timestep=timestep, passive_damping=passive)
-        self.cars = [templates[key] for key in plants]
+            if (v, passive, timestep) not in templates:
+                templates[v, passive, timestep] = MujocoCar(
+                    v, timestep=timestep, passive_damping=passive
+                )
+        self.cars = [templates[v, passive, timestep] for v, passive in plants]
         self.n = len(plants)
-        self.datas = [mujoco.MjData(car.model) for car in self.cars]
+        pool = {} if pool is None else pool
+        taken: dict[int, int] = {}
+        self.datas = []
+        for car in self.cars:
+            free = pool.setdefault(id(car), [])
+            k = taken[id(car)] = taken.get(id(car), -1) + 1
+            if k == len(free):
+                free.append(mujoco.MjData(car.model))
+            self.datas.append(free[k])
         car = self.cars[0]
         self.nq, self.nv = car.model.nq, car.model.nv
         self.width = self.nq + 2 * self.nv + 1  # a record row: [qpos, qvel, qacc, 1]
@@ -54,23 +103,68 @@ class _MujocoBatch:
         self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = False  # MuJoCo may warn: every car's counters are checked
-        self.exact = True  # bit for bit with the single run
+        self.template_groups = _groups(self.cars, id)  # cars of one MujocoCar
+        self._setup_native()
+
+    def _setup_native(self) -> None:
+        """The compiled step's per-car addresses and indices (``self.native`` False: none)."""
+        kernels = _kernels()
+        found = kernels.natives()
+        uniq = [self.cars[idx[0]] for idx in self.template_groups]
+        self.native = (
+            found is not None
+            and _packed_layout_is_the_kernels()
+            and len({(c.model.nq, c.model.nv, c.model.nu, c.model.nmocap) for c in uniq}) == 1
+            and all(kernels.gemv_matches_numpy(c._obs_map) for c in uniq)
+        )
+        if not self.native:
+            return
+        self._natives = found
+        self._kernel = kernels.mujoco_advance
+        self._window_kernel = kernels.mujoco_fuzzy_mr_window
+        template = np.empty(self.n, dtype=np.int64)
+        for g, idx in enumerate(self.template_groups):
+            template[idx] = g
+        self._template = template
+        self._obs_maps = np.stack([c._obs_map for c in uniq])
+        self._addresses = np.array(
+            [[c.model._address, d._address, d.ctrl.ctypes.data, d.mocap_pos.ctypes.data,
+              d.qpos.ctypes.data, d.qvel.ctypes.data, d.qacc.ctypes.data]
+             for c, d in zip(self.cars, self.datas, strict=True)], dtype=np.uint64,
+        )  # fmt: skip
+        m = self.cars[0].model
+        self._sizes = np.array([m.nu, 3 * m.nmocap, m.nq, m.nv], dtype=np.int64)
+        ctrl_index = np.arange(m.nu)
+        self._tyre = [idx for idx in self.template_groups if self.cars[idx[0]]._c_tyre]
+        cols = [ctrl_index[c._actuator_slice] for c in self.cars]
+        if self._tyre:  # the tyre dampers' controls too (zero where c_tyre = 0, as reset)
+            cols = [np.concatenate((a, ctrl_index[c._tyre_damper_slice]))
+                    for a, c in zip(cols, self.cars, strict=True)]  # fmt: skip
+        self._ctrl_at = np.array(cols, dtype=np.int64)
+        self._ctrl = np.zeros(self._ctrl_at.shape)
+        self._mocap_at = np.array(
+            [c.road_mocap * 3 + 2 for c in self.cars], dtype=np.int64
+        )  # z of each road pad in the flat (nmocap, 3) mocap_pos
+        self._flat = np.array([c._flat_base for c in self.cars])
+        self._base = np.array([c._road_base for c in self.cars])
+        self._counters = np.array([d.warning.number.ctypes.data for d in self.datas], np.uint64)
+        if self.datas[0].warning.number.strides != (8,):  # not (lastinfo, number) int pairs
+            self.native = False
 
     def reset(self, steps: int) -> None:
         """The design pose at rest (as :meth:`MujocoCar.reset`) and a record of ``steps``."""
         nq, nv = self.nq, self.nv
-        self.rows = []
+        self.rows = np.empty((steps + 1, self.n, self.width))
+        self.rows[:, :, -1] = 1.0
         self._hot = []
         for i, (car, d) in enumerate(zip(self.cars, self.datas, strict=True)):
             mujoco.mj_resetData(car.model, d)
             d.qpos[:] = car._design_qpos
             d.mocap_pos[car.road_mocap, 2] = car._road_base
             mujoco.mj_forward(car.model, d)
-            rows = np.empty((steps + 1, self.width))
-            rows[:, -1] = 1.0
-            rows[0, :nq], rows[0, nq : nq + nv], rows[0, nq + nv : -1] = d.qpos, d.qvel, d.qacc
-            self.rows.append(rows)
-            car._obs_map.dot(rows[0], out=self.obs[i])
+            row = self.rows[0, i]
+            row[:nq], row[nq : nq + nv], row[nq + nv : -1] = d.qpos, d.qvel, d.qacc
+            car._obs_map.dot(row, out=self.obs[i])
             base = None if car._flat_base else car._road_base
             # The tyre damping (c_tyre > 0 only): MujocoCar.advance's control, per car.
             tyre = None
@@ -79,20 +173,92 @@ class _MujocoBatch:
                         d.qvel[car._wheel_dof_slice])  # fmt: skip
             self._hot.append(
                 (car.model, d, d.ctrl[car._actuator_slice], d.mocap_pos[:, 2], car._road_slice,
-                 base, d.qacc, car._obs_map, rows, self.obs[i], tyre)
+                 base, d.qacc, car._obs_map, self.obs[i], tyre)
             )  # fmt: skip
 
     def restart(self) -> None:
         """Start a new record window at the last row (metrics-only batches)."""
-        for rows in self.rows:
-            rows[0] = rows[-1]
+        self.rows[0] = self.rows[-1]
 
     def advance(self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any) -> None:
         """Row ``j`` of the window: force and midpoint road held, one ``mj_step`` per car."""
+        if not self.native:
+            self._advance_python(j, force, start, mid, end)
+            return
+        ctrl = self._ctrl
+        ctrl[:, :4] = force
+        nq = self.nq
+        for idx in self._tyre:  # MujocoCar.advance's tyre damping, from the state before the step
+            car, before = self.cars[idx[0]], self.rows[j, idx]
+            ctrl[idx, 4:] = car.tyre_damping(
+                before[:, car.wheel_qpos], before[:, nq + car.wheel_dof], start[idx], mid[idx],
+                end[idx],
+            )  # fmt: skip
+        mocap = mid
+        if not self._flat.all():  # heights + base, as MujocoCar's (mid itself where the base is 0)
+            mocap = np.where(self._flat[:, None], mid, mid + self._base)
+        gemv, ilp64, step = self._natives
+        self._kernel(
+            step, gemv, ilp64, self._addresses, self._sizes, self.alive, self._ctrl_at, ctrl,
+            self._mocap_at, mocap, self._obs_maps, self._template, self.rows[j + 1], self.obs,
+        )  # fmt: skip
+
+    def fusable(self, controller: Any, damper: Any) -> bool:
+        """Whether :meth:`run_window` can run these (one stacked controller and damper
+        for all cars): the fuzzy controller and the MR damper, no tyre damping."""
+        from sim.batch.stacked import StackedMR, _StackedFuzzy
+
+        return (
+            self.native and not self._tyre and type(controller) is _StackedFuzzy
+            and type(damper) is StackedMR
+        )  # fmt: skip
+
+    def run_window(
+        self, controller: Any, damper: Any, *, first: int, every: int, check: int,
+        limits: tuple[float, float], dt: float, q_mid: np.ndarray, u_cmd: np.ndarray,
+        logs: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """A window of the lockstep loop, car after car, in one compiled call
+        (:func:`sim.batch.kernels.mujoco_fuzzy_mr_window`; :meth:`fusable` cases).
+
+        Args:
+            controller, damper: the stacked fuzzy controller and MR damper of all cars.
+            first: the window's first step.
+            every, check: the control and runaway-test periods, steps.
+            limits: the runaway limits of the extension (m) and the angles (rad).
+            dt: the timestep, s.
+            q_mid: the road at each step's middle, (m, N, 4), m.
+            u_cmd: the held commands, (N, 4), N (carried on).
+            logs: command, force, current per step, (3, m, N, 4) (written).
+
+        Returns:
+            Per car ``(step in the window, why)`` (why: 0 ran through, 1 not finite
+            at a control step, 2 a runaway or a warning), (N, 2), and each car's
+            observation before that step, (N, 34).
+        """
+        damper._decay(dt)
+        stopped = np.zeros((self.n, 2), dtype=np.int64)
+        before = np.zeros_like(self.obs)
+        gx, gy, ku = controller._g
+        fuzzy = (gx, gy, ku, *controller._args[3:])
+        self._window_kernel(
+            self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
+            self._flat, self._base, self._obs_maps, self._template, self._counters,
+            np.array(self._kinds, dtype=np.int64), fuzzy, damper.params,
+            (first, every, check, *limits), q_mid, self.alive, u_cmd, damper.current,
+            self.rows, self.obs, logs, stopped, before,
+        )  # fmt: skip
+        return stopped, before
+
+    def _advance_python(
+        self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any
+    ) -> None:
+        """:meth:`advance` car by car in Python (the reference the compiled step equals)."""
         nqv = self.nq + self.nv
         alive = self.alive
         step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, self._pos_vel
-        for i, (m, d, ctrl, mz, road, base, qacc, omap, rows, obs, tyre) in enumerate(self._hot):
+        rows = self.rows[j + 1]
+        for i, (m, d, ctrl, mz, road, base, qacc, omap, obs, tyre) in enumerate(self._hot):
             if not alive[i]:
                 continue
             ctrl[:] = force[i]
@@ -101,7 +267,7 @@ class _MujocoBatch:
                 car, tyre_ctrl, wheel, wheel_vel = tyre
                 tyre_ctrl[:] = car.tyre_damping(wheel, wheel_vel, start[i], mid[i], end[i])
             step(m, d)
-            row = rows[j + 1]
+            row = rows[i]
             get_state(m, d, row[:nqv], spec)  # qpos, qvel: one call instead of two copies
             row[nqv:-1] = qacc
             omap.dot(row, out=obs)
@@ -111,14 +277,34 @@ class _MujocoBatch:
             return "MuJoCo reported unstable accelerations"
         return ""
 
+    def warned(self) -> np.ndarray:
+        """Whether each car's MuJoCo has counted an "unstable" warning, (N,)."""
+        if not self.native:
+            return np.array([bool(self.warnings(i)) for i in range(self.n)])
+        out = np.empty(self.n, dtype=bool)
+        _kernels().mujoco_warned(self._counters, np.array(self._kinds, dtype=np.int64), out)
+        return out
+
     def signals(self, rows: int) -> dict[str, np.ndarray]:
-        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
-        recs = [self.recorded(i, rows) for i in range(self.n)]
-        return {k: np.stack([r[k] for r in recs]) for k in recs[0]}
+        """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
+        r = self.rows[: rows + 1]
+        nq, nv = self.nq, self.nv
+        out = {k: np.empty((rows, self.n, w)) for k, w in (("x", 7), ("xdot", 7),
+               ("xddot", 7), ("ext", 4), ("ext_rate", 4))}  # fmt: skip
+        for idx in self.template_groups:
+            car, sel = self.cars[idx[0]], _index(idx, self.n)
+            qpos = r[:-1, sel, :nq]
+            xdot = r[:-1, sel, nq : nq + nv][..., car.coord_dofs]
+            out["x"][:, sel] = car.coords_from_qpos(qpos)
+            out["xdot"][:, sel] = xdot
+            out["xddot"][:, sel] = r[1:, sel, nq + nv : nq + 2 * nv][..., car.coord_dofs]
+            out["ext"][:, sel] = car.extension_from_qpos(qpos)
+            out["ext_rate"][:, sel] = xdot @ car._ext.T
+        return out
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         """Car ``i``'s first ``rows`` steps, as :meth:`MujocoCar.recorded`."""
-        car, r = self.cars[i], self.rows[i][: rows + 1]
+        car, r = self.cars[i], self.rows[: rows + 1, i]
         nq, nv = self.nq, self.nv
         qpos = r[:-1, :nq]
         xdot = r[:-1, nq : nq + nv][:, car.coord_dofs]
@@ -132,7 +318,15 @@ class _MujocoBatch:
 
 
 class _LinearBatch:
-    """N linear cars in one state array (N, 14): one matrix product per distinct vehicle."""
+    """N linear cars in one state array (N, 14).
+
+    Each car steps and observes as :class:`sim.linear_engine.LinearCar` does,
+    its matrix-vector products through the BLAS ``dgemv`` numpy calls
+    (:func:`sim.batch.kernels.linear_advance`), so its record is the single
+    run's bit for bit; where that ``dgemv`` is not found or does not give
+    numpy's bits, one stacked product per distinct vehicle (:meth:`_advance_numpy`:
+    equal to rounding, 1e-13 relative, the MR coil current to 4e-11).
+    """
 
     def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
         from sim.linear_engine import LinearCar
@@ -140,11 +334,15 @@ class _LinearBatch:
         self.n = len(plants)
         self.groups = []
         self.cars: list[Any] = [None] * self.n
-        for idx in _groups(plants, lambda key: key):
+        group = np.empty(self.n, dtype=np.int64)
+        maps = []
+        for g, idx in enumerate(_groups(plants, lambda key: key)):
             vehicle, passive = plants[idx[0]]
             car = LinearCar(vehicle, timestep=timestep, passive_damping=passive)
             for i in idx:
                 self.cars[i] = car
+            group[idx] = g
+            maps.append((car._step_map, car.linear.T, car._tb))
             t, tb = car.linear.T, body_corner_matrix(car.params)
             obs_map = np.zeros((_N_OBS, 21))  # from [s (14), x'' (7)]
             obs_map[_OBS["ext"], :7] = t
@@ -156,10 +354,26 @@ class _LinearBatch:
             obs_map[_OBS["xdot"], 7:14] = np.eye(7)
             self.groups.append((_index(idx, self.n), car._step_map.T.copy(), obs_map.T.copy()))
         self.t_of = [car.linear.T for car in self.cars]
+        self._tyres = [(idx, self.cars[np.arange(self.n)[idx][0]],
+                        self.cars[np.arange(self.n)[idx][0]].linear.static_loads()[1])
+                       for idx, _, _ in self.groups]  # fmt: skip
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
-        self.exact = False  # compared to 1e-12: numpy's own tanh
+        self.observe_body = True  # False: no controller reads body_vel, body_acc (not computed)
+        kernels = _kernels()
+        self._natives = kernels.natives()
+        self.native = (
+            self._natives is not None
+            and _packed_layout_is_the_kernels()
+            and all(kernels.gemv_matches_numpy(a) for trio in maps for a in trio)
+        )
+        if self.native:
+            self._kernel = kernels.linear_advance
+            self._group = group
+            self._maps = [np.stack([trio[k] for trio in maps]) for k in range(3)]
+            self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
+            self._z = np.empty(26)
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
@@ -172,6 +386,16 @@ class _LinearBatch:
     def advance(
         self, j: int, force: np.ndarray, start: np.ndarray, mid: Any, end: np.ndarray
     ) -> None:
+        if not self.native:
+            self._advance_numpy(j, force, start, end)
+            return
+        self._kernel(
+            self._natives[0], self._natives[1], self.rows[j], force, start, end, self._group,
+            *self._maps, self._wheels, self.observe_body, self._z, self.rows[j + 1], self.obs,
+        )  # fmt: skip
+
+    def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
+        """:meth:`advance` as one stacked product per vehicle (equal to rounding)."""
         z = self.z
         z[:, :14] = self.rows[j, :, :14]
         z[:, 14:18] = force
@@ -189,17 +413,29 @@ class _LinearBatch:
     def warnings(self, i: int) -> str:
         return ""
 
+    def warned(self) -> np.ndarray:
+        """Never: (N,) False."""
+        return np.zeros(self.n, dtype=bool)
+
+    def tyre_forces(self, defl: np.ndarray) -> np.ndarray:
+        """The tyre forces of :meth:`LinearCar.element_forces` from the deflections
+        ``q - x_wheel`` (m, N, 4), m: ``models.elements.linear_tyre_force``, (m, N, 4), N."""
+        out = np.empty(defl.shape)
+        for idx, car, static in self._tyres:
+            out[:, idx] = linear_tyre_force(defl[:, idx], static, car.params)
+        return out
+
     def signals(self, rows: int) -> dict[str, np.ndarray]:
-        """Every car's first ``rows`` steps of :meth:`recorded`, stacked: (N, rows, ...)."""
-        r = self.rows[: rows + 1].transpose(1, 0, 2)  # (N, rows + 1, 21)
-        x, xdot = r[:, :-1, :7], r[:, :-1, 7:14]
-        ext = np.empty((self.n, rows, 4))
-        ext_rate = np.empty((self.n, rows, 4))
+        """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
+        r = self.rows[: rows + 1]  # (rows + 1, N, 21)
+        x, xdot = r[:-1, :, :7], r[:-1, :, 7:14]
+        ext = np.empty((rows, self.n, 4))
+        ext_rate = np.empty((rows, self.n, 4))
         for idx, _, _ in self.groups:
             t = self.t_of[np.arange(self.n)[idx][0]]
-            ext[idx] = x[idx] @ t.T
-            ext_rate[idx] = xdot[idx] @ t.T
-        return {"x": x, "xdot": xdot, "xddot": r[:, 1:, 14:], "ext": ext, "ext_rate": ext_rate}
+            ext[:, idx] = x[:, idx] @ t.T
+            ext_rate[:, idx] = xdot[:, idx] @ t.T
+        return {"x": x, "xdot": xdot, "xddot": r[1:, :, 14:], "ext": ext, "ext_rate": ext_rate}
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         r = self.rows[: rows + 1, i]
@@ -207,10 +443,17 @@ class _LinearBatch:
         return {"x": x, "xdot": xdot, "xddot": r[1:, 14:], "ext": x @ t.T, "ext_rate": xdot @ t.T}
 
 
-def _make_plant(engine: str, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> Any:
-    """The batch plant of ``engine`` for (vehicle, passive damping kept) per car."""
+def _make_plant(
+    engine: str,
+    plants: Sequence[tuple[VehicleParams, bool]],
+    timestep: float,
+    templates: dict | None = None,
+    pool: dict | None = None,
+) -> Any:
+    """The batch plant of ``engine`` for (vehicle, passive damping kept) per car
+    (``templates``, ``pool``: MuJoCo models and ``MjData`` shared between calls)."""
     if engine == "mujoco":
-        return _MujocoBatch(plants, timestep)
+        return _MujocoBatch(plants, timestep, templates, pool)
     if engine == "linear":
         return _LinearBatch(plants, timestep)
     raise UserError(f"unknown engine {engine!r} for a batch (valid: {', '.join(ENGINES)})")
