@@ -41,6 +41,7 @@ Run: ``python benchmarks/bench_sweep.py`` (about 70 s on 2 cores).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -50,6 +51,7 @@ import pandas as pd
 
 from sim.sweep import dask_client, run_sweep, sweep_from_mapping
 from sim.sweep.case import BATCH_CASES, batches, run_cases
+from sim.sweep.run import batch_order
 
 WORKERS = 2
 SWEEP = {
@@ -119,8 +121,6 @@ def plain_parallel_s(sweep: object) -> float:
     ceiling of what any scheduler gets from this machine for these cases."""
     import multiprocessing
 
-    from sim.sweep.run import batch_order
-
     chunks = batches(batch_order(sweep.cases), BATCH_CASES)  # the sweep's own tasks
     t0 = time.perf_counter()
     with multiprocessing.get_context("fork").Pool(WORKERS) as pool:
@@ -139,7 +139,12 @@ def main() -> dict[str, float | int | bool]:
     """Run the benchmark; return (and print) the result."""
     sweep = sweep_from_mapping(SWEEP, source="bench_sweep")
     _warm()
-    run_cases(sweep.cases[:1])  # the serial process pays no first-call cost either
+    # The serial process pays no first-call cost either: every kind of case once,
+    # briefly (the batch's compiled kernels load per signature on first use; the
+    # workers, forked after this, inherit them).
+    for chunk in batches(batch_order(sweep.cases), BATCH_CASES):
+        run_cases([dataclasses.replace(c, scenario=c.scenario.replace(duration=0.05,
+                   settle=0.0)) for c in chunk])  # fmt: skip
     ceiling_before = cpu_ceiling()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
