@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
@@ -50,3 +52,11 @@ def mujoco_open_loop(car, road, duration: float, *, force=None) -> tuple[np.ndar
         car.step()
         x[k + 1] = car.coords()
     return t, x
+
+
+@dataclasses.dataclass
+class CliResult:
+    """What the ``run_cli`` fixture (conftest) gives back: the exit status and stderr."""
+
+    returncode: int
+    stderr: str

@@ -6,10 +6,8 @@ written); the runs are tiny linear-engine scenarios.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -18,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import CliResult
 from models.errors import UserError
 from sim.scenario import Scenario, simulate
 
@@ -26,32 +25,7 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl"}
 SHORT = 'engine = "linear"\nduration = 0.6\nsettle = 0.2\n'
 
 
-@dataclasses.dataclass
-class Result:
-    returncode: int
-    stderr: str
-
-
-@pytest.fixture()
-def run_cli(capsys, monkeypatch):
-    """``suspension ARGS`` in this process (a subprocess costs ~3 s of imports each)."""
-    monkeypatch.chdir(ROOT)
-
-    def run(*args: str) -> Result:
-        from sim.cli import main
-
-        handler = signal.getsignal(signal.SIGTERM)
-        capsys.readouterr()
-        try:
-            code = main(list(args))
-        finally:
-            signal.signal(signal.SIGTERM, handler)
-        return Result(code, capsys.readouterr().err)
-
-    return run
-
-
-def one_line(result: Result, code: int = 2) -> str:
+def one_line(result: CliResult, code: int = 2) -> str:
     assert result.returncode == code, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr

@@ -3,7 +3,6 @@ SIGTERM and a killed parent leave no half-written file and no process behind."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 import subprocess
@@ -21,31 +20,6 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "egl"}
 WORKERS_RUN = ("fuzzy_mr", "linear")
 """A run that ``--jobs 2`` gives the forked worker (tests/test_reproduce.py checks the plan)."""
-
-
-@dataclasses.dataclass
-class Result:
-    returncode: int
-    stderr: str
-
-
-@pytest.fixture()
-def run_cli(capsys, monkeypatch):
-    """``suspension ARGS`` in this process, so that a patched run reaches the forked worker."""
-    monkeypatch.chdir(ROOT)
-
-    def run(*args: str) -> Result:
-        from sim.cli import main
-
-        handler = signal.getsignal(signal.SIGTERM)
-        capsys.readouterr()
-        try:
-            code = main(list(args))
-        finally:
-            signal.signal(signal.SIGTERM, handler)
-        return Result(code, capsys.readouterr().err)
-
-    return run
 
 
 def test_the_worker_is_given_the_run_that_fails_below() -> None:
