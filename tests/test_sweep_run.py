@@ -251,3 +251,27 @@ def test_ctrl_c_keeps_completed_cases_and_exits_130_in_one_line(tmp_path) -> Non
     kept = list((out / "cases").glob("*.json"))
     assert 3 <= len(kept) < 40
     assert len(pd.read_parquet(out / "results.parquet")) == len(kept)
+
+
+def test_a_slow_table_is_rewritten_less_often(tmp_path, smoke, monkeypatch) -> None:
+    """A rewrite of the running table that takes d seconds waits TABLE_SHARE * d before
+    the next: with every rewrite made 0.2 s slow and the interval 1 ms, the 8 rows of a
+    serial sweep get at most a few intermediate tables, not 8."""
+    from sim.sweep import run as sweep_run
+    from sim.sweep.store import ResultStore as Store
+
+    writes: list[float] = []
+    real = Store.write_table
+
+    def slow(self, rows):
+        writes.append(time.perf_counter())
+        time.sleep(0.2)
+        return real(self, rows)
+
+    monkeypatch.setattr(Store, "write_table", slow)
+    start = time.perf_counter()
+    run_sweep(smoke, tmp_path, workers=0, show_progress=False, table_interval_s=1e-3)
+    elapsed = time.perf_counter() - start
+    running = writes[1:-1]  # the first after the first row, then the final one
+    assert len(writes) < SMOKE_CASES  # not after every row
+    assert len(running) <= elapsed / (sweep_run.TABLE_SHARE * 0.2) + 1

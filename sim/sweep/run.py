@@ -91,6 +91,11 @@ class InterruptGuard:
             yield self
 
 
+TABLE_SHARE = 20.0
+"""Seconds between two rewrites of the running table per second one rewrite took:
+at most 5 % of the client's time goes to the table, however many rows it holds."""
+
+
 def batch_order(cases: Sequence[Case]) -> list[Case]:
     """``cases`` in the order a sweep batches them: those that can share a lockstep
     group and one stacked controller and damper call (engine, timestep, duration,
@@ -149,7 +154,9 @@ def run_sweep(
         on_row: called with each new row after it is stored.
         show_progress: draw a progress bar on stderr.
         table_interval_s: rewrite ``results.parquet`` at most this often while
-            running, s (always at the end and on interrupt).
+            running, s (always at the end and on interrupt); less often where a
+            rewrite takes longer than ``1 / TABLE_SHARE`` of it (a large sweep);
+            0 rewrites it after every row.
         league_md: also write the league table to this path.
 
     Returns:
@@ -247,6 +254,7 @@ def _consume(
     labels = {case.case_id: case.label for case in pending}
     progress = Progress(len(pending), "sweep", enabled=kw["show_progress"] and bool(pending))
     last_table = time.perf_counter()
+    table_gap = kw["table_interval_s"]
     in_flight: dict[str, Any] | None = None
     ran = 0
 
@@ -267,9 +275,14 @@ def _consume(
             rows[row["case_id"]] = row
             in_flight = None
             ran += 1
-            if time.perf_counter() - last_table >= kw["table_interval_s"]:
+            if time.perf_counter() - last_table >= table_gap:
+                started = time.perf_counter()
                 store.write_table([rows[cid] for cid in ids if cid in rows])
                 last_table = time.perf_counter()
+                # The table grows with the sweep: rewriting it must not crowd out
+                # the client's other work (a few per cent of its time at most).
+                if table_gap > 0.0:  # 0: after every row, as asked
+                    table_gap = max(kw["table_interval_s"], TABLE_SHARE * (last_table - started))
             progress.advance(f"{labels[row['case_id']]}: {row['status']}")
             if kw["on_row"] is not None:
                 kw["on_row"](row)
