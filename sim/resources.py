@@ -1,8 +1,10 @@
-"""What this machine can hold: cores and available memory (for up-front refusals)."""
+"""What this machine can hold and how it is used: cores, available memory (for up-front
+refusals), one BLAS thread."""
 
 from __future__ import annotations
 
 import os
+from typing import Any
 
 
 def cores() -> int:
@@ -28,3 +30,20 @@ def available_memory() -> int | None:
 def gib(n_bytes: float) -> str:
     """``n_bytes`` as ``"1.2 GiB"``."""
     return f"{n_bytes / 2**30:.1f} GiB"
+
+
+def one_blas_thread() -> Any:
+    """A context in which BLAS runs on one thread.
+
+    Every run and every sweep case is computed this way, wherever it runs (Dask
+    workers have one BLAS thread anyway; this process may not), so that a
+    case's numbers are the same bits in-process and on any worker: a
+    multi-threaded BLAS sums in another order. The matrices of a step are tiny,
+    so nothing is lost, and BLAS threads would only spin against the
+    simulation (measured: ``mj_step`` 30 % slower beside a 2-thread OpenBLAS).
+    The loaded libraries are inspected at each call (~1 ms), so a BLAS loaded
+    late (SciPy's own) is limited too.
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")

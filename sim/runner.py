@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import functools
 import gc
 import json
 import math
@@ -24,7 +25,6 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from controllers.base import Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
@@ -33,6 +33,7 @@ from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.outputs import write_atomic
+from sim.resources import one_blas_thread
 from sim.road import RoadSamples
 
 MAX_STEPS = 10_000_000
@@ -203,6 +204,12 @@ def _meta_speed(meta: Any) -> float:
     return float(speed) if ok else math.nan
 
 
+@functools.lru_cache(maxsize=64)
+def _fastest_mode(params: VehicleParams) -> Any:
+    """The linear model's fastest mode (an eigenproblem: once per vehicle)."""
+    return max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
+
+
 def check_timestep(params: VehicleParams, timestep: float) -> None:
     """Refuse a timestep too coarse for the fastest mode (the wheel hop).
 
@@ -212,7 +219,7 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
-    fastest = max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
+    fastest = _fastest_mode(params)
     limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
     if timestep > limit * (1 + 1e-9):
         raise UserError(
@@ -421,14 +428,12 @@ def _step_loop(
     force_log: list[np.ndarray] = []
     current_log: list[np.ndarray | None] = []
 
-    # The step loop's matrix products are tiny: BLAS threads only spin against
-    # the simulation (measured: mj_step 30 % slower beside a 2-thread OpenBLAS).
     # Bound methods: this loop runs a thousand times a simulated second.
     observe, command, deliver, advance = (
         plant.observe, controller.command, damper.deliver, plant.advance,
     )  # fmt: skip
     log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
-    with threadpool_limits(limits=1, user_api="blas"), gc_paused():
+    with one_blas_thread(), gc_paused():
         u_cmd = np.zeros(4)
         t_list = times.tolist()
         for k in range(n):

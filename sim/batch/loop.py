@@ -7,7 +7,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from models.conventions import WHEEL_COORDS, Coord
 from models.errors import UserError
@@ -27,6 +26,7 @@ from sim.batch.stacked import (
     _stacked_damper,
 )
 from sim.metrics import TrajectoryMetrics
+from sim.resources import one_blas_thread
 from sim.runner import (
     CHECK_EVERY,
     RUNAWAY_ANGLE,
@@ -180,7 +180,7 @@ def _run(
         acc = _RunningMetrics(vehicles, fs, settles)
         element_groups = [_index(idx, count) for idx in _groups(plant.cars, id)]
 
-    with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
+    with one_blas_thread(), np.errstate(all="ignore"):
         for lo in range(0, n, window):
             hi = min(n, lo + window)
             if lo:

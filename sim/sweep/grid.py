@@ -24,6 +24,7 @@ from models.damper import DAMPER_MODES, TOPOLOGIES
 from models.errors import UserError
 from models.params import VehicleParams
 from models.schema import Schema, read_toml, validate
+from sim.resources import one_blas_thread
 from sim.road import ISO8608_CLASSES
 from sim.scenario import Scenario
 
@@ -300,19 +301,6 @@ def sweep_from_mapping(data: Mapping[str, Any], *, source: str = "<mapping>") ->
                     seen.add(case.case_id)
                     cases.append(dataclasses.replace(case, index=len(cases)))
     return Sweep(source=source, settings=settings, vehicle_keys=tuple(vehicle), cases=tuple(cases))
-
-
-def one_blas_thread():
-    """A context in which BLAS runs on one thread.
-
-    Every case is computed this way, wherever it runs (Dask workers have one
-    BLAS thread anyway; this process may not), so that a case's metrics are
-    the same bits in-process and on any worker: a multi-threaded BLAS sums in
-    another order. The cases' matrices are tiny, so nothing is lost.
-    """
-    from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def case_label(inputs: Mapping[str, Any]) -> str:
