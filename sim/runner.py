@@ -517,22 +517,53 @@ def run(
         report=_PROGRESS.get(),
     )  # fmt: skip
 
-    rec = plant.recorded()
-    forces = np.array(force_log)
     currents = (
         np.full((n, 4), np.nan) if current_log[0] is None else np.array(current_log, dtype=float)
     )
+    meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    return finished_trajectory(
+        plant, plant.recorded(), q, np.array(cmd_log), np.array(force_log), currents,
+        times=times, params=params, meta=meta, road_speed=getattr(road, "speed", None),
+        damper_mode=damper_mode,
+    )  # fmt: skip
+
+
+def finished_trajectory(
+    plant: Any,
+    rec: dict[str, np.ndarray],
+    q: np.ndarray,
+    force_cmd: np.ndarray,
+    force: np.ndarray,
+    current: np.ndarray,
+    *,
+    times: np.ndarray,
+    params: VehicleParams,
+    meta: dict[str, Any],
+    road_speed: float | None,
+    damper_mode: str,
+) -> Trajectory:
+    """The :class:`Trajectory` of a finished record (a single run's, or one car's of a batch).
+
+    Args:
+        plant: what computes the record's tyre and stop forces (``element_forces``).
+        rec: the plant's record (``x``, ``xdot``, ``xddot``, ``ext``, ``ext_rate``), n rows.
+        q: road heights at the step boundaries, (n + 1, 4), m.
+        force_cmd, force, current: the per-step logs, (n, 4).
+        times: step boundaries, (n + 1,), s.
+        params, meta, road_speed: recorded as they are.
+        damper_mode: for the divergence message.
+
+    Raises:
+        SimulationDiverged: the last recorded state is a runaway.
+    """
+    n = len(times) - 1
     final = _divergence(
-        times[n - 1],
-        rec["x"][-1],
-        rec["ext"][-1],
-        q[n - 1] - rec["x"][-1, WHEEL_COORDS],
-        forces[-1],
-        damper_mode,
-    )
+        times[n - 1], rec["x"][-1], rec["ext"][-1], q[n - 1] - rec["x"][-1, WHEEL_COORDS],
+        force[-1], damper_mode,
+    )  # fmt: skip
     if final:
         raise SimulationDiverged(final)
-    meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
+    dt = times[1] - times[0]
     tyre_forces, stop_forces = plant.element_forces(
         rec["x"], rec["xdot"], rec["ext"], q[:-1], np.diff(q, axis=0) / dt
     )
@@ -544,12 +575,12 @@ def run(
         ext=rec["ext"],
         ext_rate=rec["ext_rate"],
         road=q[:-1],
-        force_cmd=np.array(cmd_log),
-        force=forces,
-        current=currents,
+        force_cmd=force_cmd,
+        force=force,
+        current=current,
         params=params,
         meta=meta,
-        road_speed=getattr(road, "speed", None),
+        road_speed=road_speed,
         tyre_force=tyre_forces,
         stop_force=stop_forces,
     )

@@ -36,6 +36,7 @@ from sim.runner import (
     _divergence,
     check_timestep,
     control_steps,
+    finished_trajectory,
     step_count,
 )
 from sim.scenario import Scenario
@@ -314,39 +315,24 @@ def _run(
             except ValueError as exc:
                 results.append(exc)
             continue
-        rec = plant.recorded(i, n)
-        forces = np.ascontiguousarray(logs[1, :, i])
-        final = _divergence(times[n - 1], rec["x"][-1], rec["ext"][-1],
-                            roads_full[n - 1, i] - rec["x"][-1, WHEEL_COORDS], forces[-1],
-                            modes[i])  # fmt: skip
-        if final:
-            results.append(SimulationDiverged(final))
-            continue
         meta = s.describe() | {"engine": engine}
         meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
-        q_i = roads_full[:, i]
-        tyre_forces, stop_forces = plant.cars[i].element_forces(
-            rec["x"], rec["xdot"], rec["ext"], q_i[:-1], np.diff(q_i, axis=0) / dt
-        )
-        results.append(
-            Trajectory(
-                t=times[:-1],
-                x=rec["x"],
-                xdot=rec["xdot"],
-                xddot=rec["xddot"],
-                ext=rec["ext"],
-                ext_rate=rec["ext_rate"],
-                road=np.ascontiguousarray(roads_full[:-1, i]),
-                force_cmd=np.ascontiguousarray(logs[0, :, i]),
-                force=forces,
-                current=np.ascontiguousarray(logs[2, :, i]),
-                params=s.vehicle,
-                meta=meta,
-                road_speed=getattr(roads[i], "speed", None),
-                tyre_force=tyre_forces,
-                stop_force=stop_forces,
+        try:
+            results.append(
+                finished_trajectory(
+                    plant.cars[i],
+                    plant.recorded(i, n),
+                    np.ascontiguousarray(roads_full[:, i]),
+                    *(np.ascontiguousarray(log[:, i]) for log in logs),
+                    times=times,
+                    params=s.vehicle,
+                    meta=meta,
+                    road_speed=getattr(roads[i], "speed", None),
+                    damper_mode=modes[i],
+                )
             )
-        )
+        except SimulationDiverged as exc:
+            results.append(exc)
     return results
 
 
