@@ -25,10 +25,8 @@ import sim  # noqa: F401  (registers MRSuspension-v0)
 SCENARIO = {"damper": "mr", "duration": 10.0, "settle": 1.0}
 
 
-def single_rate(engine: str, steps: int, repeats: int) -> float:
-    """Environment steps per second of one car."""
-    env = gymnasium.make("MRSuspension-v0", engine=engine, **SCENARIO)
-    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 4))
+def _best_s(env: gymnasium.Env, actions: np.ndarray, repeats: int) -> float:
+    """Seconds for ``env`` to step through ``actions`` after a reset (best of ``repeats``)."""
     best = float("inf")
     for _ in range(repeats):
         env.reset(seed=0)
@@ -36,7 +34,14 @@ def single_rate(engine: str, steps: int, repeats: int) -> float:
         for a in actions:
             env.step(a)
         best = min(best, time.perf_counter() - start)
-    return steps / best
+    return best
+
+
+def single_rate(engine: str, steps: int, repeats: int) -> float:
+    """Environment steps per second of one car."""
+    env = gymnasium.make("MRSuspension-v0", engine=engine, **SCENARIO)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 4))
+    return steps / _best_s(env, actions, repeats)
 
 
 def vector_rate(engine: str, n: int, steps: int, repeats: int) -> float:
@@ -49,14 +54,7 @@ def vector_rate(engine: str, n: int, steps: int, repeats: int) -> float:
         **SCENARIO,
     )
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, n, 4))
-    best = float("inf")
-    for _ in range(repeats):
-        env.reset(seed=0)
-        start = time.perf_counter()
-        for a in actions:
-            env.step(a)
-        best = min(best, time.perf_counter() - start)
-    return n * steps / best
+    return n * steps / _best_s(env, actions, repeats)
 
 
 def main() -> None:
