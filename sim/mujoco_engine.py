@@ -27,8 +27,18 @@ from sim.road import RoadSamples
 
 # Free-joint degrees of freedom in MuJoCo's tangent space: linear x y z, angular x y z.
 _DOF_Z, _DOF_RX, _DOF_RY = 2, 3, 4
-_POS_VEL = int(mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL)
+POS_VEL = int(mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL)
 """``mj_getState`` spec of a record row's first part: qpos then qvel."""
+UNSTABLE_WARNINGS = tuple(
+    int(kind)
+    for kind in (
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    )
+)
+"""The MuJoCo warnings that mean the simulation went unstable (``MjData.warning`` slots)."""
 
 
 def _quiet_warning(message: str) -> None:
@@ -117,15 +127,7 @@ class MujocoCar:
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._qacc = self.data.qacc
         # Live views of the counters of the warnings that mean "unstable".
-        self._warning_stats = [
-            self.data.warning[int(kind)]
-            for kind in (
-                mujoco.mjtWarning.mjWARN_BADQACC,
-                mujoco.mjtWarning.mjWARN_BADQVEL,
-                mujoco.mjtWarning.mjWARN_BADQPOS,
-                mujoco.mjtWarning.mjWARN_BADCTRL,
-            )
-        ]
+        self._warning_stats = [self.data.warning[kind] for kind in UNSTABLE_WARNINGS]
         self._road_slice = _as_slice(self.road_mocap)
         self._mocap_z = self.data.mocap_pos[:, 2]
         self._ctrl = self.data.ctrl
@@ -211,7 +213,7 @@ class MujocoCar:
         mujoco.mj_step(self.model, self.data)
         row = self._rows[k + 1]
         # qpos and qvel in one call; qacc after them (the row's layout).
-        mujoco.mj_getState(self.model, self.data, row[: self._nqv], _POS_VEL)
+        mujoco.mj_getState(self.model, self.data, row[: self._nqv], POS_VEL)
         row[self._nqv : -1] = self._qacc
         self._row = row
 
@@ -251,14 +253,26 @@ class MujocoCar:
         Returns:
             ``x``, ``xdot``, ``xddot`` (n, 7) and ``ext``, ``ext_rate`` (n, 4).
         """
+        return self.record_of(self._rows)
+
+    def record_of(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """A record in the paper's coordinates from rows ``[qpos, qvel, qacc, 1]``
+        (:meth:`begin_record`'s layout; a batch keeps one such row per car and step).
+
+        Args:
+            rows: (n + 1, ..., width): row ``k`` holds the state at step ``k`` and
+                the acceleration of step ``k - 1``.
+
+        Returns:
+            ``x``, ``xdot``, ``xddot`` (n, ..., 7) and ``ext``, ``ext_rate`` (n, ..., 4).
+        """
         nq, nv = self._obs_sizes
-        rows = self._rows
-        qpos, qvel = rows[:-1, :nq], rows[:-1, nq : nq + nv]
-        xdot = qvel[:, self.coord_dofs]
+        qpos = rows[:-1, ..., :nq]
+        xdot = rows[:-1, ..., nq : nq + nv][..., self.coord_dofs]
         return {
             "x": self.coords_from_qpos(qpos),
             "xdot": xdot,
-            "xddot": rows[1:, nq + nv : -1][:, self.coord_dofs],
+            "xddot": rows[1:, ..., nq + nv : nq + 2 * nv][..., self.coord_dofs],
             "ext": self.extension_from_qpos(qpos),
             "ext_rate": xdot @ self._ext.T,
         }

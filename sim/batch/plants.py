@@ -14,6 +14,7 @@ from models.errors import UserError
 from models.linear import body_corner_matrix
 from models.params import VehicleParams
 from sim.batch.stacked import _N_OBS, _OBS, _groups, _index
+from sim.mujoco_engine import POS_VEL, UNSTABLE_WARNINGS
 from sim.scenario import ENGINES
 
 # --------------------------------------------------------------------------- plants
@@ -89,18 +90,10 @@ class _MujocoBatch:
         self.nq, self.nv = car.model.nq, car.model.nv
         self.width = self.nq + 2 * self.nv + 1  # a record row: [qpos, qvel, qacc, 1]
         self.obs = np.zeros((self.n, _N_OBS))
-        self._kinds = [
-            int(k)
-            for k in (
-                mujoco.mjtWarning.mjWARN_BADQACC,
-                mujoco.mjtWarning.mjWARN_BADQVEL,
-                mujoco.mjtWarning.mjWARN_BADQPOS,
-                mujoco.mjtWarning.mjWARN_BADCTRL,
-            )
-        ]
-        self._pos_vel = int(mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_QVEL)
+        self._kinds = UNSTABLE_WARNINGS
         # Live views of each car's counters of the warnings that mean "unstable".
         self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
+        self._kind_ids = np.array(self._kinds, dtype=np.int64)  # the kernels' copy
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = False  # MuJoCo may warn: every car's counters are checked
         self.template_groups = _groups(self.cars, id)  # cars of one MujocoCar
@@ -244,7 +237,7 @@ class _MujocoBatch:
         self._window_kernel(
             self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
             self._flat, self._base, self._obs_maps, self._template, self._counters,
-            np.array(self._kinds, dtype=np.int64), fuzzy, damper.params,
+            self._kind_ids, fuzzy, damper.params,
             (first, every, check, *limits), q_mid, self.alive, u_cmd, damper.current,
             self.rows, self.obs, logs, stopped, before,
         )  # fmt: skip
@@ -256,7 +249,7 @@ class _MujocoBatch:
         """:meth:`advance` car by car in Python (the reference the compiled step equals)."""
         nqv = self.nq + self.nv
         alive = self.alive
-        step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, self._pos_vel
+        step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, POS_VEL
         rows = self.rows[j + 1]
         for i, (m, d, ctrl, mz, road, base, qacc, omap, obs, tyre) in enumerate(self._hot):
             if not alive[i]:
@@ -282,39 +275,23 @@ class _MujocoBatch:
         if not self.native:
             return np.array([bool(self.warnings(i)) for i in range(self.n)])
         out = np.empty(self.n, dtype=bool)
-        _kernels().mujoco_warned(self._counters, np.array(self._kinds, dtype=np.int64), out)
+        _kernels().mujoco_warned(self._counters, self._kind_ids, out)
         return out
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
         r = self.rows[: rows + 1]
-        nq, nv = self.nq, self.nv
         out = {k: np.empty((rows, self.n, w)) for k, w in (("x", 7), ("xdot", 7),
                ("xddot", 7), ("ext", 4), ("ext_rate", 4))}  # fmt: skip
         for idx in self.template_groups:
-            car, sel = self.cars[idx[0]], _index(idx, self.n)
-            qpos = r[:-1, sel, :nq]
-            xdot = r[:-1, sel, nq : nq + nv][..., car.coord_dofs]
-            out["x"][:, sel] = car.coords_from_qpos(qpos)
-            out["xdot"][:, sel] = xdot
-            out["xddot"][:, sel] = r[1:, sel, nq + nv : nq + 2 * nv][..., car.coord_dofs]
-            out["ext"][:, sel] = car.extension_from_qpos(qpos)
-            out["ext_rate"][:, sel] = xdot @ car._ext.T
+            sel = _index(idx, self.n)
+            for name, value in self.cars[idx[0]].record_of(r[:, sel]).items():
+                out[name][:, sel] = value
         return out
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
         """Car ``i``'s first ``rows`` steps, as :meth:`MujocoCar.recorded`."""
-        car, r = self.cars[i], self.rows[: rows + 1, i]
-        nq, nv = self.nq, self.nv
-        qpos = r[:-1, :nq]
-        xdot = r[:-1, nq : nq + nv][:, car.coord_dofs]
-        return {
-            "x": car.coords_from_qpos(qpos),
-            "xdot": xdot,
-            "xddot": r[1:, nq + nv : nq + 2 * nv][:, car.coord_dofs],
-            "ext": car.extension_from_qpos(qpos),
-            "ext_rate": xdot @ car._ext.T,
-        }
+        return self.cars[i].record_of(self.rows[: rows + 1, i])
 
 
 class _LinearBatch:
