@@ -44,8 +44,12 @@ def scenario(tmp_path) -> Path:
 
 
 def test_a_fine_timestep_gives_the_same_comfort_figure() -> None:
-    """Wk RMS at 0.25 ms and 0.1 ms within 1 % of 1 ms (was 598 and 1.2e47 m/s^2):
-    the dynamics change by O(dt) on a 1.2 Hz body mode, well under 1 %."""
+    """Wk RMS at 0.25 ms and 0.1 ms within 1e-4 of 1 ms (was 598 and 1.2e47 m/s^2).
+
+    The linear engine is exact between samples; what moves with the timestep is
+    the hold of the control force over a step and the Wk filter's warping (5e-7
+    at 1 kHz): measured 1.8e-5 and 1.9e-5, so 1e-4 leaves a factor of 5 and still
+    catches a filter off by a part in ten thousand."""
     wk = {}
     for dt in (1e-3, 2.5e-4, 1e-4):
         s = Scenario.from_mapping(
@@ -54,8 +58,8 @@ def test_a_fine_timestep_gives_the_same_comfort_figure() -> None:
         from sim.metrics import trajectory_metrics
 
         wk[dt] = trajectory_metrics(simulate(s), settle=s.settle)["body_acc_wk_rms"]
-    assert wk[2.5e-4] == pytest.approx(wk[1e-3], rel=1e-2)
-    assert wk[1e-4] == pytest.approx(wk[1e-3], rel=1e-2)
+    assert wk[2.5e-4] == pytest.approx(wk[1e-3], rel=1e-4)
+    assert wk[1e-4] == pytest.approx(wk[1e-3], rel=1e-4)
 
 
 # --------------------------------------------------------------------------- item 3
