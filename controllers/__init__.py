@@ -7,7 +7,7 @@ linear model. :func:`make_controller` builds one by name
 """
 
 from controllers.add import ADDController, SHADDController
-from controllers.base import Controller, Observation
+from controllers.base import Controller, CornerLaw, Observation
 from controllers.fuzzy import PAPER_RULES, FuzzyController, FuzzySurface, MamdaniFIS
 from controllers.lqr import LQRController, LQRWeights, design_lqr
 from controllers.passive import PassiveController
@@ -19,6 +19,7 @@ __all__ = [
     "PAPER_RULES",
     "ADDController",
     "Controller",
+    "CornerLaw",
     "FuzzyController",
     "FuzzySurface",
     "GroundhookController",

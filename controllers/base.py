@@ -99,6 +99,12 @@ OBSERVATION_LAYOUT: dict[str, slice] = _layout(OBSERVATION_SIZES)
 a plant that computes all of them in one product slices them out by name."""
 OBSERVATION_PACKED_SIZE = sum(OBSERVATION_SIZES.values())
 
+FLOAT_FIELDS = ("ext", "ext_rate", "x")
+"""The fields a plant's ``observe_floats`` gives, in this order, as one list of 15
+floats: what a :class:`CornerLaw` reads, and the coordinates the runaway check reads."""
+FLOAT_LAYOUT: dict[str, slice] = _layout({name: OBSERVATION_SIZES[name] for name in FLOAT_FIELDS})
+"""Where each of :data:`FLOAT_FIELDS` lies in that list."""
+
 
 _PACKED_SLICES = tuple(OBSERVATION_LAYOUT.values())  # in Observation's field order
 _new_tuple = tuple.__new__
@@ -142,3 +148,18 @@ class Controller(Protocol):
 
     def command(self, obs: Observation) -> np.ndarray:
         """Desired damper forces, shape (4,), N; positive pushes body up, wheel down."""
+
+
+@runtime_checkable
+class CornerLaw(Protocol):
+    """A controller whose command reads nothing but the extensions and their rates
+    (the fuzzy law, passive), offered on plain floats as well.
+
+    ``command_corners(obs.ext.tolist(), obs.ext_rate.tolist())`` equals
+    ``command(obs).tolist()`` bit for bit (tested). The runner then skips the
+    :class:`Observation` and numpy's per-call cost on arrays of four: about
+    2.5 us of a 39 us closed-loop step (``sim.runner``).
+    """
+
+    def command_corners(self, ext: list[float], ext_rate: list[float]) -> list[float]:
+        """Desired damper forces, 4 floats, N, from the extensions (m) and rates (m/s)."""

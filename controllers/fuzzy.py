@@ -501,7 +501,7 @@ class FuzzyController:
         """Desired damper forces from the observed extensions and rates, shape (4,), N."""
         ext = obs.ext
         if ext.ndim == 1:  # one car: straight to the scalar path (every control step)
-            return self._force_corners(ext.tolist(), obs.ext_rate.tolist())
+            return np.array(self.command_corners(ext.tolist(), obs.ext_rate.tolist()))
         return self.force_stacked(ext, obs.ext_rate)
 
     def force(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
@@ -519,11 +519,22 @@ class FuzzyController:
             ec = np.asarray(ec, dtype=float)
         if e.ndim == 2:  # a stacked observation of N cars
             return self.force_stacked(e, ec)
-        return self._force_corners(e.tolist(), ec.tolist())
+        return np.array(self.command_corners(e.tolist(), ec.tolist()))
 
-    def _force_corners(self, e: list[float], ec: list[float]) -> np.ndarray:
+    def command_corners(self, e: list[float], ec: list[float]) -> list[float]:
         """:meth:`force` of one car on plain floats, corner by corner (numpy's per-call
-        cost dominates on arrays of four); ``e``, ``ec`` are 4-lists, m and m/s."""
+        cost dominates on arrays of four): the hot path (:class:`controllers.base.CornerLaw`).
+
+        Args:
+            e: suspension extensions, 4 floats, m.
+            ec: extension rates, 4 floats, m/s.
+
+        Returns:
+            Forces, 4 floats, N.
+
+        Raises:
+            ValueError: an input is NaN.
+        """
         surface = self.surface
         flat = surface.flat
         anti = surface.flat_anti
@@ -570,7 +581,7 @@ class FuzzyController:
                 f01 = flat[k + 1]
                 v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
             out.append(ku * v)
-        return np.array(out)
+        return out
 
     def force_stacked(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
         """Desired forces of N cars at once: :meth:`force`'s arithmetic on arrays.

@@ -30,5 +30,9 @@ class PassiveController:
         """Zero forces, shape (4,), N."""
         return np.zeros(N_CORNERS)
 
+    def command_corners(self, ext: list[float], ext_rate: list[float]) -> list[float]:
+        """Zero forces, 4 floats, N (:class:`controllers.base.CornerLaw`)."""
+        return [0.0] * N_CORNERS
+
 
 __all__ = ["PassiveController"]

@@ -34,6 +34,7 @@ down; the damper delivers power ``u * d'`` to the car).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar, Literal, Protocol, get_args, runtime_checkable
 
 import numpy as np
@@ -153,6 +154,23 @@ class Damper(Protocol):
         """
 
 
+@runtime_checkable
+class CornerDamper(Protocol):
+    """A damper mode offered on plain floats as well (``ideal``, ``clipped``, ``mr``,
+    and ``replace`` around one of them).
+
+    ``deliver_corners(u.tolist(), d.tolist(), dt)`` returns, as lists, what
+    ``deliver(u, d, dt)`` returns, bit for bit, and moves the mode's state the
+    same way (tested): the runner's float path (``sim.runner``) calls it with
+    a :class:`controllers.base.CornerLaw`.
+    """
+
+    def deliver_corners(
+        self, u_cmd: list[float], ext_rate: list[float], dt: float
+    ) -> tuple[list[float], list[float] | None]:
+        """:meth:`Damper.deliver` on 4-lists: ``(force, current or None)``."""
+
+
 def delivered_power(force: np.ndarray, ext_rate: np.ndarray) -> np.ndarray:
     """Power the damper force delivers to the car, ``u * d'``, W (<= 0 when dissipating)."""
     return force * ext_rate
@@ -172,6 +190,12 @@ class IdealDamper:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """``force = u_cmd`` (see :meth:`Damper.deliver`)."""
         return np.array(u_cmd, dtype=float), None
+
+    def deliver_corners(
+        self, u_cmd: list[float], ext_rate: list[float], dt: float
+    ) -> tuple[list[float], None]:
+        """:meth:`deliver` on floats (:class:`CornerDamper`); ``u_cmd`` itself, never modified."""
+        return u_cmd, None
 
 
 class ClippedDamper:
@@ -193,6 +217,13 @@ class ClippedDamper:
         """``force = u_cmd`` where ``u_cmd * d' <= 0``, else 0 (see :meth:`Damper.deliver`)."""
         u_cmd = np.asarray(u_cmd, dtype=float)
         return u_cmd * (u_cmd * ext_rate <= 0.0), None
+
+    def deliver_corners(
+        self, u_cmd: list[float], ext_rate: list[float], dt: float
+    ) -> tuple[list[float], None]:
+        """:meth:`deliver` on floats (:class:`CornerDamper`): the same products
+        (a bool times a float, as numpy's), so the same signed zeros."""
+        return [u * (u * v <= 0.0) for u, v in zip(u_cmd, ext_rate, strict=True)], None
 
 
 class MRDamperMode:
@@ -220,18 +251,34 @@ class MRDamperMode:
 
     def reset(self) -> None:
         """Zero coil current."""
-        self.current = np.zeros(N_CORNERS)
         self._current_list = [0.0] * N_CORNERS
+
+    @property
+    def current(self) -> np.ndarray:
+        """Coil current now, shape (4,), A (a copy)."""
+        return np.array(self._current_list)
+
+    @current.setter
+    def current(self, value: np.ndarray) -> None:
+        self._current_list = np.asarray(value, dtype=float).tolist()
 
     def deliver(
         self, u_cmd: np.ndarray, ext_rate: np.ndarray, dt: float
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Inverse model, current limits, coil lag, device force (see :meth:`Damper.deliver`).
 
-        The hot path: the same arithmetic as :meth:`deliver_reference` on plain
-        floats, corner by corner (numpy's per-call cost dominates on arrays of
-        four); the two agree to rounding (tested).
+        :meth:`deliver_corners` on arrays: the same arithmetic as
+        :meth:`deliver_reference` on plain floats, corner by corner (numpy's
+        per-call cost dominates on arrays of four); the two agree to rounding
+        (tested). Both arrays are new each call, never written in place.
         """
+        forces, currents = self.deliver_corners(u_cmd.tolist(), ext_rate.tolist(), dt)
+        return np.array(forces), np.array(currents)
+
+    def deliver_corners(
+        self, u_cmd: list[float], ext_rate: list[float], dt: float
+    ) -> tuple[list[float], list[float]]:
+        """:meth:`deliver` on 4-lists of floats (:class:`CornerDamper`), the hot path."""
         c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = self._p
         if self._decay[0] != dt:
             tau = self.device.params.tau
@@ -239,7 +286,7 @@ class MRDamperMode:
         decay = self._decay[1]
         tanh = math.tanh
         forces, currents = [], []
-        for u, v, i_now in zip(u_cmd.tolist(), ext_rate.tolist(), self._current_list, strict=True):
+        for u, v, i_now in zip(u_cmd, ext_rate, self._current_list, strict=True):
             # The force opposes v, so with s = sign(v) the demand it can meet is
             # -s u, and F = -s (a0 + I a1); the branches spell out s = +1, -1, 0.
             if v > 0.0:
@@ -262,18 +309,16 @@ class MRDamperMode:
             force = a0 + i_new * a1
             forces.append(-force if v > 0.0 else force)
         self._current_list = currents
-        # A new array each call, never written in place: safe to hand out.
-        self.current = np.array(currents)
-        return np.array(forces), self.current
+        return forces, currents
 
     def deliver_reference(
         self, u_cmd: np.ndarray, ext_rate: np.ndarray, dt: float
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The obvious vectorised form of :meth:`deliver`, through :class:`MRDamper`."""
         command = self.device.current_for(np.asarray(u_cmd, dtype=float), ext_rate)
-        self.current = self.device.lag(self.current, command, dt)
-        self._current_list = self.current.tolist()
-        return self.device.force(self.current, ext_rate), self.current.copy()
+        current = self.device.lag(self.current, command, dt)
+        self.current = current
+        return self.device.force(current, ext_rate), current.copy()
 
 
 class ReplacingDamper:
@@ -305,6 +350,25 @@ class ReplacingDamper:
         """The inner mode's force for the whole-damper demand (see :meth:`Damper.deliver`)."""
         demand = u_cmd - self.c_passive * ext_rate if self.adds_to_passive else u_cmd
         return self.inner.deliver(demand, ext_rate, dt)
+
+    @property
+    def deliver_corners(
+        self,
+    ) -> Callable[[list[float], list[float], float], tuple[list[float], list[float] | None]]:
+        """:meth:`deliver` on floats (:class:`CornerDamper`) where the inner mode has it
+        (an ``AttributeError`` where it has not, so ``hasattr`` says so)."""
+        inner = self.inner.deliver_corners
+        if not self.adds_to_passive:
+            return inner
+        c_passive = self.c_passive.tolist()
+
+        def deliver_corners(
+            u_cmd: list[float], ext_rate: list[float], dt: float
+        ) -> tuple[list[float], list[float] | None]:
+            demand = [u - c * v for u, c, v in zip(u_cmd, c_passive, ext_rate, strict=True)]
+            return inner(demand, ext_rate, dt)
+
+        return deliver_corners
 
 
 def make_damper(

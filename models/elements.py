@@ -32,6 +32,8 @@ def stop_stage_offsets(params: VehicleParams) -> np.ndarray:
 
 
 def _staged(penetration: np.ndarray, rate: float, offsets: np.ndarray) -> np.ndarray:
+    if (penetration <= 0.0).all():  # no stop touched (the usual record): zero, without
+        return np.zeros_like(penetration)  # the (..., 4, STOP_STAGES) temporaries; NaN goes on
     return rate * np.maximum(penetration[..., None] - offsets, 0.0).sum(axis=-1)
 
 

@@ -11,7 +11,12 @@ import mujoco
 import numpy as np
 import scipy.linalg
 
-from controllers.base import Observation, observation_from_packed
+from controllers.base import (
+    FLOAT_FIELDS,
+    OBSERVATION_LAYOUT,
+    Observation,
+    observation_from_packed,
+)
 from models.conventions import WHEEL_COORDS, Coord, FreeQpos
 from models.elements import held_tyre_damping, recorded_element_forces
 from models.linear import (
@@ -181,9 +186,10 @@ class MujocoCar:
         nq, nv = self._obs_sizes
         rows = np.empty((n + 1, nq + 2 * nv + 1))
         rows[:, -1] = 1.0
-        rows[0, :nq], rows[0, nq : nq + nv], rows[0, nq + nv : -1] = (
-            self._qpos, self._qvel, self._qacc,
-        )  # fmt: skip
+        # Column blocks of the record, each filled by one row assignment a step.
+        self._rec_blocks = (rows[:, :nq], rows[:, nq : nq + nv], rows[:, nq + nv : -1])
+        rec_qpos, rec_qvel, rec_qacc = self._rec_blocks
+        rec_qpos[0], rec_qvel[0], rec_qacc[0] = self._qpos, self._qvel, self._qacc
         self._rows = rows
         self._row = rows[0]
 
@@ -211,11 +217,12 @@ class MujocoCar:
                 self._road_ends[k + 1],
             )
         mujoco.mj_step(self.model, self.data)
-        row = self._rows[k + 1]
-        # qpos and qvel in one call; qacc after them (the row's layout).
-        mujoco.mj_getState(self.model, self.data, row[: self._nqv], POS_VEL)
-        row[self._nqv : -1] = self._qacc
-        self._row = row
+        # Three row assignments: 0.2 us less than mj_getState into a sliced row.
+        rec_qpos, rec_qvel, rec_qacc = self._rec_blocks
+        rec_qpos[k + 1] = self._qpos
+        rec_qvel[k + 1] = self._qvel
+        rec_qacc[k + 1] = self._qacc
+        self._row = self._rows[k + 1]
 
     def tyre_damping(
         self,
@@ -352,12 +359,27 @@ class MujocoCar:
         """
         buf = self._row  # the record's last row, or the state copied now
         if buf is None:
-            buf, (nq, nv) = self._obs_state, self._obs_sizes
-            buf[:nq] = self._qpos
-            buf[nq : nq + nv] = self._qvel
-            buf[nq + nv : -1] = self._qacc
+            buf = self._state_now()
         a = self._obs_map.dot(buf)  # .dot: half the call overhead of @ on this size
         return observation_from_packed(t, a, road)
+
+    def observe_floats(self) -> list[float]:
+        """:meth:`observe`'s fields :data:`controllers.base.FLOAT_FIELDS` now, as one list
+        of floats laid out as :data:`controllers.base.FLOAT_LAYOUT`: the same
+        products (its map's rows), so the same values bit for bit (tested). The
+        runner's float path reads them (``sim.runner``)."""
+        buf = self._row
+        if buf is None:
+            buf = self._state_now()
+        return self._float_map.dot(buf).tolist()
+
+    def _state_now(self) -> np.ndarray:
+        """``[qpos, qvel, qacc, 1]`` copied from the state now (outside a recorded run)."""
+        buf, (nq, nv) = self._obs_state, self._obs_sizes
+        buf[:nq] = self._qpos
+        buf[nq : nq + nv] = self._qvel
+        buf[nq + nv : -1] = self._qacc
+        return buf
 
     def _build_observe_map(self) -> None:
         """The matrix behind :meth:`observe`: rows ext, ext rate, body-corner velocity,
@@ -388,6 +410,7 @@ class MujocoCar:
             )
         )
         self._obs_map = g
+        self._float_map = np.vstack([g[OBSERVATION_LAYOUT[name]] for name in FLOAT_FIELDS])
         self._obs_sizes = (nq, nv)
         self._obs_state = np.zeros(nq + 2 * nv + 1)
         self._obs_state[-1] = 1.0

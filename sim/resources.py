@@ -3,7 +3,9 @@ refusals), one BLAS thread."""
 
 from __future__ import annotations
 
+import functools
 import os
+import sys
 from typing import Any
 
 
@@ -41,9 +43,22 @@ def one_blas_thread() -> Any:
     multi-threaded BLAS sums in another order. The matrices of a step are tiny,
     so nothing is lost, and BLAS threads would only spin against the
     simulation (measured: ``mj_step`` 30 % slower beside a 2-thread OpenBLAS).
-    The loaded libraries are inspected at each call (~1 ms), so a BLAS loaded
-    late (SciPy's own) is limited too.
     """
-    from threadpoolctl import threadpool_limits
+    return _blas_controller(len(sys.modules)).limit(limits=1, user_api="blas")
 
-    return threadpool_limits(limits=1, user_api="blas")
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller(modules: int) -> Any:
+    """threadpoolctl's view of the loaded thread pools, inspected again whenever the
+    number of imported modules changes.
+
+    Inspecting the loaded libraries costs ~1 ms (0.35 us a step of a 2 s run);
+    a new BLAS (SciPy's own, say) arrives only with the import of an extension
+    module, and that changes ``len(sys.modules)``, so it is never missed.
+
+    Args:
+        modules: ``len(sys.modules)`` now (the cache key).
+    """
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.base import Controller, Observation
+from controllers.base import FLOAT_FIELDS, FLOAT_LAYOUT, Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
 from models.errors import UserError
@@ -348,26 +348,58 @@ def check_record_memory(n: int, *, available: int | None = None) -> None:
         )
 
 
+def within_limits(ext: list[float], x: list[float], force: list[float]) -> bool:
+    """Whether extensions, coordinates and forces are all inside the runaway limits
+    (:data:`RUNAWAY_EXTENSION`, :data:`RUNAWAY_ANGLE`, finite); NaN is not.
+
+    Chained comparisons on plain floats: a third of the cost of numpy's abs-max
+    on arrays this small, and NaN fails them just as it fails those.
+    """
+    e, a, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
+    return (
+        all(-e < v < e for v in ext)
+        and all(-a < v < a for v in x)
+        and all(-inf < v < inf for v in force)
+    )
+
+
 def runaway(
     plant: Plant, obs: Observation, force: np.ndarray, road: np.ndarray, t: float, damper_mode: str
 ) -> str:
     """Whether the state before a step is a runaway, and why (``""`` when it is not).
 
-    The cheap test first (NaN fails every comparison); the full diagnosis
-    (:func:`_divergence`) only when it trips. The runner calls it every
+    The cheap test first (:func:`within_limits`); the full diagnosis
+    (:func:`runaway_problem`) only when it trips. The runner calls it every
     :data:`CHECK_EVERY` steps; the environments at the same cadence.
     """
-    ext, ang, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
-    # Chained comparisons on plain floats: a third of the cost of numpy's
-    # abs-max on arrays this small, and NaN fails them just as it fails those.
     if (
-        all(-ext < v < ext for v in obs.ext.tolist())
-        and all(-ang < v < ang for v in obs.x.tolist())
-        and all(-inf < v < inf for v in np.asarray(force).tolist())
+        within_limits(obs.ext.tolist(), obs.x.tolist(), np.asarray(force).tolist())
         and not plant.diverged()
     ):
         return ""
-    return _divergence(t, obs.x, obs.ext, road - obs.x[WHEEL_COORDS], force, damper_mode) or (
+    return runaway_problem(plant, obs.x, obs.ext, road, force, t, damper_mode)
+
+
+def runaway_problem(
+    plant: Plant,
+    x: np.ndarray,
+    ext: np.ndarray,
+    road: np.ndarray,
+    force: Any,
+    t: float,
+    damper_mode: str,
+) -> str:
+    """Why a state that failed :func:`within_limits` or the plant's own check is a
+    runaway: the message :class:`SimulationDiverged` carries.
+
+    Args:
+        plant: for its own diagnosis (``diverged``).
+        x: coordinates, (7,); ext: extensions, (4,), m; road: heights, (4,), m.
+        force: the damper forces, 4 values, N.
+        t: time, s.
+        damper_mode: for the likely cause.
+    """
+    return _divergence(t, x, ext, road - x[WHEEL_COORDS], np.asarray(force), damper_mode) or (
         f"simulation diverged at t = {t:.3f} s: {plant.diverged()}; "
         "likely cause: timestep too coarse or forces too large"
     )
@@ -442,10 +474,7 @@ def _step_loop(
                 try:
                     u_cmd = command(obs)
                 except ValueError:  # a controller refusing NaN input: the run diverged
-                    problem = _divergence(t_list[k], obs.x, obs.ext, q[k] - obs.x[WHEEL_COORDS],
-                                          u_cmd, damper_mode)  # fmt: skip
-                    if problem:
-                        raise SimulationDiverged(problem) from None
+                    _refused(obs, q[k], u_cmd, damper_mode)
                     raise
             force, current = deliver(u_cmd, obs.ext_rate, dt)
             advance(k, force)
@@ -460,6 +489,96 @@ def _step_loop(
                     raise SimulationDiverged(problem)
 
     return cmd_log, force_log, current_log
+
+
+def _corner_loop(
+    plant: Plant,
+    controller: Any,
+    damper: Any,
+    q: np.ndarray,
+    times: np.ndarray,
+    *,
+    every: int,
+    damper_mode: str,
+    report: Callable[[int, int], None] | None = None,
+) -> tuple[list[list[float]], list[list[float]], list[list[float] | None]]:
+    """:func:`_step_loop` on plain floats, for a :class:`controllers.base.CornerLaw`
+    through a :class:`models.damper.CornerDamper` on a plant with ``observe_floats``.
+
+    The same steps in the same order with the same arithmetic, so the same
+    trajectory bit for bit, divergences and their messages included (tested
+    against :func:`_step_loop`, the reference). What it leaves out is the
+    :class:`Observation` and numpy's per-call cost on arrays of four: about
+    2.5 us of a 39 us MuJoCo step (``benchmarks/bench_closed_loop.py``).
+    Arguments and returns as :func:`_step_loop`'s, the logs as lists of 4-lists.
+    """
+    n = len(times) - 1
+    dt = plant.timestep
+    report_every = max(n // 200, 1)
+    cmd_log: list[list[float]] = []
+    force_log: list[list[float]] = []
+    current_log: list[list[float] | None] = []
+    observe, advance = plant.observe_floats, plant.advance
+    command, deliver = controller.command_corners, damper.deliver_corners
+    log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
+    ext_at, rate_at, x_at = (FLOAT_LAYOUT[name] for name in FLOAT_FIELDS)
+    with one_blas_thread(), gc_paused():
+        u_cmd = [0.0] * 4
+        t_list = times.tolist()
+        for k in range(n):
+            now = observe()
+            ext_rate = now[rate_at]
+            if k % every == 0:
+                try:
+                    u_cmd = command(now[ext_at], ext_rate)
+                except ValueError:  # as in _step_loop
+                    _refused(plant.observe(t_list[k], q[k]), q[k], u_cmd, damper_mode)
+                    raise
+            force, current = deliver(u_cmd, ext_rate, dt)
+            advance(k, force)
+            if report is not None and k % report_every == 0:
+                report(k, n)
+            log_cmd(u_cmd)
+            log_force(force)
+            log_current(current)
+            if k % CHECK_EVERY == 0 and not (
+                within_limits(now[ext_at], now[x_at], force) and not plant.diverged()
+            ):  # runaway()'s test on the state before the step, as _step_loop makes it
+                x, ext = np.array(now[x_at]), np.array(now[ext_at])
+                raise SimulationDiverged(
+                    runaway_problem(plant, x, ext, q[k], force, t_list[k], damper_mode)
+                )
+
+    return cmd_log, force_log, current_log
+
+
+def _refused(obs: Observation, road: np.ndarray, u_cmd: Any, damper_mode: str) -> None:
+    """A controller refused its input (``ValueError``, NaN): raise the divergence it
+    means, if the state is a runaway; return (the caller re-raises) if it is not.
+
+    Raises:
+        SimulationDiverged: the state is a runaway.
+    """
+    problem = _divergence(
+        obs.t, obs.x, obs.ext, road - obs.x[WHEEL_COORDS], np.asarray(u_cmd), damper_mode
+    )
+    if problem:
+        raise SimulationDiverged(problem) from None
+
+
+def _has_corner_path(plant: Plant, controller: Controller, damper: Damper) -> bool:
+    """Whether the run can take :func:`_corner_loop`: all three offer floats
+    (:class:`controllers.base.CornerLaw`, :class:`models.damper.CornerDamper`).
+
+    ``hasattr``, not ``isinstance`` of the protocols: a ``replace`` damper offers
+    floats only where its inner mode does, through a property that raises
+    ``AttributeError``, and from Python 3.12 a protocol check no longer calls it.
+    """
+    return (
+        hasattr(controller, "command_corners")
+        and hasattr(damper, "deliver_corners")
+        and hasattr(plant, "observe_floats")
+    )
 
 
 def run(
@@ -512,7 +631,8 @@ def run(
     controller.reset()
     damper.reset()
     plant.begin_record(n, samples)
-    cmd_log, force_log, current_log = _step_loop(
+    loop = _corner_loop if _has_corner_path(plant, controller, damper) else _step_loop
+    cmd_log, force_log, current_log = loop(
         plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
         report=_PROGRESS.get(),
     )  # fmt: skip

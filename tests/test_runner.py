@@ -251,3 +251,108 @@ def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, ind
     tripped = obs._replace(ext=arrays["ext"], x=arrays["x"])
     problem = runaway(car, tripped, arrays["force"], np.zeros(4), 0.25, "ideal")
     assert problem.startswith("simulation diverged at t = 0.250 s")
+
+
+class ArraysOnly:
+    """A controller seen through ``command`` alone: the runner takes its reference loop."""
+
+    def __init__(self, inner) -> None:
+        self.inner, self.name = inner, inner.name
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def command(self, obs: Observation) -> np.ndarray:
+        return self.inner.command(obs)
+
+
+class NegativeCorners(NegativeDamper):
+    """:class:`NegativeDamper` on floats as well (a CornerLaw that self-excites)."""
+
+    def command_corners(self, ext, ext_rate):
+        return [5000.0 * v for v in ext_rate]
+
+
+TRAJECTORY_FIELDS = ("x", "xdot", "xddot", "ext", "ext_rate", "force_cmd", "force", "current",
+                     "tyre_force", "stop_force")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("controller", "damper", "topology", "control_period"),
+    [("fuzzy", "mr", "parallel", 0.001), ("fuzzy", "mr", "parallel", 0.003),
+     ("fuzzy", "ideal", "parallel", 0.001), ("fuzzy", "clipped", "parallel", 0.002),
+     ("fuzzy", "mr", "replace", 0.001), ("passive", "ideal", "parallel", 0.001),
+     ("passive", "mr", "replace", 0.001)],
+)  # fmt: skip
+def test_the_float_path_equals_the_reference_loop(controller, damper, topology, control_period):
+    """The float loop (a CornerLaw through a CornerDamper) against the array loop on
+    the same MuJoCo car, road and controller: the same trajectory bit for bit,
+    over a random road that reaches the stops and lifts the wheels."""
+    from sim.runner import _has_corner_path
+
+    scenario = Scenario(
+        controller=controller, damper=damper, topology=topology, duration=2.0, settle=0.5,
+        road={"type": "iso8608", "road_class": "D", "speed": 20.0, "seed": 3},
+    )  # fmt: skip
+    road = scenario.make_road()
+    runs = {}
+    for path in ("floats", "arrays"):
+        ctrl = scenario.make_controller()
+        ctrl = ctrl if path == "floats" else ArraysOnly(ctrl)
+        car, dmp = MujocoCar(scenario.vehicle), scenario.make_damper()
+        assert _has_corner_path(car, ctrl, dmp) == (path == "floats")
+        runs[path] = run(car, ctrl, dmp, road, duration=2.0, control_period=control_period)
+    for name in TRAJECTORY_FIELDS:
+        np.testing.assert_array_equal(getattr(runs["floats"], name), getattr(runs["arrays"], name),
+                                      err_msg=name)  # fmt: skip
+    assert (runs["floats"].stop_force != 0.0).any() or (runs["floats"].tyre_force == 0.0).any()
+
+
+def test_the_float_path_diverges_where_the_reference_loop_does(params) -> None:
+    """A self-exciting CornerLaw in ideal mode: both loops stop at the same check with
+    the same message."""
+    messages = []
+    for ctrl in (NegativeCorners(), ArraysOnly(NegativeCorners())):
+        with pytest.raises(SimulationDiverged) as caught:
+            run(MujocoCar(params), ctrl, make_damper("ideal"), SineRoad(params), duration=10.0,
+                meta={"damper": "ideal"})  # fmt: skip
+        messages.append(str(caught.value))
+    assert messages[0] == messages[1]
+    assert "ideal force source" in messages[0]
+
+
+def test_a_replace_damper_offers_floats_only_where_its_inner_mode_does(params) -> None:
+    """``replace`` around the Bouc-Wen mode (arrays only): no float path, and the run
+    takes the reference loop."""
+    from models.bouc_wen_mode import BoucWenDamperMode
+    from models.damper import ReplacingDamper
+    from models.mr_damper import SpencerParams
+    from sim.runner import _has_corner_path
+
+    inner = BoucWenDamperMode(SpencerParams(), u_max=2.25)
+    dmp = ReplacingDamper(inner, params.c_susp, adds_to_passive=True)
+    assert not hasattr(dmp, "deliver_corners")
+    assert hasattr(ReplacingDamper(make_damper("mr"), params.c_susp, adds_to_passive=True),
+                   "deliver_corners")  # fmt: skip
+    ctrl = Scenario(controller="fuzzy").make_controller()
+    assert not _has_corner_path(MujocoCar(params), ctrl, dmp)
+
+
+def test_observe_floats_are_the_observation_fields(params) -> None:
+    """MujocoCar.observe_floats against observe, mid-run and outside a record: the same
+    values bit for bit, laid out as FLOAT_LAYOUT."""
+    import mujoco
+
+    from controllers.base import FLOAT_FIELDS, FLOAT_LAYOUT
+
+    car = MujocoCar(params)
+    car.reset()
+    car.set_force(np.array([300.0, -200.0, 100.0, 0.0]))
+    for k in range(60):
+        car.set_road(0.02 * np.sin(0.1 * k + np.arange(4)))
+        mujoco.mj_step(car.model, car.data)
+    obs, floats = car.observe(0.0, np.zeros(4)), car.observe_floats()
+    assert len(floats) == sum(getattr(obs, f).size for f in FLOAT_FIELDS)
+    for name in FLOAT_FIELDS:
+        np.testing.assert_array_equal(np.array(floats[FLOAT_LAYOUT[name]]), getattr(obs, name))
+        assert np.abs(getattr(obs, name)).max() > 0.0, name  # a state that tells them apart

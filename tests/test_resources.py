@@ -1,0 +1,76 @@
+"""The machine's resources: one BLAS thread in every run, whatever was loaded when."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import types
+
+import pytest
+
+from sim import resources
+from sim.resources import one_blas_thread
+
+# sim.resources alone, without the package (whose imports load SciPy and its BLAS).
+LATE_BLAS = """
+import importlib.util, json, sys
+import numpy
+from threadpoolctl import threadpool_info
+spec = importlib.util.spec_from_file_location("resources", sys.argv[1])
+resources = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(resources)
+one_blas_thread = resources.one_blas_thread
+assert "scipy" not in sys.modules
+
+with one_blas_thread():  # inspects what is loaded now: numpy's BLAS only
+    pass
+import scipy.linalg  # SciPy's own BLAS, loaded after that first inspection
+with one_blas_thread():
+    inside = [(p["filepath"], p["num_threads"]) for p in threadpool_info()
+              if p["user_api"] == "blas"]
+print(json.dumps(inside))
+"""
+
+
+def test_a_blas_loaded_after_the_first_call_is_limited_too() -> None:
+    """The cached view of the thread pools is renewed when an import adds modules:
+    SciPy's BLAS, loaded after the first call, runs on one thread in the second."""
+    import json
+
+    out = subprocess.run(
+        [sys.executable, "-c", LATE_BLAS, resources.__file__],
+        check=True, capture_output=True, text=True,
+    ).stdout  # fmt: skip
+    inside = json.loads(out)
+    assert any("scipy" in path for path, _ in inside), inside
+    assert all(threads == 1 for _, threads in inside), inside
+
+
+def test_the_pool_view_is_reused_until_a_module_is_imported(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Unchanged ``sys.modules``: one inspection serves every run (it costs ~1 ms);
+    one more module: a fresh inspection."""
+    with one_blas_thread():
+        pass
+    first = resources._blas_controller(len(sys.modules))
+    with one_blas_thread():
+        pass
+    assert resources._blas_controller(len(sys.modules)) is first
+    monkeypatch.setitem(sys.modules, "_a_module_imported_late", types.ModuleType("late"))
+    with one_blas_thread():
+        pass
+    assert resources._blas_controller(len(sys.modules)) is not first
+
+
+def test_the_limit_is_lifted_on_exit() -> None:
+    """Outside the context the pools have their own thread counts back."""
+    from threadpoolctl import threadpool_info
+
+    before = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    with one_blas_thread():
+        during = {p["filepath"]: p["num_threads"] for p in threadpool_info()
+                  if p["user_api"] == "blas"}  # fmt: skip
+    after = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
+    assert set(during.values()) == {1}
+    assert after == before
