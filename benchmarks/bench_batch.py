@@ -17,10 +17,10 @@ Figures (one JSON line):
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
 * ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (best
   of two, the set-up of its ``MjData`` taken out) over a bare loop of
-  ``mj_step`` with only the road driven, same model, same run (best of six,
-  before and after the batches) (floor 1.2);
-* ``single_ratio``: one closed-loop run (:func:`sim.runner.run`) over the
-  same bare loop (floor 1.5);
+  ``mj_step`` with only the road driven, same model, same run (best of eight:
+  five in turns with the single runs before the batches, three after) (floor 1.2);
+* ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
+  of five) over the same bare loop (floor 1.5);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
   batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
@@ -77,13 +77,13 @@ def _paper(engine: str, duration: float) -> Scenario:
     return Scenario(engine=engine, controller="fuzzy", damper="mr", duration=duration, settle=0.0)
 
 
-def _bare_us(car: MujocoCar, steps: int) -> float:
-    """Microseconds per bare ``mj_step`` with only the road pads driven (best of 3)."""
+def _bare_us(car: MujocoCar, steps: int, *, repeats: int = 3) -> float:
+    """Microseconds per bare ``mj_step`` with only the road pads driven (best of ``repeats``)."""
     model, data = car.model, car.data
     heights = SineRoad(car.params).heights(np.arange(steps) * car.timestep)
     mocap_z = data.mocap_pos[:, 2]
     best = np.inf
-    for _ in range(3):
+    for _ in range(repeats):
         car.reset()
         t0 = _clock()
         for h in heights:
@@ -93,16 +93,18 @@ def _bare_us(car: MujocoCar, steps: int) -> float:
     return 1e6 * best / steps
 
 
-def _single_us(car: MujocoCar, steps: int) -> float:
-    """Microseconds per step of one closed-loop run (best of 3)."""
+def _single_us(car: MujocoCar, steps: int) -> tuple[float, float]:
+    """Microseconds per step of one closed-loop run and of the bare loop, timed in
+    turns (best of 5 each: a disturbance of the shared machine hits both alike)."""
     controller = Scenario(controller="fuzzy").make_controller()
     road = SineRoad(car.params)
-    best = np.inf
-    for _ in range(3):
+    best, bare = np.inf, np.inf
+    for _ in range(5):
+        bare = min(bare, _bare_us(car, steps, repeats=1))
         t0 = _clock()
         run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
         best = min(best, _clock() - t0)
-    return 1e6 * best / steps
+    return 1e6 * best / steps, bare
 
 
 def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
@@ -211,8 +213,7 @@ def main() -> dict:
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
     # The machine's load moves between measurements: the bare loop is timed
     # before and after the batches, and the best of all counts.
-    bare_before = _bare_us(car, 2000)
-    single = _single_us(car, 2000)
+    single, bare_before = _single_us(car, 2000)
     throughput, setup = _throughput()
     bare = min(bare_before, _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
