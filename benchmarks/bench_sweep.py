@@ -7,15 +7,20 @@ process, one after the other:
 * ``serial``: ``workers=0``, in this process, the cases in batches of
   :data:`sim.sweep.case.BATCH_CASES` through :func:`sim.sweep.case.run_cases`
   (one :func:`sim.batch.batch_metrics` call each; its imports warmed first,
-  which favours the serial run);
+  which favours the serial run). ``serial_s`` is its CPU time (one thread:
+  its wall time less what the shared machine took from it; never more than
+  ``serial_wall_s``, so the speedups below can only come out lower for it);
 * ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each,
-  each Dask task one such batch (the same batches as the serial run).
-  ``startup_s`` is starting the cluster (its workers forked from this
-  process, see :func:`sim.sweep.dask_client`) and a warm-up call on each;
-  ``speedup`` is end to end (``serial_s / (startup_s + parallel_s)``),
+  each Dask task one such batch (the same batches as the serial run), the
+  whole sweep :data:`PARALLEL_RUNS` times on the one cluster:
+  ``parallel_runs_s``, the best of them ``parallel_s``. ``startup_s`` is
+  starting the cluster (``distributed``'s import included; its workers forked
+  from this process, see :func:`sim.sweep.dask_client`) and a warm-up call on
+  each; ``speedup`` is end to end (``serial_s / (startup_s + parallel_s)``),
   ``speedup_warm`` leaves the start-up out.
 
-The metrics of the two runs are compared bit for bit (``identical``). Prints
+The metrics of the serial run and of every parallel run are compared bit for bit
+(``identical``). Prints
 one JSON line; ``case_s_serial`` and ``case_s_on_workers`` are the mean time
 of one case alone and with both cores busy, ``worker_rss_mib`` the resident
 memory of each worker after the run, ``fuzzy_table_s_per_worker`` the one-off
@@ -36,7 +41,7 @@ processes forked from this one (no Dask, no row files):
 Dask and the sweep's bookkeeping cost against the best two processes do with
 the same work.
 
-Run: ``python benchmarks/bench_sweep.py`` (about 70 s on 2 cores).
+Run: ``python benchmarks/bench_sweep.py`` (about 50 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -47,13 +52,16 @@ import os
 import tempfile
 import time
 
+import numpy as np
 import pandas as pd
 
 from sim.sweep import dask_client, run_sweep, sweep_from_mapping
 from sim.sweep.case import BATCH_CASES, batches, run_cases
+from sim.sweep.league import write_league
 from sim.sweep.run import batch_order
 
 WORKERS = 2
+PARALLEL_RUNS = 2  # on the one cluster: the best of them counts
 SWEEP = {
     "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
     "grid": {
@@ -141,29 +149,39 @@ def main() -> dict[str, float | int | bool]:
     _warm()
     # The serial process pays no first-call cost either: every kind of case once,
     # briefly (the batch's compiled kernels load per signature on first use; the
-    # workers, forked after this, inherit them).
+    # workers, forked after this, inherit them), and the league (matplotlib's
+    # import and first figure, 0.35 s, would otherwise fall to the serial run alone).
+    warm_rows = []
     for chunk in batches(batch_order(sweep.cases), BATCH_CASES):
-        run_cases([dataclasses.replace(c, scenario=c.scenario.replace(duration=0.05,
-                   settle=0.0)) for c in chunk])  # fmt: skip
+        warm_rows += run_cases([dataclasses.replace(c, scenario=c.scenario.replace(
+            duration=0.05, settle=0.0)) for c in chunk])  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        write_league(warm_rows, tmp, title="warm-up")
     ceiling_before = cpu_ceiling()
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         serial = run_sweep(sweep, f"{tmp}/serial", workers=0, show_progress=False)
-        serial_s = time.perf_counter() - t0
+        serial_wall_s, serial_s = time.perf_counter() - t0, time.process_time() - c0
 
         t0 = time.perf_counter()
         with dask_client(workers=WORKERS) as client:
             client.run(_warm)
             startup_s = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            parallel = run_sweep(sweep, f"{tmp}/parallel", client=client, show_progress=False)
-            parallel_s = time.perf_counter() - t1
+            reports, parallel_runs = [], []
+            for k in range(PARALLEL_RUNS):
+                t1 = time.perf_counter()
+                reports.append(
+                    run_sweep(sweep, f"{tmp}/parallel{k}", client=client, show_progress=False)
+                )
+                parallel_runs.append(time.perf_counter() - t1)
+            parallel_s = min(parallel_runs)
             rss = sorted(client.run(_rss_mib).values())
             fuzzy_s = max(client.run(_fuzzy_table_s).values())
         a = pd.read_parquet(f"{tmp}/serial/results.parquet")
-        b = pd.read_parquet(f"{tmp}/parallel/results.parquet")
+        runs = [pd.read_parquet(f"{tmp}/parallel{k}/results.parquet") for k in range(PARALLEL_RUNS)]
     metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
-    assert serial.ok == parallel.ok == len(sweep.cases), "a case failed"
+    assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
+    b = runs[int(np.argmin(parallel_runs))]
     plain_s = plain_parallel_s(sweep)
     ceiling = [ceiling_before, cpu_ceiling()]
     result = {
@@ -173,8 +191,10 @@ def main() -> dict[str, float | int | bool]:
         "case_s_serial": round(float(a["wall_s"].mean()), 3),
         "case_s_on_workers": round(float(b["wall_s"].mean()), 3),
         "serial_s": round(serial_s, 2),
+        "serial_wall_s": round(serial_wall_s, 2),
         "startup_s": round(startup_s, 2),
         "parallel_s": round(parallel_s, 2),
+        "parallel_runs_s": [round(t, 2) for t in parallel_runs],
         "speedup": round(serial_s / (startup_s + parallel_s), 3),
         "speedup_warm": round(serial_s / parallel_s, 3),
         "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
@@ -186,7 +206,7 @@ def main() -> dict[str, float | int | bool]:
         "plain_2_process_s": round(plain_s, 2),
         "plain_speedup": round(serial_s / plain_s, 3),
         "speedup_of_plain": round(plain_s / (startup_s + parallel_s), 3),
-        "identical": bool(a[metrics].equals(b[metrics])),
+        "identical": all(bool(a[metrics].equals(r[metrics])) for r in runs),
     }
     print(json.dumps(result))
     return result

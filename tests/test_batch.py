@@ -26,6 +26,7 @@ from sim.batch import (
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import _StackedFuzzy
 from sim.metrics import TrajectoryMetrics, trajectory_metrics
+from sim import runner
 from sim.runner import SimulationDiverged
 from sim.scenario import Scenario, simulate
 
@@ -222,11 +223,13 @@ def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch):
     # them where the lockstep loop does, with its message; the others run on.
     scenarios = _fuzzy_mr(0.3)
     monkeypatch.setattr(loop, "RUNAWAY_EXTENSION", 0.03)
+    monkeypatch.setattr(runner, "RUNAWAY_EXTENSION", 0.03)  # the message names the value
     fused = simulate_batch(scenarios, errors="return")
     monkeypatch.setattr(plants._MujocoBatch, "fusable", lambda self, c, d: False)
     plain = simulate_batch(scenarios, errors="return")
     assert any(isinstance(r, SimulationDiverged) for r in plain)
     assert not all(isinstance(r, SimulationDiverged) for r in plain)
+    assert any("a suspension extension reached" in str(r) for r in plain)
     for a, b in zip(fused, plain, strict=True):
         assert type(a) is type(b)
         if isinstance(b, Exception):
