@@ -14,6 +14,7 @@ from controllers.fuzzy import FuzzyController
 from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
+from sim import runner
 from sim.batch import (
     StackedMR,
     batch_metrics,
@@ -26,7 +27,6 @@ from sim.batch import (
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import _StackedFuzzy
 from sim.metrics import TrajectoryMetrics, trajectory_metrics
-from sim import runner
 from sim.runner import SimulationDiverged
 from sim.scenario import Scenario, simulate
 
