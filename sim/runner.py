@@ -17,6 +17,7 @@ import contextvars
 import dataclasses
 import functools
 import gc
+import itertools
 import json
 import math
 import zipfile
@@ -432,8 +433,9 @@ def _step_loop(
     every: int,
     damper_mode: str,
     report: Callable[[int, int], None] | None = None,
-) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray | None]]:
-    """The closed loop over ``n = len(times) - 1`` steps; the only loop that moves time.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The closed loop over ``n = len(times) - 1`` steps: the reference loop (the
+    float path, :func:`_corner_loop`, is the other loop that moves time).
 
     Args:
         plant: reset, with its record begun.
@@ -446,8 +448,8 @@ def _step_loop(
         report: called as ``report(step, steps)`` about 200 times (progress).
 
     Returns:
-        Per step: the commanded force, the delivered force (4,), N, and the
-        coil current (4,), A, or None.
+        The logs: commanded force, delivered force (N) and coil current (A; NaN
+        for a damper without a coil), each (n, 4).
 
     Raises:
         SimulationDiverged: NaN, a MuJoCo warning or a runaway state.
@@ -488,7 +490,10 @@ def _step_loop(
                 if problem:
                     raise SimulationDiverged(problem)
 
-    return cmd_log, force_log, current_log
+    currents = (
+        np.full((n, 4), np.nan) if current_log[0] is None else np.array(current_log, dtype=float)
+    )
+    return np.array(cmd_log), np.array(force_log), currents
 
 
 def _corner_loop(
@@ -501,7 +506,7 @@ def _corner_loop(
     every: int,
     damper_mode: str,
     report: Callable[[int, int], None] | None = None,
-) -> tuple[list[list[float]], list[list[float]], list[list[float] | None]]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`_step_loop` on plain floats, for a :class:`controllers.base.CornerLaw`
     through a :class:`models.damper.CornerDamper` on a plant with ``observe_floats``.
 
@@ -510,7 +515,7 @@ def _corner_loop(
     against :func:`_step_loop`, the reference). What it leaves out is the
     :class:`Observation` and numpy's per-call cost on arrays of four: about
     2.5 us of a 39 us MuJoCo step (``benchmarks/bench_closed_loop.py``).
-    Arguments and returns as :func:`_step_loop`'s, the logs as lists of 4-lists.
+    Arguments and returns as :func:`_step_loop`'s.
     """
     n = len(times) - 1
     dt = plant.timestep
@@ -549,7 +554,14 @@ def _corner_loop(
                     runaway_problem(plant, x, ext, q[k], force, t_list[k], damper_mode)
                 )
 
-    return cmd_log, force_log, current_log
+    currents = np.full((n, 4), np.nan) if current_log[0] is None else _stacked(current_log)
+    return _stacked(cmd_log), _stacked(force_log), currents
+
+
+def _stacked(log: list[list[float]]) -> np.ndarray:
+    """A log of 4-lists of floats as an (n, 4) array: ``np.array(log)``, in half the time
+    (one pass over the floats, no shape discovery: 0.3 us a step of a 2 s run)."""
+    return np.fromiter(itertools.chain.from_iterable(log), float, 4 * len(log)).reshape(-1, 4)
 
 
 def _refused(obs: Observation, road: np.ndarray, u_cmd: Any, damper_mode: str) -> None:
@@ -632,17 +644,13 @@ def run(
     damper.reset()
     plant.begin_record(n, samples)
     loop = _corner_loop if _has_corner_path(plant, controller, damper) else _step_loop
-    cmd_log, force_log, current_log = loop(
+    force_cmd, force, currents = loop(
         plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
         report=_PROGRESS.get(),
     )  # fmt: skip
-
-    currents = (
-        np.full((n, 4), np.nan) if current_log[0] is None else np.array(current_log, dtype=float)
-    )
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
     return finished_trajectory(
-        plant, plant.recorded(), q, np.array(cmd_log), np.array(force_log), currents,
+        plant, plant.recorded(), q, force_cmd, force, currents,
         times=times, params=params, meta=meta, road_speed=getattr(road, "speed", None),
         damper_mode=damper_mode,
     )  # fmt: skip
