@@ -8,6 +8,12 @@ midpoints) and handed to the plant before the loop: the MuJoCo plant holds
 the road over a step, so it reads the midpoint (second order); the linear
 plant integrates a road linear over the step exactly from the ends. Each step
 the plant gets only the step index and the force.
+
+Two loops move time, with the same steps and the same arithmetic: the
+reference on arrays and an :class:`Observation` (:func:`_step_loop`), and its
+float path (:func:`_corner_loop`) for a controller that reads only the
+extensions and their rates through a damper mode that offers floats
+(``docs/controllers.md``); a test holds them equal bit for bit.
 """
 
 from __future__ import annotations
