@@ -26,7 +26,6 @@ import dataclasses
 from typing import ClassVar
 
 import numpy as np
-import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS
@@ -185,6 +184,8 @@ def design_lqr(model: FullCarLinear, weights: LQRWeights | None = None) -> LQRDe
     q = cz.T @ (w[:, None] * cz)
     r = dz.T @ (w[:, None] * dz) + weights.force_ref**-2 * np.eye(N_CORNERS)
     n = cz.T @ (w[:, None] * dz)
+    import scipy.linalg  # here, not at import: most commands never design an LQR
+
     p = scipy.linalg.solve_continuous_are(a, b, q, r, s=n)
     k = np.linalg.solve(r, b.T @ p + n.T)
     return LQRDesign(gain=k, riccati=p, a=a, b=b, g=g, q=q, r=r, n=n, cz=cz, dz=dz, w=w)

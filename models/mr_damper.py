@@ -27,7 +27,6 @@ from collections.abc import Callable
 from typing import ClassVar
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from models.errors import UserError
 from models.schema import Schema, number
@@ -343,6 +342,8 @@ class SpencerBoucWen:
 
         def rhs(ti: float, s: np.ndarray) -> np.ndarray:
             return self.derivatives(s, x_fn(ti), xdot_fn(ti), voltage)
+
+        from scipy.integrate import solve_ivp  # here: 0.25 s of import no run needs
 
         sol = solve_ivp(
             rhs, (t[0], t[-1]), s0, method=method, t_eval=t, rtol=rtol, atol=atol,

@@ -31,7 +31,7 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Hashable, Iterable
+from collections.abc import Callable, Hashable, Iterable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -57,6 +57,23 @@ def can_fork() -> bool:
     return "fork" in multiprocessing.get_all_start_methods()
 
 
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the block, and delivered as it ends.
+
+    For a fork, and for imports: a :class:`KeyboardInterrupt` raised inside an
+    import can leave a module half imported, and some extension modules'
+    import code clears it (measured: a Ctrl-C during SciPy's import was lost,
+    or came back at exit as a death by SIGINT). A signal held here arrives
+    when the block ends, at a point where Python raises it as it should.
+    """
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 class Forked:
     """A forked worker running ``work()``; use it as a context manager.
 
@@ -78,11 +95,10 @@ class Forked:
         )
         # Signals are held across the fork: the worker installs its own
         # handlers before it takes any; one that arrives meanwhile is ours.
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
         try:
-            self._process.start()
+            with signals_held():
+                self._process.start()
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)
             writer.close()  # the worker's end: EOF here once the worker exits
 
     @property

@@ -9,7 +9,6 @@ error. The interface matches :class:`sim.mujoco_engine.MujocoCar`.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from controllers.base import Observation
 from models.conventions import N_COORDS, STATE_POSITIONS, STATE_RATES, WHEEL_COORDS
@@ -40,6 +39,8 @@ def discretise(
     block[:n, :n] = a * dt
     block[:n, n : n + m] = b * dt
     block[n : n + m, n + m :] = np.eye(m)
+    import scipy.linalg  # on first use: a forked worker imports it beside the parent
+
     e = scipy.linalg.expm(block)
     return e[:n, :n], e[:n, n : n + m], e[:n, n + m :]
 
@@ -124,7 +125,7 @@ class LinearCar:
 
         Args:
             k: step index (``begin_record`` allocated room for it).
-            force: damper forces, (4,), N.
+            force: damper forces, 4 values (an array, or the float path's list), N.
         """
         self._force = force
         self._road, self._road_next = self._road_ends[k], self._road_ends[k + 1]
@@ -185,6 +186,13 @@ class LinearCar:
     def extension_rate(self) -> np.ndarray:
         """``T X'``, shape (4,), m/s."""
         return self.linear.T @ self._s[STATE_RATES]
+
+    def observe_floats(self) -> list[float]:
+        """:meth:`observe`'s fields :data:`controllers.base.FLOAT_FIELDS` now, one list of
+        floats laid out as :data:`controllers.base.FLOAT_LAYOUT`, by :meth:`observe`'s
+        own products (the same values bit for bit, tested): the runner's float path."""
+        x, xdot, t = self._s[STATE_POSITIONS], self._s[STATE_RATES], self.linear.T
+        return (t @ x).tolist() + (t @ xdot).tolist() + x.tolist()
 
     def observe(self, t: float, road: np.ndarray) -> Observation:
         """What a controller sees now, as :meth:`MujocoCar.observe`.

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-import scipy.linalg
 
 from controllers.base import (
     FLOAT_FIELDS,
@@ -474,6 +473,8 @@ class MujocoCar:
         """
         a_full, keep = self._transition(eps)
         a_discrete = a_full[np.ix_(keep, keep)]
+        import scipy.linalg  # here, not at import: only this check needs it
+
         return np.real(scipy.linalg.logm(a_discrete)) / self.model.opt.timestep
 
     def coupling_to_horizontal(self, *, eps: float = 1e-6) -> float:

@@ -25,7 +25,7 @@ from typing import Any
 
 from models.conventions import CORNERS
 from models.errors import UserError
-from sim.forked import Forked, can_fork
+from sim.forked import Forked, can_fork, signals_held
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
 from sim.runner import Trajectory
@@ -391,14 +391,20 @@ def _figures(mujoco_runs: Mapping[str, Trajectory], out: Path) -> None:
 
 
 def _import_engines() -> None:
-    for module in ("sim.mujoco_engine", "sim.linear_engine"):
-        importlib.import_module(module)
+    """The engines and SciPy's linear algebra (the linear model's discretisation):
+    imported here, before the fork, so that no worker imports while it may be
+    signalled (:func:`sim.forked.signals_held`)."""
+    with signals_held():
+        for module in ("sim.mujoco_engine", "sim.linear_engine", "scipy.linalg"):
+            importlib.import_module(module)
 
 
 def _import_readers() -> None:
     """SciPy's filters (the Wk weighting), sim.plots and matplotlib's Agg canvas."""
-    for module in ("scipy.signal", "sim.metrics", "sim.plots", "matplotlib.backends.backend_agg"):
-        importlib.import_module(module)
+    with signals_held():  # a Ctrl-C meanwhile arrives after the imports, not inside one
+        for module in ("scipy.signal", "sim.metrics", "sim.plots",
+                       "matplotlib.backends.backend_agg"):  # fmt: skip
+            importlib.import_module(module)
 
 
 def vs_passive(improvement_pct: float) -> str:

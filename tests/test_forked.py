@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
 import time
 from pathlib import Path
 
 import pytest
 
 from models.errors import UserError
-from sim.forked import Forked, RemoteTraceback, WorkerLost
+from sim.forked import Forked, RemoteTraceback, WorkerLost, signals_held
 from sim.outputs import write_atomic
 from sim.runner import SimulationDiverged
 
@@ -114,3 +115,14 @@ def test_closing_stops_the_worker_and_its_half_written_file_is_removed(tmp_path)
     assert time.monotonic() - start < 5  # stopped, not waited for
     assert not _alive(worker.pid)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["writing"]
+
+
+def test_a_signal_held_arrives_when_the_block_ends() -> None:
+    """A Ctrl-C inside ``signals_held`` (an import, a fork) is raised after the block,
+    not inside it: the block runs to its end."""
+    reached = []
+    with pytest.raises(KeyboardInterrupt), signals_held():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)  # a pending SIGINT would have been raised by now
+        reached.append("the end of the block")
+    assert reached == ["the end of the block"]

@@ -277,6 +277,7 @@ TRAJECTORY_FIELDS = ("x", "xdot", "xddot", "ext", "ext_rate", "force_cmd", "forc
                      "tyre_force", "stop_force")  # fmt: skip
 
 
+@pytest.mark.parametrize("plant", [MujocoCar, LinearCar])
 @pytest.mark.parametrize(
     ("controller", "damper", "topology", "control_period"),
     [("fuzzy", "mr", "parallel", 0.001), ("fuzzy", "mr", "parallel", 0.003),
@@ -284,10 +285,12 @@ TRAJECTORY_FIELDS = ("x", "xdot", "xddot", "ext", "ext_rate", "force_cmd", "forc
      ("fuzzy", "mr", "replace", 0.001), ("passive", "ideal", "parallel", 0.001),
      ("passive", "mr", "replace", 0.001)],
 )  # fmt: skip
-def test_the_float_path_equals_the_reference_loop(controller, damper, topology, control_period):
+def test_the_float_path_equals_the_reference_loop(
+    plant, controller, damper, topology, control_period
+):
     """The float loop (a CornerLaw through a CornerDamper) against the array loop on
-    the same MuJoCo car, road and controller: the same trajectory bit for bit,
-    over a random road that reaches the stops and lifts the wheels."""
+    the same car, road and controller: the same trajectory bit for bit, over a
+    random road that reaches the stops and lifts the wheels (on MuJoCo)."""
     from sim.runner import _has_corner_path
 
     scenario = Scenario(
@@ -299,13 +302,15 @@ def test_the_float_path_equals_the_reference_loop(controller, damper, topology, 
     for path in ("floats", "arrays"):
         ctrl = scenario.make_controller()
         ctrl = ctrl if path == "floats" else ArraysOnly(ctrl)
-        car, dmp = MujocoCar(scenario.vehicle), scenario.make_damper()
+        passive = topology == "parallel"
+        car, dmp = plant(scenario.vehicle, passive_damping=passive), scenario.make_damper()
         assert _has_corner_path(car, ctrl, dmp) == (path == "floats")
         runs[path] = run(car, ctrl, dmp, road, duration=2.0, control_period=control_period)
     for name in TRAJECTORY_FIELDS:
         np.testing.assert_array_equal(getattr(runs["floats"], name), getattr(runs["arrays"], name),
                                       err_msg=name)  # fmt: skip
-    assert (runs["floats"].stop_force != 0.0).any() or (runs["floats"].tyre_force == 0.0).any()
+    if plant is MujocoCar:
+        assert (runs["floats"].stop_force != 0.0).any() or (runs["floats"].tyre_force == 0.0).any()
 
 
 def test_the_float_path_diverges_where_the_reference_loop_does(params) -> None:
@@ -338,19 +343,17 @@ def test_a_replace_damper_offers_floats_only_where_its_inner_mode_does(params) -
     assert not _has_corner_path(MujocoCar(params), ctrl, dmp)
 
 
-def test_observe_floats_are_the_observation_fields(params) -> None:
-    """MujocoCar.observe_floats against observe, mid-run and outside a record: the same
+@pytest.mark.parametrize("plant", [MujocoCar, LinearCar])
+def test_observe_floats_are_the_observation_fields(params, plant) -> None:
+    """observe_floats against observe after some steps (outside a record): the same
     values bit for bit, laid out as FLOAT_LAYOUT."""
-    import mujoco
-
     from controllers.base import FLOAT_FIELDS, FLOAT_LAYOUT
 
-    car = MujocoCar(params)
+    car = plant(params)
     car.reset()
     car.set_force(np.array([300.0, -200.0, 100.0, 0.0]))
-    for k in range(60):
-        car.set_road(0.02 * np.sin(0.1 * k + np.arange(4)))
-        mujoco.mj_step(car.model, car.data)
+    for _ in range(60):
+        car.step()
     obs, floats = car.observe(0.0, np.zeros(4)), car.observe_floats()
     assert len(floats) == sum(getattr(obs, f).size for f in FLOAT_FIELDS)
     for name in FLOAT_FIELDS:
