@@ -80,6 +80,21 @@ def test_importing_changes_no_global_state() -> None:
     assert result.returncode == 0, result.stderr
 
 
+def test_the_command_line_and_the_packages_start_without_scipy() -> None:
+    """SciPy (0.25 s of import) loads only where it is used: a command that never
+    designs an LQR, integrates the device model or filters a record never pays it."""
+    code = (
+        "import sys, sim, sim.cli, sim.runner, sim.scenario, controllers, models\n"
+        "loaded = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
+        "assert not loaded, loaded[:5]\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+
+
 def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
     """The video and the viewer read Trajectory.road_speed (saved and loaded), never a
     silent 20 m/s (the viewer did until this was one function)."""
