@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.base import FLOAT_FIELDS, FLOAT_LAYOUT, Controller, Observation
+from controllers.base import FLOAT_LAYOUT, Controller, Observation
 from models.conventions import WHEEL_COORDS, Coord
 from models.damper import Damper
 from models.errors import UserError
@@ -532,7 +532,7 @@ def _corner_loop(
     observe, advance = plant.observe_floats, plant.advance
     command, deliver = controller.command_corners, damper.deliver_corners
     log_cmd, log_force, log_current = cmd_log.append, force_log.append, current_log.append
-    ext_at, rate_at, x_at = (FLOAT_LAYOUT[name] for name in FLOAT_FIELDS)
+    ext_at, rate_at, x_at = FLOAT_LAYOUT["ext"], FLOAT_LAYOUT["ext_rate"], FLOAT_LAYOUT["x"]
     with one_blas_thread(), gc_paused():
         u_cmd = [0.0] * 4
         t_list = times.tolist()
