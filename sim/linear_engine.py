@@ -39,7 +39,7 @@ def discretise(
     block[:n, :n] = a * dt
     block[:n, n : n + m] = b * dt
     block[n : n + m, n + m :] = np.eye(m)
-    import scipy.linalg  # on first use: a forked worker imports it beside the parent
+    import scipy.linalg  # here, not at import: a command that needs no linear car never pays it
 
     e = scipy.linalg.expm(block)
     return e[:n, :n], e[:n, n : n + m], e[:n, n + m :]
