@@ -154,10 +154,11 @@ class Damper(Protocol):
         """
 
 
-@runtime_checkable
 class CornerDamper(Protocol):
     """A damper mode offered on plain floats as well (``ideal``, ``clipped``, ``mr``,
-    and ``replace`` around one of them).
+    and ``replace`` around one of them). Not runtime-checkable: ``replace`` offers
+    it only where its inner mode does (``hasattr`` tells; ``isinstance`` on Python
+    3.12+ would not).
 
     ``deliver_corners(u.tolist(), d.tolist(), dt)`` returns, as lists, what
     ``deliver(u, d, dt)`` returns, bit for bit, and moves the mode's state the
