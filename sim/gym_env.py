@@ -499,12 +499,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if truncated:  # the runner's last check, on the last recorded sample
             rec = plant.recorded()
             problem = _divergence(
-                t[k - 1],
-                rec["x"][-1],
-                rec["ext"][-1],
-                q[k - 1] - rec["x"][-1, WHEEL_COORDS],
-                self._force_log[-1],
-                damper_mode,
+                t[k - 1], rec["x"][-1], rec["ext"][-1], q[k - 1], self._force_log[-1], damper_mode
             )
             truncated = not problem
         cost /= max(steps, 1)

@@ -268,14 +268,17 @@ def control_steps(timestep: float, control_period: float) -> int:
 
 
 def _divergence(
-    t: float, x: np.ndarray, ext: np.ndarray, tyre: np.ndarray, force: np.ndarray, damper: str
+    t: float, x: np.ndarray, ext: np.ndarray, road: np.ndarray, force: Any, damper: str
 ) -> str:
     """Why a state is a runaway, or ``""``, with a likely cause that fits the run.
 
-    ``damper`` is the damper mode, or ``"passive"`` for a passive run (no
-    controller: nothing can feed energy in, so neither a force source nor
-    gains can be to blame).
+    ``x`` (7,), ``ext`` (4,), m, the road under the wheels (4,), m, and the
+    damper forces (4 values), N, at time ``t``. ``damper`` is the damper mode,
+    or ``"passive"`` for a passive run (no controller: nothing can feed energy
+    in, so neither a force source nor gains can be to blame).
     """
+    tyre = road - x[WHEEL_COORDS]
+    force = np.asarray(force)
     if not (np.isfinite(x).all() and np.isfinite(ext).all()):
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
@@ -384,30 +387,19 @@ def runaway(
         and not plant.diverged()
     ):
         return ""
-    return runaway_problem(plant, obs.x, obs.ext, road, force, t, damper_mode)
+    return runaway_problem(t, obs.x, obs.ext, road, force, damper_mode, plant.diverged())
 
 
 def runaway_problem(
-    plant: Plant,
-    x: np.ndarray,
-    ext: np.ndarray,
-    road: np.ndarray,
-    force: Any,
-    t: float,
-    damper_mode: str,
-) -> str:
-    """Why a state that failed :func:`within_limits` or the plant's own check is a
-    runaway: the message :class:`SimulationDiverged` carries.
-
-    Args:
-        plant: for its own diagnosis (``diverged``).
-        x: coordinates, (7,); ext: extensions, (4,), m; road: heights, (4,), m.
-        force: the damper forces, 4 values, N.
-        t: time, s.
-        damper_mode: for the likely cause.
-    """
-    return _divergence(t, x, ext, road - x[WHEEL_COORDS], np.asarray(force), damper_mode) or (
-        f"simulation diverged at t = {t:.3f} s: {plant.diverged()}; "
+    t: float, x: np.ndarray, ext: np.ndarray, road: np.ndarray, force: Any, damper_mode: str,
+    warned: str,
+) -> str:  # fmt: skip
+    """The message :class:`SimulationDiverged` carries for a state that failed
+    :func:`within_limits` or the plant's own check (``warned``, its words, or ``""``):
+    :func:`_divergence`'s, or the plant's where the state is inside every limit.
+    Arguments as :func:`_divergence`'s."""
+    return _divergence(t, x, ext, road, force, damper_mode) or (
+        f"simulation diverged at t = {t:.3f} s: {warned}; "
         "likely cause: timestep too coarse or forces too large"
     )
 
@@ -556,9 +548,9 @@ def _corner_loop(
                 within_limits(now[ext_at], now[x_at], force) and not plant.diverged()
             ):  # runaway()'s test on the state before the step, as _step_loop makes it
                 x, ext = np.array(now[x_at]), np.array(now[ext_at])
-                raise SimulationDiverged(
-                    runaway_problem(plant, x, ext, q[k], force, t_list[k], damper_mode)
-                )
+                raise SimulationDiverged(runaway_problem(
+                    t_list[k], x, ext, q[k], force, damper_mode, plant.diverged()
+                ))  # fmt: skip
 
     currents = np.full((n, 4), np.nan) if current_log[0] is None else _stacked(current_log)
     return _stacked(cmd_log), _stacked(force_log), currents
@@ -577,9 +569,7 @@ def _refused(obs: Observation, road: np.ndarray, u_cmd: Any, damper_mode: str) -
     Raises:
         SimulationDiverged: the state is a runaway.
     """
-    problem = _divergence(
-        obs.t, obs.x, obs.ext, road - obs.x[WHEEL_COORDS], np.asarray(u_cmd), damper_mode
-    )
+    problem = _divergence(obs.t, obs.x, obs.ext, road, u_cmd, damper_mode)
     if problem:
         raise SimulationDiverged(problem) from None
 
@@ -691,10 +681,8 @@ def finished_trajectory(
         SimulationDiverged: the last recorded state is a runaway.
     """
     n = len(times) - 1
-    final = _divergence(
-        times[n - 1], rec["x"][-1], rec["ext"][-1], q[n - 1] - rec["x"][-1, WHEEL_COORDS],
-        force[-1], damper_mode,
-    )  # fmt: skip
+    final = _divergence(times[n - 1], rec["x"][-1], rec["ext"][-1], q[n - 1], force[-1],
+                        damper_mode)  # fmt: skip
     if final:
         raise SimulationDiverged(final)
     dt = times[1] - times[0]

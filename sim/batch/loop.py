@@ -37,6 +37,7 @@ from sim.runner import (
     check_timestep,
     control_steps,
     finished_trajectory,
+    runaway_problem,
     step_count,
 )
 from sim.scenario import Scenario
@@ -210,16 +211,11 @@ def _run(
                     o = obs[i] if why == 1 else before[i]
                     x, ext = o[_OBS["x"]], o[_OBS["ext"]]
                     if why == 1:  # not finite at a control step, as below
-                        problem = _divergence(t_list[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS],
-                                              u_cmd[i], modes[i])  # fmt: skip
+                        problem = _divergence(t_list[lo + j], x, ext, q[j, i], u_cmd[i], modes[i])
                         kill(i, SimulationDiverged(problem or "the state became NaN"))
                         continue
-                    problem = _divergence(
-                        times[lo + j], x, ext, q[j, i] - x[WHEEL_COORDS], logs[1, j, i], modes[i]
-                    ) or (
-                        f"simulation diverged at t = {times[lo + j]:.3f} s: {plant.warnings(i)}; "
-                        "likely cause: timestep too coarse or forces too large"
-                    )  # fmt: skip
+                    problem = runaway_problem(times[lo + j], x, ext, q[j, i], logs[1, j, i],
+                                              modes[i], plant.warnings(i))  # fmt: skip
                     kill(i, SimulationDiverged(problem))
             for k in range(lo, hi if not fused else lo):
                 j = k - lo
@@ -229,10 +225,8 @@ def _run(
                     if not math.isfinite(obs.sum()):  # one sum: the common case is cheap
                         for i in np.flatnonzero(~np.isfinite(obs).all(axis=1)):
                             o = obs[i]
-                            problem = _divergence(
-                                t_list[k], o[_OBS["x"]], o[_OBS["ext"]],
-                                q[j, i] - o[_OBS["x"]][WHEEL_COORDS], u_cmd[i], modes[i],
-                            )  # fmt: skip
+                            problem = _divergence(t_list[k], o[_OBS["x"]], o[_OBS["ext"]],
+                                                  q[j, i], u_cmd[i], modes[i])  # fmt: skip
                             kill(i, SimulationDiverged(problem or "the state became NaN"))
                         obs[~alive] = 0.0
                     for idx, c in ctl_groups:
@@ -266,13 +260,8 @@ def _run(
                         warned = plant.warnings(i)
                         if ok[i] and not warned:
                             continue
-                        problem = _divergence(
-                            times[k], x[i], ext[i], q[j, i] - x[i][WHEEL_COORDS], force[i],
-                            modes[i],
-                        ) or (
-                            f"simulation diverged at t = {times[k]:.3f} s: {warned}; "
-                            "likely cause: timestep too coarse or forces too large"
-                        )  # fmt: skip
+                        problem = runaway_problem(times[k], x[i], ext[i], q[j, i], force[i],
+                                                  modes[i], warned)  # fmt: skip
                         kill(i, SimulationDiverged(problem))
             if metrics:
                 m = hi - lo
@@ -305,8 +294,7 @@ def _run(
             continue
         if metrics:
             x_end, ext_end, q_end = last[0][i], last[1][i], last[2][i]
-            final = _divergence(times[n - 1], x_end, ext_end, q_end - x_end[WHEEL_COORDS],
-                                last_force[i], modes[i])  # fmt: skip
+            final = _divergence(times[n - 1], x_end, ext_end, q_end, last_force[i], modes[i])
             if final:
                 results.append(SimulationDiverged(final))
                 continue
