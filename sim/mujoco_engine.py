@@ -182,11 +182,10 @@ class MujocoCar:
         row without copying the state again.
         """
         self._road_mid, self._road_ends = road.mid, road.ends
-        nq, nv = self._obs_sizes
-        rows = np.empty((n + 1, nq + 2 * nv + 1))
+        rows = np.empty((n + 1, self.row_width))
         rows[:, -1] = 1.0
         # Column blocks of the record, each filled by one row assignment a step.
-        self._rec_blocks = (rows[:, :nq], rows[:, nq : nq + nv], rows[:, nq + nv : -1])
+        self._rec_blocks = tuple(rows[:, part] for part in self.row_slices)
         rec_qpos, rec_qvel, rec_qacc = self._rec_blocks
         rec_qpos[0], rec_qvel[0], rec_qacc[0] = self._qpos, self._qvel, self._qacc
         self._rows = rows
@@ -272,13 +271,13 @@ class MujocoCar:
         Returns:
             ``x``, ``xdot``, ``xddot`` (n, ..., 7) and ``ext``, ``ext_rate`` (n, ..., 4).
         """
-        nq, nv = self._obs_sizes
-        qpos = rows[:-1, ..., :nq]
-        xdot = rows[:-1, ..., nq : nq + nv][..., self.coord_dofs]
+        pos, vel, acc = self.row_slices
+        qpos = rows[:-1, ..., pos]
+        xdot = rows[:-1, ..., vel][..., self.coord_dofs]
         return {
             "x": self.coords_from_qpos(qpos),
             "xdot": xdot,
-            "xddot": rows[1:, ..., nq + nv : nq + 2 * nv][..., self.coord_dofs],
+            "xddot": rows[1:, ..., acc][..., self.coord_dofs],
             "ext": self.extension_from_qpos(qpos),
             "ext_rate": xdot @ self._ext.T,
         }
@@ -374,10 +373,8 @@ class MujocoCar:
 
     def _state_now(self) -> np.ndarray:
         """``[qpos, qvel, qacc, 1]`` copied from the state now (outside a recorded run)."""
-        buf, (nq, nv) = self._obs_state, self._obs_sizes
-        buf[:nq] = self._qpos
-        buf[nq : nq + nv] = self._qvel
-        buf[nq + nv : -1] = self._qacc
+        buf, (pos, vel, acc) = self._obs_state, self.row_slices
+        buf[pos], buf[vel], buf[acc] = self._qpos, self._qvel, self._qacc
         return buf
 
     def _build_observe_map(self) -> None:
@@ -410,10 +407,12 @@ class MujocoCar:
         )
         self._obs_map = g
         self._float_map = np.vstack([g[OBSERVATION_LAYOUT[name]] for name in FLOAT_FIELDS])
-        self._obs_sizes = (nq, nv)
-        self._obs_state = np.zeros(nq + 2 * nv + 1)
+        # Where qpos, qvel and qacc lie in a record row [qpos, qvel, qacc, 1] (the
+        # vector the map multiplies), and its width; the batch keeps such rows too.
+        self.row_slices = (slice(0, nq), slice(nq, nq + nv), slice(nq + nv, one))
+        self.row_width = one + 1
+        self._obs_state = np.zeros(self.row_width)
         self._obs_state[-1] = 1.0
-        self._nqv = nq + nv
         self._row: np.ndarray | None = None
 
     def coord_rates(self) -> np.ndarray:

@@ -87,8 +87,7 @@ class _MujocoBatch:
                 free.append(mujoco.MjData(car.model))
             self.datas.append(free[k])
         car = self.cars[0]
-        self.nq, self.nv = car.model.nq, car.model.nv
-        self.width = self.nq + 2 * self.nv + 1  # a record row: [qpos, qvel, qacc, 1]
+        self.row_slices, self.width = car.row_slices, car.row_width  # [qpos, qvel, qacc, 1]
         self.obs = np.zeros((self.n, _N_OBS))
         self._kinds = UNSTABLE_WARNINGS
         # Live views of each car's counters of the warnings that mean "unstable".
@@ -146,7 +145,7 @@ class _MujocoBatch:
 
     def reset(self, steps: int) -> None:
         """The design pose at rest (as :meth:`MujocoCar.reset`) and a record of ``steps``."""
-        nq, nv = self.nq, self.nv
+        pos, vel, acc = self.row_slices
         self.rows = np.empty((steps + 1, self.n, self.width))
         self.rows[:, :, -1] = 1.0
         self._hot = []
@@ -156,7 +155,7 @@ class _MujocoBatch:
             d.mocap_pos[car.road_mocap, 2] = car._road_base
             mujoco.mj_forward(car.model, d)
             row = self.rows[0, i]
-            row[:nq], row[nq : nq + nv], row[nq + nv : -1] = d.qpos, d.qvel, d.qacc
+            row[pos], row[vel], row[acc] = d.qpos, d.qvel, d.qacc
             car._obs_map.dot(row, out=self.obs[i])
             base = None if car._flat_base else car._road_base
             # The tyre damping (c_tyre > 0 only): MujocoCar.advance's control, per car.
@@ -180,12 +179,12 @@ class _MujocoBatch:
             return
         ctrl = self._ctrl
         ctrl[:, :4] = force
-        nq = self.nq
+        vel = self.row_slices[1]
         for idx in self._tyre:  # MujocoCar.advance's tyre damping, from the state before the step
             car, before = self.cars[idx[0]], self.rows[j, idx]
             ctrl[idx, 4:] = car.tyre_damping(
-                before[:, car.wheel_qpos], before[:, nq + car.wheel_dof], start[idx], mid[idx],
-                end[idx],
+                before[:, car.wheel_qpos], before[:, vel.start + car.wheel_dof], start[idx],
+                mid[idx], end[idx],
             )  # fmt: skip
         mocap = mid
         if not self._flat.all():  # heights + base, as MujocoCar's (mid itself where the base is 0)
@@ -247,7 +246,7 @@ class _MujocoBatch:
         self, j: int, force: np.ndarray, start: Any, mid: np.ndarray, end: Any
     ) -> None:
         """:meth:`advance` car by car in Python (the reference the compiled step equals)."""
-        nqv = self.nq + self.nv
+        _, vel, acc = self.row_slices
         alive = self.alive
         step, get_state, spec = mujoco.mj_step, mujoco.mj_getState, POS_VEL
         rows = self.rows[j + 1]
@@ -261,8 +260,8 @@ class _MujocoBatch:
                 tyre_ctrl[:] = car.tyre_damping(wheel, wheel_vel, start[i], mid[i], end[i])
             step(m, d)
             row = rows[i]
-            get_state(m, d, row[:nqv], spec)  # qpos, qvel: one call instead of two copies
-            row[nqv:-1] = qacc
+            get_state(m, d, row[: vel.stop], spec)  # qpos then qvel, in one call
+            row[acc] = qacc
             omap.dot(row, out=obs)
 
     def warnings(self, i: int) -> str:
