@@ -498,11 +498,9 @@ class FuzzyController:
         """No internal state."""
 
     def command(self, obs: Observation) -> np.ndarray:
-        """Desired damper forces from the observed extensions and rates, shape (4,), N."""
-        ext = obs.ext
-        if ext.ndim == 1:  # one car: straight to the scalar path (every control step)
-            return np.array(self.command_corners(ext.tolist(), obs.ext_rate.tolist()))
-        return self.force_stacked(ext, obs.ext_rate)
+        """Desired damper forces from the observed extensions and rates, shape (4,), N
+        (a single run takes :meth:`command_corners` itself, ``sim.runner``)."""
+        return self.force(obs.ext, obs.ext_rate)
 
     def force(self, e: np.ndarray, ec: np.ndarray) -> np.ndarray:
         """Desired damper forces (the compiled surface, the hot path).

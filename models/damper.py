@@ -317,9 +317,9 @@ class MRDamperMode:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The obvious vectorised form of :meth:`deliver`, through :class:`MRDamper`."""
         command = self.device.current_for(np.asarray(u_cmd, dtype=float), ext_rate)
-        current = self.device.lag(self.current, command, dt)
+        current = self.device.lag(self.current, command, dt)  # a new array: kept as a list
         self.current = current
-        return self.device.force(current, ext_rate), current.copy()
+        return self.device.force(current, ext_rate), current
 
 
 class ReplacingDamper:
