@@ -95,17 +95,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     """
     from sim.forked import WorkerLost
     from sim.outputs import check_output_folder, terminate_as_exit
-    from sim.reproduce import VARIANTS, check_duration, check_jobs, reproduce, summary
+    from sim.reproduce import VARIANTS, check_duration, reproduce, summary
 
     terminate_as_exit()
     check_duration(args.duration)
-    jobs = check_jobs(args.jobs)
     runs = tuple(f"{name}.npz" for name in VARIANTS)
     video = () if args.no_video else (_video_name(),)
     check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
     try:
         doc, runs = reproduce(
-            args.out, duration=args.duration, show_progress=not args.quiet, jobs=jobs
+            args.out, duration=args.duration, show_progress=not args.quiet, jobs=args.jobs
         )
     except WorkerLost as exc:
         print(f"suspension: error: {exc}", file=sys.stderr)

@@ -35,8 +35,7 @@ from collections.abc import Callable, Hashable, Iterable, Iterator
 from multiprocessing.connection import Connection
 from typing import Any
 
-EXIT_TERMINATED = 143
-"""A worker's exit status after SIGTERM (128 + 15)."""
+from sim.outputs import EXIT_TERMINATED, terminate_as_exit
 
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
@@ -176,7 +175,7 @@ def _worker_main(
 ) -> None:
     """The worker: handlers, then ``work``, each item pickled here and sent by a thread."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    terminate_as_exit()  # SIGTERM -> SystemExit(143): write_atomic removes its temporary file
     _die_with_parent(parent)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGNALS)
     # The parent reads only when it needs a value: a thread writes (the GIL
@@ -223,11 +222,6 @@ class _Sender:
                 self._conn.send_bytes(data)
             except OSError:  # the parent is gone: nobody to tell
                 return
-
-
-def _exit_on_sigterm(signum: int, frame: Any) -> None:
-    del signum, frame
-    raise SystemExit(EXIT_TERMINATED)
 
 
 def _die_with_parent(parent: int) -> None:

@@ -17,7 +17,6 @@ import contextlib
 import functools
 import gc
 import importlib
-import os
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -28,6 +27,7 @@ from models.errors import UserError
 from sim.forked import Forked, can_fork, signals_held
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
+from sim.resources import cores
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS, Variant
@@ -77,26 +77,6 @@ def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
         duration=duration,
         settle=min(settle, duration / 2),
     )  # fmt: skip
-
-
-def run_variants(
-    base: Scenario,
-    variants: Mapping[str, Variant] = VARIANTS,
-    *,
-    progress: Progress | None = None,
-) -> tuple[dict[str, Trajectory], dict[str, Trajectory]]:
-    """Each variant on MuJoCo and on the linear model.
-
-    Returns:
-        ``(mujoco_runs, linear_runs)`` keyed by variant name.
-    """
-    mujoco_runs, linear_runs = {}, {}
-    for name in variants:
-        for engine, store in zip(ENGINES, (mujoco_runs, linear_runs), strict=True):
-            store[name] = run_one(base, variants, (name, engine))
-            if progress is not None:
-                progress.advance(f"{name} on {engine}")
-    return mujoco_runs, linear_runs
 
 
 def run_one(base: Scenario, variants: Mapping[str, Variant], run: Run) -> Trajectory:
@@ -219,11 +199,7 @@ def check_duration(duration: float) -> None:
 
 def default_jobs() -> int:
     """``min(2, the cores this process may run on)``: more buys little (see :func:`plan_runs`)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(2, cores))
+    return max(1, min(2, cores()))
 
 
 def check_jobs(jobs: int | None) -> int:
@@ -294,19 +270,14 @@ def reproduce(
         SimulationDiverged: a run blew up (in whichever process ran it).
     """
     check_duration(duration)
-    jobs = check_jobs(jobs) if can_fork() else 1
+    jobs = check_jobs(jobs) if can_fork() else 1  # still refuses jobs < 1 without fork
     out = Path(out_dir)
     base = paper_scenario(duration=duration, settle=settle)
     progress = Progress(2 * len(VARIANTS) + 1, "reproduce", enabled=show_progress)
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     plans = plan_runs(list(VARIANTS), jobs)
-    if len(plans) == 1:
-        mujoco_runs, linear_runs = run_variants(base, progress=progress)
-        _save_runs(mujoco_runs, out)
-        _figures(mujoco_runs, out)
-    else:
-        mujoco_runs, linear_runs = _run_forked(base, plans, out, progress=progress)
+    mujoco_runs, linear_runs = _run_plans(base, plans, out, progress=progress)
     doc = collect_metrics(mujoco_runs, linear_runs, settle=base.settle, scenario=base)
     doc["wall_time_s"] = round(time.perf_counter() - started, 3)
     write_json(out / "metrics.json", doc)
@@ -315,11 +286,11 @@ def reproduce(
     return doc, mujoco_runs
 
 
-def _run_forked(
+def _run_plans(
     base: Scenario, plans: Sequence[Sequence[Run]], out: Path, *, progress: Progress
 ) -> tuple[dict[str, Trajectory], dict[str, Trajectory]]:
-    """:func:`plan_runs`'s runs over this process and forked workers; figures and trajectories
-    written. Any error stops every worker."""
+    """:func:`plan_runs`'s runs over this process and forked workers (none for one job);
+    figures and trajectories written. Any error stops every worker."""
     _import_engines()  # once, before the fork: the workers inherit them
     names = list(VARIANTS)
     with contextlib.ExitStack() as stack:
@@ -335,7 +306,7 @@ def _run_forked(
         for run in plans[0]:
             mine[run] = run_one(base, VARIANTS, run)
             progress.advance(f"{run[0]} on {run[1]}")
-        _save_runs({name: t for (name, engine), t in mine.items() if engine == "mujoco"}, out)
+        _save_mujoco_runs(mine, out)
         _import_readers()  # while the workers run
 
         def fetch(run: Run) -> Trajectory:
@@ -376,12 +347,14 @@ def _worker_runs(
     for run in runs:
         done[run] = run_one(base, VARIANTS, run)
         yield run, done[run]
-    _save_runs({name: t for (name, engine), t in done.items() if engine == "mujoco"}, out)
+    _save_mujoco_runs(done, out)
 
 
-def _save_runs(runs: Mapping[str, Trajectory], out: Path) -> None:
-    for name, traj in runs.items():
-        traj.save(out / f"{name}.npz")
+def _save_mujoco_runs(runs: Mapping[Run, Trajectory], out: Path) -> None:
+    """The MuJoCo trajectories among ``runs``, as ``<variant>.npz`` in ``out``."""
+    for (name, engine), traj in runs.items():
+        if engine == "mujoco":
+            traj.save(out / f"{name}.npz")
 
 
 def _figures(mujoco_runs: Mapping[str, Trajectory], out: Path) -> None:
