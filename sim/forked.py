@@ -193,7 +193,9 @@ def _worker_main(
 def _error_message(exc: Exception) -> bytes:
     remote = "".join(traceback.format_exception(exc))
     try:
-        return pickle.dumps(("error", exc, remote))
+        data = pickle.dumps(("error", exc, remote))
+        pickle.loads(data)  # one whose __init__ wants other arguments pickles but won't load
+        return data
     except Exception:  # an exception that cannot be pickled: its type and message
         return pickle.dumps(("error", RuntimeError(f"{type(exc).__name__}: {exc}"), remote))
 

@@ -78,6 +78,22 @@ def test_an_exception_that_cannot_be_pickled_still_comes_back_as_one_line() -> N
         worker.wait()
 
 
+class NeedsTwo(Exception):
+    """Pickles (its args are one message) but cannot be unpickled (__init__ wants two)."""
+
+    def __init__(self, what: str, why: str) -> None:
+        super().__init__(f"{what}: {why}")
+
+
+def test_an_exception_that_cannot_be_unpickled_still_comes_back_as_one_line() -> None:
+    def work():
+        raise NeedsTwo("a case", "failed")
+        yield  # a generator
+
+    with Forked(work) as worker, pytest.raises(RuntimeError, match="NeedsTwo: a case: failed"):
+        worker.wait()
+
+
 def test_a_worker_that_dies_is_reported_not_waited_for() -> None:
     def work():
         yield "first", 1

@@ -75,7 +75,6 @@ from sim.sweep.grid import (
     case_id,
     case_label,
     load_sweep,
-    one_blas_thread,
     sweep_from_mapping,
 )
 from sim.sweep.league import (
@@ -116,7 +115,6 @@ __all__ = [
     "load_sweep",
     "local_client",
     "max_workers",
-    "one_blas_thread",
     "overall_improvement",
     "rows_frame",
     "run_case",

@@ -9,7 +9,8 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from sim.sweep.grid import Case, one_blas_thread
+from sim.resources import one_blas_thread
+from sim.sweep.grid import Case
 
 CaseFn = Callable[[Case], dict[str, Any]]
 

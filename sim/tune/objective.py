@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 
 from models.conventions import CORNERS
+from sim.resources import one_blas_thread
 from sim.scenario import Scenario
-from sim.sweep import actuators, flatten_metrics, one_blas_thread
+from sim.sweep import actuators, flatten_metrics
 from sim.sweep.grid import ROAD_DX
 from sim.tune.schema import Road, TuneSettings
 
