@@ -13,7 +13,9 @@ Prints one JSON line: ``us_per_step``, ``bare_us_per_step``, ``ratio``
 and, unless ``--skip-reproduce``: ``reproduce_no_video_s``, the wall time
 of the command line ``python -m sim reproduce --no-video --quiet`` (a fresh
 interpreter: start-up, imports, the runs, the files and exit; wall time,
-best of 3, every value in ``reproduce_no_video_all_s``), and
+best of 3, every value in ``reproduce_no_video_all_s``), in turns with the
+same command with ``--jobs 1`` (``reproduce_one_job_s``, best of 3: the
+baseline of the default ``--jobs``; ``reproduce_jobs_speedup`` the ratio), and
 ``reproduce_in_process_s``, the same work as one :func:`sim.reproduce.reproduce`
 call in this already-importing process (imports of the plotting libraries
 included the first time only).
@@ -65,10 +67,12 @@ def closed_loop(car: MujocoCar, road: SineRoad, duration: float) -> float:
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def reproduce_command_line(out: str) -> float:
-    """Wall seconds of ``python -m sim reproduce --no-video --quiet --out OUT``, exit included."""
+def reproduce_command_line(out: str, *options: str) -> float:
+    """Wall seconds of ``python -m sim reproduce --no-video --quiet --out OUT [options]``,
+    exit included."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    command = [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--out", out]
+    command = [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--out", out,
+               *options]  # fmt: skip
     start = time.perf_counter()
     subprocess.run(command, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - start
@@ -101,9 +105,14 @@ def main() -> None:
         from sim.reproduce import reproduce
 
         with tempfile.TemporaryDirectory() as out:
-            times = [reproduce_command_line(out) for _ in range(3)]
+            times, one_job = [], []
+            for _ in range(3):  # in turns: a disturbance hits both alike
+                times.append(reproduce_command_line(out))
+                one_job.append(reproduce_command_line(out, "--jobs", "1"))
             result["reproduce_no_video_s"] = round(min(times), 2)
             result["reproduce_no_video_all_s"] = [round(t, 2) for t in times]
+            result["reproduce_one_job_s"] = round(min(one_job), 2)
+            result["reproduce_jobs_speedup"] = round(min(one_job) / min(times), 3)
             start = time.perf_counter()
             reproduce(out, show_progress=False)
             result["reproduce_in_process_s"] = round(time.perf_counter() - start, 2)

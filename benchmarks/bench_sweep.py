@@ -7,20 +7,21 @@ process, one after the other:
 * ``serial``: ``workers=0``, in this process, the cases in batches of
   :data:`sim.sweep.case.BATCH_CASES` through :func:`sim.sweep.case.run_cases`
   (one :func:`sim.batch.batch_metrics` call each; its imports warmed first,
-  which favours the serial run). ``serial_s`` is its CPU time (one thread:
-  its wall time less what the shared machine took from it; never more than
-  ``serial_wall_s``, so the speedups below can only come out lower for it);
+  which favours the serial run). ``serial_s`` is its wall time, the clock
+  every speedup divides (``serial_cpu_s`` beside it: what the shared machine
+  took from it is the difference);
 * ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each,
   each Dask task one such batch (the same batches as the serial run), the
-  whole sweep :data:`PARALLEL_RUNS` times on the one cluster:
-  ``parallel_runs_s``, the best of them ``parallel_s``. ``startup_s`` is
-  starting the cluster (``distributed``'s import included; its workers forked
-  from this process, see :func:`sim.sweep.dask_client`) and a warm-up call on
-  each; ``speedup`` is end to end (``serial_s / (startup_s + parallel_s)``),
-  ``speedup_warm`` leaves the start-up out.
+  whole sweep :data:`PARALLEL_RUNS` times on the one cluster
+  (``parallel_runs_s``). ``startup_s`` is starting the cluster
+  (``distributed``'s import included; its workers forked from this process,
+  see :func:`sim.sweep.dask_client`) and a warm-up call on each. ``speedup``
+  is end to end, the first run after the start: ``serial_s / (startup_s +
+  parallel_s)`` with ``parallel_s`` that run's time; ``speedup_warm`` is the
+  best run without the start-up (a run on a cluster already up).
 
-The metrics of the serial run and of every parallel run are compared bit for bit
-(``identical``). Prints
+The metrics of the serial run and of every parallel run are compared bit for
+bit (``identical``). Prints
 one JSON line; ``case_s_serial`` and ``case_s_on_workers`` are the mean time
 of one case alone and with both cores busy, ``worker_rss_mib`` the resident
 memory of each worker after the run, ``fuzzy_table_s_per_worker`` the one-off
@@ -52,16 +53,15 @@ import os
 import tempfile
 import time
 
-import numpy as np
 import pandas as pd
 
-from sim.sweep import dask_client, run_sweep, sweep_from_mapping
+from sim.sweep import Sweep, dask_client, run_sweep, sweep_from_mapping
 from sim.sweep.case import BATCH_CASES, batches, run_cases
 from sim.sweep.league import write_league
 from sim.sweep.run import batch_order
 
 WORKERS = 2
-PARALLEL_RUNS = 2  # on the one cluster: the best of them counts
+PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the best is the warm figure
 SWEEP = {
     "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
     "grid": {
@@ -123,7 +123,7 @@ def _plain_chunks(chunks: list) -> list:
     return run_cases(chunks)
 
 
-def plain_parallel_s(sweep: object) -> float:
+def plain_parallel_s(sweep: Sweep) -> float:
     """Seconds for the sweep's batches on 2 plain processes (``multiprocessing``, forked
     from this one: no Dask, no row files): the same work as the sweep's tasks, so the
     ceiling of what any scheduler gets from this machine for these cases."""
@@ -161,7 +161,7 @@ def main() -> dict[str, float | int | bool]:
     with tempfile.TemporaryDirectory() as tmp:
         t0, c0 = time.perf_counter(), time.process_time()
         serial = run_sweep(sweep, f"{tmp}/serial", workers=0, show_progress=False)
-        serial_wall_s, serial_s = time.perf_counter() - t0, time.process_time() - c0
+        serial_s, serial_cpu_s = time.perf_counter() - t0, time.process_time() - c0
 
         t0 = time.perf_counter()
         with dask_client(workers=WORKERS) as client:
@@ -174,14 +174,14 @@ def main() -> dict[str, float | int | bool]:
                     run_sweep(sweep, f"{tmp}/parallel{k}", client=client, show_progress=False)
                 )
                 parallel_runs.append(time.perf_counter() - t1)
-            parallel_s = min(parallel_runs)
+            parallel_s = parallel_runs[0]  # end to end: the first run after the start
             rss = sorted(client.run(_rss_mib).values())
             fuzzy_s = max(client.run(_fuzzy_table_s).values())
         a = pd.read_parquet(f"{tmp}/serial/results.parquet")
         runs = [pd.read_parquet(f"{tmp}/parallel{k}/results.parquet") for k in range(PARALLEL_RUNS)]
     metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
     assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
-    b = runs[int(np.argmin(parallel_runs))]
+    b = runs[0]
     plain_s = plain_parallel_s(sweep)
     ceiling = [ceiling_before, cpu_ceiling()]
     result = {
@@ -191,14 +191,14 @@ def main() -> dict[str, float | int | bool]:
         "case_s_serial": round(float(a["wall_s"].mean()), 3),
         "case_s_on_workers": round(float(b["wall_s"].mean()), 3),
         "serial_s": round(serial_s, 2),
-        "serial_wall_s": round(serial_wall_s, 2),
+        "serial_cpu_s": round(serial_cpu_s, 2),
         "startup_s": round(startup_s, 2),
         "parallel_s": round(parallel_s, 2),
         "parallel_runs_s": [round(t, 2) for t in parallel_runs],
         "speedup": round(serial_s / (startup_s + parallel_s), 3),
-        "speedup_warm": round(serial_s / parallel_s, 3),
+        "speedup_warm": round(serial_s / min(parallel_runs), 3),
         "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
-        "cases_per_s_warm": round(len(sweep.cases) / parallel_s, 3),
+        "cases_per_s_warm": round(len(sweep.cases) / min(parallel_runs), 3),
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
         "cpu_ceiling": [round(c, 3) for c in ceiling],
