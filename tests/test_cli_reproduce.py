@@ -98,10 +98,13 @@ def _group(pgid: int) -> list[int]:
 @pytest.mark.parametrize(
     ("how", "code"), [("ctrl_c", 130), ("sigterm", 143), ("kill_parent", -signal.SIGKILL)]
 )
-def test_an_interrupted_reproduce_leaves_no_partial_file_and_no_process(
+def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     tmp_path, how, code
 ) -> None:
-    """Signalled while the worker simulates (the parent has written its own run)."""
+    """Signalled while the worker simulates (the parent has written its own run): the
+    signal's exit status and message, and no process left, the worker included. (No
+    file is being written at that moment; that a signalled worker removes the one it
+    was writing is ``tests/test_forked.py``'s.)"""
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--jobs", "2",
@@ -130,11 +133,3 @@ def test_an_interrupted_reproduce_leaves_no_partial_file_and_no_process(
     while _group(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _group(proc.pid) == []
-    left = sorted(p.name for p in out.iterdir())
-    assert "metrics.json" not in left
-    # The worker writes the fuzzy trajectories; SIGTERM (from the kernel when its parent
-    # is killed) removes its partial file. A kill -9 lets the parent clean up nothing
-    # (the next run removes what it left).
-    assert [n for n in left if n.startswith((".fuzzy_ideal.npz.", ".fuzzy_mr.npz."))] == []
-    if how != "kill_parent":
-        assert [n for n in left if n.startswith(".")] == []

@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 from test_sweep_case import _broken
@@ -269,9 +270,9 @@ def test_a_slow_table_is_rewritten_less_often(tmp_path, smoke, monkeypatch) -> N
         return real(self, rows)
 
     monkeypatch.setattr(Store, "write_table", slow)
-    start = time.perf_counter()
     run_sweep(smoke, tmp_path, workers=0, show_progress=False, table_interval_s=1e-3)
-    elapsed = time.perf_counter() - start
-    running = writes[1:-1]  # the first after the first row, then the final one
+    running = writes[:-1]  # the final table is written whatever the gap
     assert len(writes) < SMOKE_CASES  # not after every row
-    assert len(running) <= elapsed / (sweep_run.TABLE_SHARE * 0.2) + 1
+    # Each running rewrite waits TABLE_SHARE times the 0.2 s the one before took.
+    gaps = np.diff(running)
+    assert (gaps >= sweep_run.TABLE_SHARE * 0.2).all(), gaps
