@@ -100,7 +100,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     terminate_as_exit()
     check_duration(args.duration)
     runs = tuple(f"{name}.npz" for name in VARIANTS)
-    video = () if args.no_video else (_video_name(),)
+    if not args.no_video:  # only then: sim.render imports the renderer, SciPy and matplotlib
+        from sim.render import VIDEO_NAME, RenderUnavailable, comparison_runs, render_video
+    video = () if args.no_video else (VIDEO_NAME,)
     check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
     try:
         doc, runs = reproduce(
@@ -116,8 +118,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     )
     if args.no_video:
         return 0
-    from sim.render import VIDEO_NAME, RenderUnavailable, comparison_runs, render_video
-
     try:
         stats = render_video(
             comparison_runs(runs), Path(args.out) / VIDEO_NAME, show_progress=not args.quiet
@@ -127,13 +127,6 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         return EXIT_NO_VIDEO
     print(stats.summary())
     return 0
-
-
-def _video_name() -> str:
-    # Only with the video: sim.render.video imports the renderer, SciPy and matplotlib.
-    from sim.render import VIDEO_NAME
-
-    return VIDEO_NAME
 
 
 def _cmd_render(args: argparse.Namespace) -> int:

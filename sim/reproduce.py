@@ -54,18 +54,12 @@ def _column(name: str) -> tuple[str, str, float]:
     return name, f"{info['label']} [{unit}]", scale
 
 
-@functools.cache
-def table_metrics() -> tuple[tuple[str, str, float], ...]:
-    """The whole-car rows of ``metrics.md``: ``(name, label, scale)`` each."""
-    names = ("body_acc_rms", "body_acc_wk_rms", "body_acc_vdv", "pitch_acc_rms", "roll_acc_rms")
-    return tuple(_column(n) for n in names)
-
-
-@functools.cache
-def corner_metrics() -> tuple[tuple[str, str, float], ...]:
-    """The per-corner rows of ``metrics.md``: ``(name, label, scale)`` each."""
-    names = ("susp_defl_rms", "susp_travel_peak", "tyre_defl_rms", "tyre_load_rms", "force_rms")
-    return tuple(_column(n) for n in names)
+TABLE_METRICS = ("body_acc_rms", "body_acc_wk_rms", "body_acc_vdv", "pitch_acc_rms",
+                 "roll_acc_rms")  # fmt: skip
+"""The whole-car rows of ``metrics.md``."""
+CORNER_METRICS = ("susp_defl_rms", "susp_travel_peak", "tyre_defl_rms", "tyre_load_rms",
+                  "force_rms")  # fmt: skip
+"""The per-corner rows of ``metrics.md``."""
 
 
 def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
@@ -129,7 +123,8 @@ def metrics_markdown(doc: Mapping[str, Any]) -> str:
     """``metrics.md``: the same numbers as tables."""
     from sim.metrics import TrajectoryMetrics
 
-    table, corner_table = table_metrics(), corner_metrics()
+    table = [_column(name) for name in TABLE_METRICS]
+    corner_table = [_column(name) for name in CORNER_METRICS]
     names = list(doc["variants"])
     lines = [
         "# Paper scenario: metrics",
