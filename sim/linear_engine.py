@@ -58,6 +58,10 @@ class LinearCar:
             ``parallel``); ``False`` removes it (``replace``).
     """
 
+    row_slices = (STATE_POSITIONS, STATE_RATES, slice(2 * N_COORDS, 3 * N_COORDS))
+    """Where X, X' and X'' lie in a record row ``[s_k, x''_(k-1)]``; a batch keeps such rows."""
+    row_width = 3 * N_COORDS
+
     def __init__(
         self, params: VehicleParams, *, timestep: float = 0.001, passive_damping: bool = True
     ) -> None:
@@ -116,8 +120,10 @@ class LinearCar:
         """Allocate a record of ``n`` steps, starting from the state now, over ``road``
         (this plant reads its step ends)."""
         self._road_ends = road.ends
-        self._rec_s = np.empty((n + 1, 14))
-        self._rec_acc = np.empty((n, 7))
+        rows = np.empty((n + 1, self.row_width))  # row k: [s_k, x''_(k-1)]
+        rows[0, self.row_slices[2]] = 0.0
+        self._rows = rows
+        self._rec_s, self._rec_acc = rows[:, : 2 * N_COORDS], rows[1:, self.row_slices[2]]
         self._rec_s[0] = self._s
 
     def advance(self, k: int, force: np.ndarray) -> None:
@@ -135,15 +141,24 @@ class LinearCar:
 
     def recorded(self) -> dict[str, np.ndarray]:
         """The record: ``x``, ``xdot``, ``xddot`` (n, 7), ``ext``, ``ext_rate`` (n, 4)."""
-        x, xdot = self._rec_s[:-1, STATE_POSITIONS], self._rec_s[:-1, STATE_RATES]
-        t = self.linear.T
-        return {
-            "x": x,
-            "xdot": xdot,
-            "xddot": self._rec_acc,
-            "ext": x @ t.T,
-            "ext_rate": xdot @ t.T,
-        }
+        return self.record_of(self._rows)
+
+    def record_of(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """A record from rows ``[s_k, x''_(k-1)]`` (:meth:`begin_record`'s layout, as
+        :meth:`MujocoCar.record_of`; a batch keeps one such row per car and step).
+
+        Args:
+            rows: (n + 1, ..., 21): row ``k`` holds the state at step ``k`` and the
+                acceleration of step ``k - 1``.
+
+        Returns:
+            ``x``, ``xdot``, ``xddot`` (n, ..., 7) and ``ext``, ``ext_rate`` (n, ..., 4)
+            (the first three views of ``rows``).
+        """
+        pos, vel, acc = self.row_slices
+        x, xdot, t = rows[:-1, ..., pos], rows[:-1, ..., vel], self.linear.T
+        return {"x": x, "xdot": xdot, "xddot": rows[1:, ..., acc], "ext": x @ t.T,
+                "ext_rate": xdot @ t.T}  # fmt: skip
 
     def element_forces(
         self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,

@@ -45,6 +45,18 @@ UNSTABLE_WARNINGS = tuple(
 """The MuJoCo warnings that mean the simulation went unstable (``MjData.warning`` slots)."""
 
 
+def unstable_stats(data: mujoco.MjData) -> list:
+    """Live views of ``data``'s counters of :data:`UNSTABLE_WARNINGS`."""
+    return [data.warning[kind] for kind in UNSTABLE_WARNINGS]
+
+
+def unstable_message(stats: list) -> str:
+    """A description of the warnings counted in ``stats`` (:func:`unstable_stats`), or ``""``."""
+    if any(stat.number for stat in stats):
+        return "MuJoCo reported unstable accelerations"
+    return ""
+
+
 def _quiet_warning(message: str) -> None:
     """MuJoCo's warnings are counted in ``MjData.warning`` and reported by the runner
     as one line; the default handler would also print them to stderr."""
@@ -130,8 +142,7 @@ class MujocoCar:
         self._wheel_dof_slice = _as_slice(self.wheel_dof)
         self._qpos, self._qvel = self.data.qpos, self.data.qvel
         self._qacc = self.data.qacc
-        # Live views of the counters of the warnings that mean "unstable".
-        self._warning_stats = [self.data.warning[kind] for kind in UNSTABLE_WARNINGS]
+        self._warning_stats = unstable_stats(self.data)
         self._road_slice = _as_slice(self.road_mocap)
         self._mocap_z = self.data.mocap_pos[:, 2]
         self._ctrl = self.data.ctrl
@@ -154,11 +165,15 @@ class MujocoCar:
 
     def reset(self) -> None:
         """Back to the design pose at rest, road flat, forces zero."""
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = self._design_qpos
-        self.data.mocap_pos[self.road_mocap, 2] = self._road_base
-        mujoco.mj_forward(self.model, self.data)
+        self.reset_data(self.data)
         self._row = None
+
+    def reset_data(self, data: mujoco.MjData) -> None:
+        """:meth:`reset` on ``data``, any ``MjData`` of this model (a batch keeps one a car)."""
+        mujoco.mj_resetData(self.model, data)
+        data.qpos[:] = self._design_qpos
+        data.mocap_pos[self.road_mocap, 2] = self._road_base
+        mujoco.mj_forward(self.model, data)
 
     def set_road(self, heights: np.ndarray) -> None:
         """Road heights under the wheels, shape (4,), m (corner order)."""
@@ -284,9 +299,7 @@ class MujocoCar:
 
     def diverged(self) -> str:
         """A description of MuJoCo's instability warnings so far, or ``""``."""
-        if any(stat.number for stat in self._warning_stats):
-            return "MuJoCo reported unstable accelerations"
-        return ""
+        return unstable_message(self._warning_stats)
 
     def coords_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
         """Generalised coordinates from MuJoCo positions.

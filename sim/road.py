@@ -399,9 +399,23 @@ class RoadSamples:
         dt = float(times[1] - times[0])
         ends = road.heights(times)
         mid = road.heights(times[:-1] + dt / 2)
-        for heights in (ends, mid):
-            bad = ~np.isfinite(heights).all(axis=1)
-            if bad.any():
-                t_bad = times[int(np.argmax(bad))]
-                raise UserError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+        error = nonfinite_heights(ends, mid, times)
+        if error is not None:
+            raise error
         return cls(ends, mid)
+
+
+def nonfinite_heights(ends: np.ndarray, mid: np.ndarray, times: np.ndarray) -> UserError | None:
+    """The error naming the first time a road height is NaN or infinite, or None.
+
+    Args:
+        ends: heights at ``times``, (n + 1, 4), m.
+        mid: heights at the midpoints after ``times[:-1]``, (n, 4), m.
+        times: (n + 1,), s.
+    """
+    for heights in (ends, mid):
+        bad = ~np.isfinite(heights).all(axis=1)
+        if bad.any():
+            t_bad = times[int(np.argmax(bad))]
+            return UserError(f"road height is not finite (NaN or infinite) at t = {t_bad:.3f} s")
+    return None

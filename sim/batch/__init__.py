@@ -48,7 +48,7 @@ each car's step and observation through MuJoCo's ``mj_step`` and the BLAS
 ``dgemv`` that numpy's ``dot`` calls (found in numpy's own library and
 checked against ``dot`` at set-up; without it the plants fall back to a Python
 loop over the MuJoCo cars and one stacked product per linear vehicle, the
-latter equal to rounding: 2e-13, its MR current 4e-11). On MuJoCo a lockstep
+latter equal to rounding: 2e-13 relative, its MR current 4e-11). On MuJoCo a lockstep
 block of only fuzzy controllers and MR dampers runs each window in one call,
 car after car, so each ``MjData`` stays in cache over the window.
 

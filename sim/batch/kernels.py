@@ -45,6 +45,22 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
+from controllers.base import OBSERVATION_LAYOUT
+from models.conventions import N_COORDS, N_CORNERS, STATE_POSITIONS, STATE_RATES
+
+# Where each field lies in a packed observation, and the parts of a linear record row
+# [s, x''], written out: numba freezes globals into its cached machine code and would
+# not notice a change of the layouts they come from (editing these lines recompiles).
+_EXT, _EXT_RATE, _BODY_VEL, _WHEEL_VEL, _BODY_ACC, _X, _XDOT = 0, 4, 8, 12, 16, 20, 27
+_POS, _VEL, _ACC = 0, 7, 14
+_FROZEN = ((_EXT, _EXT_RATE, _BODY_VEL, _WHEEL_VEL, _BODY_ACC, _X, _XDOT), (_POS, _VEL, _ACC))
+_NOW = (
+    tuple(part.start for part in OBSERVATION_LAYOUT.values()),
+    (STATE_POSITIONS.start, STATE_RATES.start, STATE_RATES.stop),
+)
+if _NOW != _FROZEN:
+    raise ImportError("sim.batch.kernels: a packed layout changed; update the offsets above")
+
 # --------------------------------------------------------------------------- native calls
 
 
@@ -312,29 +328,31 @@ def linear_advance(
         obs: the packed observations after the step, (N, 34) (written; the
             layout of :data:`controllers.base.OBSERVATION_LAYOUT`).
     """
-    zc = z  # one car's input at a time: it stays in the first cache level
+    ns = 2 * N_COORDS  # z = [s (14), U, Q, Q+ (4 each)]; one car's at a time: it stays in cache
     for c in range(prev.shape[0]):
-        for k in range(14):
-            zc[k] = prev[c, k]
-        for k in range(4):
-            zc[14 + k] = force[c, k]
-            zc[18 + k] = start[c, k]
-            zc[22 + k] = end[c, k]
+        for k in range(ns):
+            z[k] = prev[c, k]
+        for k in range(N_CORNERS):
+            z[ns + k] = force[c, k]
+            z[ns + N_CORNERS + k] = start[c, k]
+            z[ns + 2 * N_CORNERS + k] = end[c, k]
         g = group[c]
         row = out[c]
-        _gemv(gemv, ilp64, maps[g], zc, row)
+        _gemv(gemv, ilp64, maps[g], z, row)
         o = obs[c]
-        x, xdot, acc = row[:7], row[7:14], row[14:21]
-        _gemv(gemv, ilp64, t_maps[g], x, o[0:4])
-        _gemv(gemv, ilp64, t_maps[g], xdot, o[4:8])
+        x = row[_POS : _POS + N_COORDS]
+        xdot = row[_VEL : _VEL + N_COORDS]
+        acc = row[_ACC : _ACC + N_COORDS]
+        _gemv(gemv, ilp64, t_maps[g], x, o[_EXT : _EXT + N_CORNERS])
+        _gemv(gemv, ilp64, t_maps[g], xdot, o[_EXT_RATE : _EXT_RATE + N_CORNERS])
         if body:
-            _gemv(gemv, ilp64, tb_maps[g], xdot, o[8:12])
-            _gemv(gemv, ilp64, tb_maps[g], acc, o[16:20])
-        for k in range(4):
-            o[12 + k] = xdot[wheels[k]]
-        for k in range(7):
-            o[20 + k] = x[k]
-            o[27 + k] = xdot[k]
+            _gemv(gemv, ilp64, tb_maps[g], xdot, o[_BODY_VEL : _BODY_VEL + N_CORNERS])
+            _gemv(gemv, ilp64, tb_maps[g], acc, o[_BODY_ACC : _BODY_ACC + N_CORNERS])
+        for k in range(N_CORNERS):
+            o[_WHEEL_VEL + k] = xdot[wheels[k]]
+        for k in range(N_COORDS):
+            o[_X + k] = x[k]
+            o[_XDOT + k] = xdot[k]
 
 
 @numba.njit(cache=True)
@@ -479,34 +497,33 @@ def mujoco_fuzzy_mr_window(
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
                 one = slice(c, c + 1)  # this car, as a (1, 4) batch
-                fuzzy_force(obs[one, 0:4], obs[one, 4:8], gx[one], gy[one], ku[one], table,
-                            anti, s, n, u_cmd[one])  # fmt: skip
+                fuzzy_force(obs[one, _EXT : _EXT + N_CORNERS],
+                            obs[one, _EXT_RATE : _EXT_RATE + N_CORNERS], gx[one], gy[one],
+                            ku[one], table, anti, s, n, u_cmd[one])  # fmt: skip
             force = logs[1, j, c : c + 1]
-            mr_deliver(u_cmd[c : c + 1], obs[c : c + 1, 4:8], current[c : c + 1], mr[c : c + 1],
-                       force)  # fmt: skip
+            mr_deliver(u_cmd[c : c + 1], obs[c : c + 1, _EXT_RATE : _EXT_RATE + N_CORNERS],
+                       current[c : c + 1], mr[c : c + 1], force)  # fmt: skip
             ok = True
-            for i in range(4):
+            for i in range(N_CORNERS):
                 logs[0, j, c, i], logs[2, j, c, i] = u_cmd[c, i], current[c, i]
                 if not abs(force[0, i]) < math.inf:
                     ok = False
             test = k % check == 0
             if test:
-                for i in range(4):
+                for i in range(_EXT, _EXT + N_CORNERS):
                     if not abs(o[i]) < limit_ext:
                         ok = False
-                for i in range(20, 27):
+                for i in range(_X, _X + N_COORDS):
                     if not abs(o[i]) < limit_angle:
                         ok = False
                 before[c] = o
-            for i in range(4):
+            for i in range(N_CORNERS):
                 mocap[i] = q_mid[j, c, i] if flat[c] else q_mid[j, c, i] + base[c, i]
             _mujoco_step(step, gemv, ilp64, addresses[c], sizes, ctrl_at[c], logs[1, j, c],
                          mocap_at[c], mocap, obs_maps[template[c]], rows[j + 1, c], o)  # fmt: skip
             if test:
-                stats = numba.carray(_ints(counters[c]), 2 * (kinds.max() + 1))
-                for kind in kinds:
-                    if stats[2 * kind] != 0:
-                        ok = False
+                if _warned(counters[c], kinds):
+                    ok = False
                 if not ok:
                     stopped[c, 0], stopped[c, 1] = j, 2
                     break
@@ -523,12 +540,18 @@ def mujoco_warned(counters: np.ndarray, kinds: np.ndarray, out: np.ndarray) -> N
         out: whether any of them is non-zero, (N,) (written).
     """
     for c in range(counters.shape[0]):
-        stats = numba.carray(_ints(counters[c]), 2 * (kinds.max() + 1))
-        warned = False
-        for k in kinds:
-            if stats[2 * k] != 0:
-                warned = True
-        out[c] = warned
+        out[c] = _warned(counters[c], kinds)
+
+
+@numba.njit(cache=True, inline="always")
+def _warned(counter: int, kinds: np.ndarray) -> bool:
+    """Whether the ``mjWarningStat`` array at address ``counter`` counts one of ``kinds``."""
+    stats = numba.carray(_ints(counter), 2 * (kinds.max() + 1))
+    warned = False  # a loop, not any(): numba compiles no generator here
+    for k in kinds:
+        if stats[2 * k] != 0:
+            warned = True
+    return warned
 
 
 # --------------------------------------------------------------------------- metrics

@@ -9,7 +9,6 @@ from typing import Any
 import numpy as np
 
 from models.conventions import WHEEL_COORDS, Coord
-from models.errors import UserError
 from sim.batch.plants import _make_plant
 from sim.batch.running import _RunningMetrics
 from sim.batch.stacked import (
@@ -27,6 +26,7 @@ from sim.batch.stacked import (
 )
 from sim.metrics import TrajectoryMetrics
 from sim.resources import one_blas_thread
+from sim.road import nonfinite_heights
 from sim.runner import (
     CHECK_EVERY,
     RUNAWAY_ANGLE,
@@ -101,9 +101,7 @@ def _run(
     *,
     metrics: bool,
     settle: Sequence[float] | None,
-    controllers: Sequence[Any] | None = None,
-    dampers: Sequence[Any] | None = None,
-    shared: dict | None = None,
+    shared: dict,
 ) -> list[Any]:
     """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car.
 
@@ -118,15 +116,13 @@ def _run(
     for v in set(vehicles):
         check_timestep(v, dt)
     count = len(scenarios)
-    shared = {"templates": {}, "datas": {}, "roads": {}} if shared is None else shared
     plants = [(s.vehicle, s.topology == "parallel") for s in scenarios]
     plant = _make_plant(engine, plants, dt, shared["templates"], shared["datas"])
-    controllers = _controllers(scenarios) if controllers is None else controllers
-    if dampers is None:  # as sim.scenario.simulate makes them (topology, device, demand)
-        dampers = [
-            s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
-            for s, c in zip(scenarios, controllers, strict=True)
-        ]
+    controllers = _controllers(scenarios)
+    dampers = [  # as sim.scenario.simulate makes them (topology, device, demand)
+        s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
+        for s, c in zip(scenarios, controllers, strict=True)
+    ]
     if hasattr(plant, "observe_body"):
         plant.observe_body = _reads_body(controllers)
     ctl_groups = [
@@ -193,12 +189,9 @@ def _run(
                 roads_full = q
             suspect = ~(_finite_cars(q, distinct[1]) & _finite_cars(q_mid, distinct[1]))
             for i in np.flatnonzero(alive & suspect):
-                bad = ~(np.isfinite(q[:, i]).all(axis=1))
-                bad_mid = ~(np.isfinite(q_mid[:, i]).all(axis=1))
-                if bad.any() or bad_mid.any():
-                    at = np.argmax(bad) if bad.any() else np.argmax(bad_mid)
-                    kill(i, UserError(f"road height is not finite (NaN or infinite) at "
-                                      f"t = {times[lo + at]:.3f} s"))  # fmt: skip
+                error = nonfinite_heights(q[:, i], q_mid[:, i], times[lo : hi + 1])
+                if error is not None:
+                    kill(i, error)
             obs = plant.obs
             if fused:  # the whole window in one call, car after car
                 stopped, before = plant.run_window(
@@ -276,10 +269,7 @@ def _run(
                     "tyre": q[:m] - x[:, :, WHEEL_COORDS],
                     "force": logs[1, :m],
                 }
-                sig["tyre_force"] = (
-                    plant.tyre_forces(sig["tyre"]) if hasattr(plant, "tyre_forces")
-                    else _tyre_forces(plant, element_groups, r, q, m, dt)
-                )  # fmt: skip
+                sig["tyre_force"] = _tyre_forces(plant, element_groups, r, q, m, dt)
                 if not alive.all():  # a failed car's numbers are not summed into anything
                     for value in sig.values():
                         value[:, ~alive] = 0.0

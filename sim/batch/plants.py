@@ -8,13 +8,11 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from models.conventions import WHEEL_COORDS
-from models.elements import linear_tyre_force
+from models.conventions import N_COORDS, WHEEL_COORDS
 from models.errors import UserError
-from models.linear import body_corner_matrix
 from models.params import VehicleParams
 from sim.batch.stacked import _N_OBS, _OBS, _groups, _index
-from sim.mujoco_engine import POS_VEL, UNSTABLE_WARNINGS
+from sim.mujoco_engine import POS_VEL, UNSTABLE_WARNINGS, unstable_message, unstable_stats
 from sim.scenario import ENGINES
 
 # --------------------------------------------------------------------------- plants
@@ -25,18 +23,6 @@ def _kernels() -> Any:
     from sim.batch import kernels
 
     return kernels
-
-
-def _packed_layout_is_the_kernels() -> bool:
-    """The kernels write the packed observation in this order (``OBSERVATION_LAYOUT``)."""
-    order = [("ext", 4), ("ext_rate", 4), ("body_vel", 4), ("wheel_vel", 4), ("body_acc", 4),
-             ("x", 7), ("xdot", 7)]  # fmt: skip
-    at = 0
-    for name, size in order:
-        if _OBS[name] != slice(at, at + size):
-            return False
-        at += size
-    return at == _N_OBS
 
 
 class _MujocoBatch:
@@ -64,12 +50,11 @@ class _MujocoBatch:
         self,
         plants: Sequence[tuple[VehicleParams, bool]],
         timestep: float,
-        templates: dict | None = None,
-        pool: dict | None = None,
+        templates: dict,
+        pool: dict,
     ) -> None:
         from sim.mujoco_engine import MujocoCar
 
-        templates = {} if templates is None else templates
         for v, passive in plants:
             if (v, passive, timestep) not in templates:
                 templates[v, passive, timestep] = MujocoCar(
@@ -77,7 +62,6 @@ class _MujocoBatch:
                 )
         self.cars = [templates[v, passive, timestep] for v, passive in plants]
         self.n = len(plants)
-        pool = {} if pool is None else pool
         taken: dict[int, int] = {}
         self.datas = []
         for car in self.cars:
@@ -89,10 +73,8 @@ class _MujocoBatch:
         car = self.cars[0]
         self.row_slices, self.width = car.row_slices, car.row_width  # [qpos, qvel, qacc, 1]
         self.obs = np.zeros((self.n, _N_OBS))
-        self._kinds = UNSTABLE_WARNINGS
-        # Live views of each car's counters of the warnings that mean "unstable".
-        self._stats = [[d.warning[k] for k in self._kinds] for d in self.datas]
-        self._kind_ids = np.array(self._kinds, dtype=np.int64)  # the kernels' copy
+        self._stats = [unstable_stats(d) for d in self.datas]
+        self._kind_ids = np.array(UNSTABLE_WARNINGS, dtype=np.int64)  # the kernels' copy
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = False  # MuJoCo may warn: every car's counters are checked
         self.template_groups = _groups(self.cars, id)  # cars of one MujocoCar
@@ -105,7 +87,6 @@ class _MujocoBatch:
         uniq = [self.cars[idx[0]] for idx in self.template_groups]
         self.native = (
             found is not None
-            and _packed_layout_is_the_kernels()
             and len({(c.model.nq, c.model.nv, c.model.nu, c.model.nmocap) for c in uniq}) == 1
             and all(kernels.gemv_matches_numpy(c._obs_map) for c in uniq)
         )
@@ -150,10 +131,7 @@ class _MujocoBatch:
         self.rows[:, :, -1] = 1.0
         self._hot = []
         for i, (car, d) in enumerate(zip(self.cars, self.datas, strict=True)):
-            mujoco.mj_resetData(car.model, d)
-            d.qpos[:] = car._design_qpos
-            d.mocap_pos[car.road_mocap, 2] = car._road_base
-            mujoco.mj_forward(car.model, d)
+            car.reset_data(d)
             row = self.rows[0, i]
             row[pos], row[vel], row[acc] = d.qpos, d.qvel, d.qacc
             car._obs_map.dot(row, out=self.obs[i])
@@ -231,12 +209,10 @@ class _MujocoBatch:
         damper._decay(dt)
         stopped = np.zeros((self.n, 2), dtype=np.int64)
         before = np.zeros_like(self.obs)
-        gx, gy, ku = controller._g
-        fuzzy = (gx, gy, ku, *controller._args[3:])
         self._window_kernel(
             self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
             self._flat, self._base, self._obs_maps, self._template, self._counters,
-            self._kind_ids, fuzzy, damper.params,
+            self._kind_ids, controller._args, damper.params,
             (first, every, check, *limits), q_mid, self.alive, u_cmd, damper.current,
             self.rows, self.obs, logs, stopped, before,
         )  # fmt: skip
@@ -265,9 +241,8 @@ class _MujocoBatch:
             omap.dot(row, out=obs)
 
     def warnings(self, i: int) -> str:
-        if any(stat.number for stat in self._stats[i]):
-            return "MuJoCo reported unstable accelerations"
-        return ""
+        """Car ``i``'s :meth:`MujocoCar.diverged`."""
+        return unstable_message(self._stats[i])
 
     def warned(self) -> np.ndarray:
         """Whether each car's MuJoCo has counted an "unstable" warning, (N,)."""
@@ -301,7 +276,8 @@ class _LinearBatch:
     (:func:`sim.batch.kernels.linear_advance`), so its record is the single
     run's bit for bit; where that ``dgemv`` is not found or does not give
     numpy's bits, one stacked product per distinct vehicle (:meth:`_advance_numpy`:
-    equal to rounding, 1e-13 relative, the MR coil current to 4e-11).
+    equal to rounding: 2e-13 relative, the MR coil current 4e-11, in 2 s of
+    ``tests/test_batch.py``'s mixed batch).
     """
 
     def __init__(self, plants: Sequence[tuple[VehicleParams, bool]], timestep: float) -> None:
@@ -318,31 +294,28 @@ class _LinearBatch:
             for i in idx:
                 self.cars[i] = car
             group[idx] = g
-            maps.append((car._step_map, car.linear.T, car._tb))
-            t, tb = car.linear.T, body_corner_matrix(car.params)
-            obs_map = np.zeros((_N_OBS, 21))  # from [s (14), x'' (7)]
-            obs_map[_OBS["ext"], :7] = t
-            obs_map[_OBS["ext_rate"], 7:14] = t
-            obs_map[_OBS["body_vel"], 7:14] = tb
-            obs_map[_OBS["wheel_vel"], 7:14] = np.eye(7)[WHEEL_COORDS]
-            obs_map[_OBS["body_acc"], 14:] = tb
-            obs_map[_OBS["x"], :7] = np.eye(7)
-            obs_map[_OBS["xdot"], 7:14] = np.eye(7)
-            self.groups.append((_index(idx, self.n), car._step_map.T.copy(), obs_map.T.copy()))
-        self.t_of = [car.linear.T for car in self.cars]
-        self._tyres = [(idx, self.cars[np.arange(self.n)[idx][0]],
-                        self.cars[np.arange(self.n)[idx][0]].linear.static_loads()[1])
-                       for idx, _, _ in self.groups]  # fmt: skip
+            t, tb = car.linear.T, car._tb
+            maps.append((car._step_map, t, tb))
+            pos, vel, acc = car.row_slices
+            eye = np.eye(N_COORDS)
+            obs_map = np.zeros((_N_OBS, car.row_width))  # from [s (14), x'' (7)]
+            obs_map[_OBS["ext"], pos] = t
+            obs_map[_OBS["ext_rate"], vel] = t
+            obs_map[_OBS["body_vel"], vel] = tb
+            obs_map[_OBS["wheel_vel"], vel] = eye[WHEEL_COORDS]
+            obs_map[_OBS["body_acc"], acc] = tb
+            obs_map[_OBS["x"], pos] = eye
+            obs_map[_OBS["xdot"], vel] = eye
+            # (cars, a car of them, its step and observation maps transposed)
+            self.groups.append((_index(idx, self.n), car, car._step_map.T.copy(), obs_map.T.copy()))
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
         self.observe_body = True  # False: no controller reads body_vel, body_acc (not computed)
         kernels = _kernels()
         self._natives = kernels.natives()
-        self.native = (
-            self._natives is not None
-            and _packed_layout_is_the_kernels()
-            and all(kernels.gemv_matches_numpy(a) for trio in maps for a in trio)
+        self.native = self._natives is not None and all(
+            kernels.gemv_matches_numpy(a) for trio in maps for a in trio
         )
         if self.native:
             self._kernel = kernels.linear_advance
@@ -378,7 +351,7 @@ class _LinearBatch:
         z[:, 18:22] = start
         z[:, 22:] = end
         out = self.rows[j + 1]
-        for idx, step_t, obs_t in self.groups:
+        for idx, _, step_t, obs_t in self.groups:
             if isinstance(idx, slice):
                 np.dot(z, step_t, out=out)
                 np.dot(out, obs_t, out=self.obs)
@@ -393,38 +366,29 @@ class _LinearBatch:
         """Never: (N,) False."""
         return np.zeros(self.n, dtype=bool)
 
-    def tyre_forces(self, defl: np.ndarray) -> np.ndarray:
-        """The tyre forces of :meth:`LinearCar.element_forces` from the deflections
-        ``q - x_wheel`` (m, N, 4), m: ``models.elements.linear_tyre_force``, (m, N, 4), N."""
-        out = np.empty(defl.shape)
-        for idx, car, static in self._tyres:
-            out[:, idx] = linear_tyre_force(defl[:, idx], static, car.params)
-        return out
-
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
         r = self.rows[: rows + 1]  # (rows + 1, N, 21)
-        x, xdot = r[:-1, :, :7], r[:-1, :, 7:14]
-        ext = np.empty((rows, self.n, 4))
-        ext_rate = np.empty((rows, self.n, 4))
-        for idx, _, _ in self.groups:
-            t = self.t_of[np.arange(self.n)[idx][0]]
-            ext[:, idx] = x[:, idx] @ t.T
-            ext_rate[:, idx] = xdot[:, idx] @ t.T
-        return {"x": x, "xdot": xdot, "xddot": r[1:, :, 14:], "ext": ext, "ext_rate": ext_rate}
+        if len(self.groups) == 1:  # one vehicle: x, xdot, xddot stay views of the record
+            return self.groups[0][1].record_of(r)
+        out = {k: np.empty((rows, self.n, w)) for k, w in (("x", 7), ("xdot", 7),
+               ("xddot", 7), ("ext", 4), ("ext_rate", 4))}  # fmt: skip
+        for idx, car, _, _ in self.groups:
+            for name, value in car.record_of(r[:, idx]).items():
+                out[name][:, idx] = value
+        return out
 
     def recorded(self, i: int, rows: int) -> dict[str, np.ndarray]:
-        r = self.rows[: rows + 1, i]
-        x, xdot, t = r[:-1, :7], r[:-1, 7:14], self.t_of[i]
-        return {"x": x, "xdot": xdot, "xddot": r[1:, 14:], "ext": x @ t.T, "ext_rate": xdot @ t.T}
+        """Car ``i``'s first ``rows`` steps, as :meth:`LinearCar.recorded`."""
+        return self.cars[i].record_of(self.rows[: rows + 1, i])
 
 
 def _make_plant(
     engine: str,
     plants: Sequence[tuple[VehicleParams, bool]],
     timestep: float,
-    templates: dict | None = None,
-    pool: dict | None = None,
+    templates: dict,
+    pool: dict,
 ) -> Any:
     """The batch plant of ``engine`` for (vehicle, passive damping kept) per car
     (``templates``, ``pool``: MuJoCo models and ``MjData`` shared between calls)."""

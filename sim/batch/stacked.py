@@ -10,7 +10,12 @@ from typing import Any
 import numpy as np
 
 from controllers.add import ADDController, SHADDController
-from controllers.base import OBSERVATION_LAYOUT, OBSERVATION_PACKED_SIZE, Observation
+from controllers.base import (
+    OBSERVATION_LAYOUT,
+    OBSERVATION_PACKED_SIZE,
+    Observation,
+    observation_from_packed,
+)
 from controllers.fuzzy import FuzzyController
 from controllers.passive import PassiveController
 from controllers.skyhook import GroundhookController, HybridController, SkyhookController
@@ -90,10 +95,11 @@ class _StackedFuzzy(_StackedController):
         super().__init__(controllers)
         obj = self.obj
         shape = (self.n, 4)
-        self._g = [np.ascontiguousarray(np.broadcast_to(getattr(obj, k), shape))
-                   for k in ("_gx", "_gy", "_ku")]  # fmt: skip
+        gains = [np.ascontiguousarray(np.broadcast_to(getattr(obj, k), shape))
+                 for k in ("_gx", "_gy", "_ku")]  # fmt: skip
         surface = obj.surface
-        self._args = (*self._g, np.ascontiguousarray(surface.table).ravel(),
+        # fuzzy_force's arguments after e, ec (the fused window's too)
+        self._args = (*gains, np.ascontiguousarray(surface.table).ravel(),
                       np.ascontiguousarray(surface.anti).ravel().view(np.uint8),
                       float(surface.scale), int(surface.n))  # fmt: skip
         from sim.batch.kernels import fuzzy_force  # numba: only here, not on import
@@ -137,7 +143,7 @@ class _PerCarController:
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         return np.array(
             [
-                c.command(_observation(t, o, r))
+                c.command(observation_from_packed(t, o, r))
                 for c, o, r in zip(self.controllers, obs, road, strict=True)
             ]
         )
@@ -162,17 +168,10 @@ class StackedMR:
     mode = "mr"
 
     def __init__(self, dampers: Sequence[MRDamperMode]) -> None:
-        params = [d.device.params for d in dampers]
-
-        def col(name: str) -> np.ndarray:
-            return np.array([getattr(p, name) for p in params], dtype=float)
-
-        # Per car: c0_off, c0_per_amp, fy_off, fy_per_amp, 1 / v0, i_max, exp(-dt / tau).
-        self.params = np.stack(
-            [col("c0_off"), col("c0_per_amp"), col("fy_off"), col("fy_per_amp"),
-             1.0 / col("v0"), col("i_max"), np.ones(len(params))], axis=1,
-        )  # fmt: skip
-        self.tau = [p.tau for p in params]
+        # Per car: the scalar path's c0_off, c0_per_amp, fy_off, fy_per_amp, 1 / v0, i_max,
+        # then exp(-dt / tau) (set by _decay).
+        self.params = np.array([(*d._p, 1.0) for d in dampers], dtype=float)
+        self.tau = [d.device.params.tau for d in dampers]
         self._dt = -1.0
         from sim.batch.kernels import mr_deliver  # numba: only here, not on import
 
@@ -192,8 +191,7 @@ class StackedMR:
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Forces and the new coil currents, each (G, 4), for demands ``u`` (N) at rates ``v``
         (m/s), (G, 4); ``current`` is a new array each call (it is logged)."""
-        if dt != self._dt:
-            self._decay(dt)
+        self._decay(dt)
         force = np.empty(u.shape)
         self.current = self.current.copy()
         self._kernel(u, v, self.current, self.params, force)
