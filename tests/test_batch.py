@@ -36,7 +36,8 @@ FIELDS = ("t", "x", "xdot", "xddot", "ext", "ext_rate", "road", "force_cmd", "fo
 
 def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
     """Scenarios differing in road, vehicle, controller, options, damper mode and topology,
-    with wheels lifting off and stops hit (a 10 cm pothole, ISO D at 30 m/s)."""
+    with wheels lifting off and stops hit (a 10 cm pothole, ISO D at 30 m/s), and one
+    car whose tyres are damped (``c_tyre``: the plants' tyre-damper controls)."""
     heavy = VehicleParams.paper().replace(m_body=1.3 * VehicleParams.paper().m_body)
     iso = {
         "type": "iso8608",
@@ -87,6 +88,8 @@ def _mixed(engine: str, duration: float = 0.6) -> list[Scenario]:
         base.replace(name="passive-replace-pothole", controller="passive", damper="mr",
                      topology="replace", road=pothole),
         base.replace(name="fuzzy-ideal-rough", controller="fuzzy", road=rough),
+        base.replace(name="damped-tyre-pothole", controller="skyhook", damper="mr",
+                     vehicle=VehicleParams.paper().replace(c_tyre=500.0), road=pothole),
     ]  # fmt: skip
 
 
@@ -112,37 +115,41 @@ def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
     return 0.0 if scale == 0 else float(np.nanmax(np.abs(a - b)) / scale)
 
 
-def test_linear_batch_equals_single_runs_to_1e12():
+def test_linear_batch_equals_single_runs_bit_for_bit():
     # Each car's matrix-vector products go through the BLAS dgemv numpy's own
     # dot calls (sim.batch.kernels), the controllers and dampers through the
-    # scalar paths' arithmetic: bit for bit where that dgemv is found (here).
-    # The bound is 1e-12 for every field, the MR coil current included: the
-    # current (demand - a0) / a1 with a1 proportional to |d'| amplifies any
-    # rounding of the extension rate near d' = 0 (4e-11 with stacked products).
+    # scalar paths' arithmetic: bit for bit. Where that dgemv is not found the
+    # batch takes stacked products, held to rounding by the next test.
+    if kernels.natives() is None:
+        pytest.skip("numpy's BLAS dgemv not found: the stacked fallback (next test)")
     scenarios = _mixed("linear", duration=2.0)
-    batch = simulate_batch(scenarios)
-    worst = {}
-    for s, traj in zip(scenarios, batch, strict=True):
+    for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
         single = simulate(s)
         for name in FIELDS:
-            a, b = getattr(traj, name), getattr(single, name)
-            np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
-            if not np.isnan(b).all():
-                worst[name] = max(worst.get(name, 0.0), _max_rel(a, b))
-    assert max(worst.values()) <= 1e-12, worst
-    if kernels.natives() is not None:
-        assert max(worst.values()) == 0.0, worst
+            np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
+                                          err_msg=f"{s.name}: {name}")  # fmt: skip
 
 
 def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
     # Without the native calls (another BLAS): MuJoCo steps car by car in
     # Python (bit for bit still), the linear plant as one stacked product per
-    # vehicle (rounding: 1e-12, its MR current 1e-9, see the test above).
+    # vehicle: rounding, 1e-12 of each field, 1e-9 of the MR current, whose
+    # (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's rounding near d' = 0.
     scenarios = _mixed("mujoco", duration=0.3)[:6]
     compiled = simulate_batch(scenarios)
     linear = _mixed("linear", duration=1.0)
     compiled_linear = simulate_batch(linear)
     monkeypatch.setattr(kernels, "natives", lambda: None)
+    fallbacks = []  # the fallback paths did run: counted
+    for cls, name in ((plants._MujocoBatch, "_advance_python"),
+                      (plants._LinearBatch, "_advance_numpy")):  # fmt: skip
+        real = getattr(cls, name)
+
+        def counted(self, *args, _real=real, _name=name):
+            fallbacks.append(_name)
+            return _real(self, *args)
+
+        monkeypatch.setattr(cls, name, counted)
     for a, b in zip(simulate_batch(scenarios), compiled, strict=True):
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
@@ -151,12 +158,15 @@ def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
             x, y = getattr(a, name), getattr(b, name)
             if not np.isnan(y).all():
                 assert _max_rel(x, y) <= (1e-9 if name == "current" else 1e-12), name
+    assert {"_advance_python", "_advance_numpy"} <= set(fallbacks)
 
 
 def test_blocks_and_short_windows_change_nothing(monkeypatch):
     # MuJoCo cars run in blocks, metrics-only batches in windows of fewer
-    # steps for many cars: a block of 3 cars and windows of 7 steps (settle
-    # inside a window) give the same metrics as one block and long windows.
+    # steps for many cars: blocks of 3 cars and windows of 50 car-steps (16
+    # steps, the settle inside one) give the same metrics as one block and long
+    # windows, to the summation order of the windows (measured: 1 ulp, 1.2e-16;
+    # 1e-14 leaves room), and the same trajectories bit for bit.
     scenarios = _mixed("mujoco", duration=0.3)[:7]
     whole = batch_metrics(scenarios, settle=0.1)
     trajectories = simulate_batch(scenarios)
@@ -165,11 +175,12 @@ def test_blocks_and_short_windows_change_nothing(monkeypatch):
     for a, b in zip(batch_metrics(scenarios, settle=0.1), whole, strict=True):
         for key, value in b.flat().items():
             if isinstance(value, float):
-                assert a.flat()[key] == pytest.approx(value, rel=1e-12, abs=1e-300), key
+                assert a.flat()[key] == pytest.approx(value, rel=1e-14, abs=1e-300), key
             else:
                 assert a.flat()[key] == value, key
     for a, b in zip(simulate_batch(scenarios), trajectories, strict=True):
-        np.testing.assert_array_equal(a.x, b.x)
+        for name in FIELDS:
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 def _fuzzy_mr(duration: float) -> list[Scenario]:
@@ -241,7 +252,9 @@ def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch):
 def test_compiled_fold_equals_numpy_reference():
     # The compiled fold against the plain numpy/scipy one, window by window,
     # with the metric window starting inside the second one: the same terms
-    # summed in the same order but for numpy's pairwise sums (1e-13).
+    # summed in the same order but for numpy's pairwise sums (measured: 4.8e-16
+    # relative on the sums, the filter state exact); 1e-14 leaves room for a
+    # build whose scipy fuses multiply-adds in the filter.
     rng = np.random.default_rng(5)
     vehicles = [VehicleParams.paper()] * 3
     settle = np.array([0.0, 0.012, 0.03])
@@ -257,10 +270,10 @@ def test_compiled_fold_equals_numpy_reference():
         ref.add_reference(t, sig)
     np.testing.assert_array_equal(fast.count, ref.count)
     for key in ref.sums:
-        np.testing.assert_allclose(fast.sums[key], ref.sums[key], rtol=1e-13, atol=0, err_msg=key)
+        np.testing.assert_allclose(fast.sums[key], ref.sums[key], rtol=1e-14, atol=0, err_msg=key)
     for key in ref.peaks:
         np.testing.assert_array_equal(fast.peaks[key], ref.peaks[key])
-    np.testing.assert_allclose(fast.zi, ref.zi, rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(fast.zi, ref.zi, rtol=1e-14, atol=1e-300)
 
 
 def test_numba_is_imported_by_the_batch_only():
@@ -362,8 +375,11 @@ def test_stacked_mr_equals_scalar_damper_over_a_sequence():
             np.testing.assert_array_equal(force[i], f)
             np.testing.assert_array_equal(current[i], c)
         ref_force, ref_current = reference.deliver_reference(u, v, 0.001)
-        np.testing.assert_allclose(ref_force, force, rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(ref_current, current, rtol=1e-9, atol=1e-12)
+        # numpy's tanh is within an ulp or two of libm's, and the inverse model
+        # carries it through (measured: 6.6e-16 and 2.3e-13 N on the force, 6.2e-16
+        # and 4.4e-16 A on the current): 100 times that, for other builds' tanh.
+        np.testing.assert_allclose(ref_force, force, rtol=1e-13, atol=1e-11)
+        np.testing.assert_allclose(ref_current, current, rtol=1e-13, atol=1e-14)
 
 
 def test_a_diverging_car_fails_alone():
