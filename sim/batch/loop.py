@@ -269,7 +269,10 @@ def _run(
                     "tyre": q[:m] - x[:, :, WHEEL_COORDS],
                     "force": logs[1, :m],
                 }
-                sig["tyre_force"] = _tyre_forces(plant, element_groups, r, q, m, dt)
+                sig["tyre_force"] = (
+                    plant.tyre_forces(sig["tyre"]) if hasattr(plant, "tyre_forces")
+                    else _tyre_forces(plant, element_groups, r, q, m, dt)
+                )  # fmt: skip
                 if not alive.all():  # a failed car's numbers are not summed into anything
                     for value in sig.values():
                         value[:, ~alive] = 0.0

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from models.conventions import N_COORDS, WHEEL_COORDS
+from models.elements import linear_tyre_force
 from models.errors import UserError
 from models.params import VehicleParams
 from sim.batch.stacked import _N_OBS, _OBS, _groups, _index
@@ -365,6 +366,15 @@ class _LinearBatch:
     def warned(self) -> np.ndarray:
         """Never: (N,) False."""
         return np.zeros(self.n, dtype=bool)
+
+    def tyre_forces(self, defl: np.ndarray) -> np.ndarray:
+        """:meth:`LinearCar.element_forces`' tyre forces from the deflections ``q - x_wheel``
+        the loop already holds, (m, N, 4), m -> N: the same arithmetic, without the
+        generic path's copies of the window (5 % of a linear car-step at N = 1024)."""
+        out = np.empty(defl.shape)
+        for idx, car, _, _ in self.groups:
+            out[:, idx] = linear_tyre_force(defl[:, idx], car._static_tyre, car.params)
+        return out
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
