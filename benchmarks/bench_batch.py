@@ -15,8 +15,8 @@ Figures (one JSON line):
   and the load of its cached kernels, once a process), made before any timing
   and so out of every rate, like the set-up;
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
-* ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (best
-  of two, the set-up of its ``MjData`` taken out) over a bare loop of
+* ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (the set-up
+  of its ``MjData`` taken out) over a bare loop of
   ``mj_step`` with only the road driven, same model, same run (best of eight:
   five in turns with the single runs before the batches, three after) (floor 1.2);
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
@@ -67,7 +67,7 @@ blind to the other processes of a shared machine, which wall time is not."""
 
 # Simulated seconds per batch size: about 1-2 s of wall time each.
 DURATIONS = {
-    "linear": {1: 1.0, 64: 1.0, 1024: 0.5},
+    "linear": {1: 1.0, 64: 1.0, 1024: 1.0},
     "mujoco": {1: 0.5, 64: 0.3, 1024: 0.1},
     "lumped": {1: 0.3, 64: 0.05, 1024: 0.02},  # car by car inside the batch (sim.batch)
 }
@@ -153,21 +153,21 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
     """Car-steps per second in the steady state, and the set-up time of each batch, s.
 
     The set-up (one ``MjData`` per car, about 1.5 ms each here; controllers,
-    roads) is timed by a batch of 10 steps and taken out of the rate.
+    roads) is timed by a batch of 10 steps and taken out of the rate. At N = 1024
+    (the floors' figures) each of the two batches is the best of three.
     """
     rate: dict[str, dict[int, float]] = {}
     setup: dict[str, dict[int, float]] = {}
     for engine, sizes in DURATIONS.items():
         rate[engine], setup[engine] = {}, {}
         for n, duration in sizes.items():
-            repeats = 2 if n == 1024 else 1  # the figures the ratios use: best of two
-            best = 0.0
-            for _ in range(repeats):
-                short = _wall(engine, n, 0.01)
-                wall = _wall(engine, n, duration)
-                steps = round(duration / 0.001) - 10
-                best = max(best, n * steps / (wall - short))
-            rate[engine][n] = best
+            repeats = 3 if n == 1024 else 1  # the figures the ratios use: best of three
+            # Each of the two runs' least disturbed time: the shortest set-up taken from
+            # the shortest run (a set-up slowed by the host only lowers the rate).
+            short = min(_wall(engine, n, 0.01) for _ in range(repeats))
+            wall = min(_wall(engine, n, duration) for _ in range(repeats))
+            steps = round(duration / 0.001) - 10
+            rate[engine][n] = n * steps / (wall - short)
             setup[engine][n] = short
     return rate, setup
 

@@ -83,6 +83,12 @@ class LinearCar:
         # leaves in qacc, so both plants record the same quantity (centred at
         # t_k + dt / 2), exact for this discretisation.
         self._step_map = np.vstack((advance, (advance[STATE_RATES] - rates_now) / self._dt))
+        t = self.linear.T
+        # The step's product also gives what the controller reads, T X and T X' after
+        # the step, (29, 26): one product a step instead of three (T from the new X, X').
+        self._step_ext_map = np.vstack(
+            (self._step_map, t @ advance[STATE_POSITIONS], t @ advance[STATE_RATES])
+        )
         self._tb = body_corner_matrix(params)
         self.reset()
 
@@ -98,23 +104,29 @@ class LinearCar:
         self._road = np.zeros(4)
         self._road_next = np.zeros(4)
         self._acc = np.zeros(7)
+        self._ext = np.zeros(4)
+        self._ext_rate = np.zeros(4)
 
     def set_force(self, force: np.ndarray) -> None:
         """Damper forces held over the next step, shape (4,), N."""
         self._force = np.asarray(force, dtype=float)
 
     def step(self) -> None:
-        """Advance one timestep exactly; keeps the step's average acceleration.
+        """Advance one timestep exactly; keeps the step's average acceleration and the
+        extensions and their rates after the step.
 
-        One product: ``[s_k+1; X''] = W [s_k; U; Q_k; Q_k+1]`` with
+        One product: ``[s_k+1; X''; T X_k+1; T X'_k+1] = W [s_k; U; Q_k; Q_k+1]`` with
         ``s_k+1 = Phi s_k + G0 U + (G0 - G1) Q_k + G1 Q_k+1`` and
-        ``X'' = (X'_k+1 - X'_k) / dt``.
+        ``X'' = (X'_k+1 - X'_k) / dt`` (the last two parts ``T`` times the first's
+        rows, folded into ``W``: equal to ``T X`` to rounding).
         """
-        out = self._step_map.dot(
+        out = self._step_ext_map.dot(
             np.concatenate((self._s, self._force, self._road, self._road_next))
         )
         self._s = out[:14]
-        self._acc = out[14:]
+        self._acc = out[14:21]
+        self._ext = out[21:25]
+        self._ext_rate = out[25:]
 
     def begin_record(self, n: int, road: RoadSamples) -> None:
         """Allocate a record of ``n`` steps, starting from the state now, over ``road``
@@ -195,19 +207,18 @@ class LinearCar:
         return self._acc.copy()
 
     def extension(self) -> np.ndarray:
-        """``T X``, shape (4,), m."""
-        return self.linear.T @ self._s[STATE_POSITIONS]
+        """``T X`` (from the last step's product, :meth:`step`), shape (4,), m."""
+        return self._ext.copy()
 
     def extension_rate(self) -> np.ndarray:
-        """``T X'``, shape (4,), m/s."""
-        return self.linear.T @ self._s[STATE_RATES]
+        """``T X'`` (from the last step's product), shape (4,), m/s."""
+        return self._ext_rate.copy()
 
     def observe_floats(self) -> list[float]:
         """:meth:`observe`'s fields :data:`controllers.base.FLOAT_FIELDS` now, one list of
-        floats laid out as :data:`controllers.base.FLOAT_LAYOUT`, by :meth:`observe`'s
-        own products (the same values bit for bit, tested): the runner's float path."""
-        x, xdot, t = self._s[STATE_POSITIONS], self._s[STATE_RATES], self.linear.T
-        return (t @ x).tolist() + (t @ xdot).tolist() + x.tolist()
+        floats laid out as :data:`controllers.base.FLOAT_LAYOUT` (the same values bit
+        for bit, tested): the runner's float path."""
+        return self._ext.tolist() + self._ext_rate.tolist() + self._s[STATE_POSITIONS].tolist()
 
     def observe(self, t: float, road: np.ndarray) -> Observation:
         """What a controller sees now, as :meth:`MujocoCar.observe`.
@@ -220,8 +231,8 @@ class LinearCar:
         tb = self._tb
         return Observation(
             t=t,
-            ext=self.linear.T @ x,
-            ext_rate=self.linear.T @ xdot,
+            ext=self._ext.copy(),
+            ext_rate=self._ext_rate.copy(),
             body_vel=tb @ xdot,
             wheel_vel=xdot[WHEEL_COORDS].copy(),
             body_acc=tb @ self._acc,

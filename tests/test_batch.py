@@ -183,9 +183,9 @@ def test_blocks_and_short_windows_change_nothing(monkeypatch):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
-def _fuzzy_mr(duration: float) -> list[Scenario]:
+def _fuzzy_mr(duration: float, engine: str = "mujoco") -> list[Scenario]:
     """The paper's loop (fuzzy controller, MR damper) on several roads, vehicles, gains."""
-    mixed = _mixed("mujoco", duration=duration)
+    mixed = _mixed(engine, duration=duration)
     base = mixed[0]
     paper = FuzzyController.paper()
     return [
@@ -209,34 +209,50 @@ def test_one_scenario_many_times_equals_its_single_run(engine):
             np.testing.assert_array_equal(getattr(traj, name), getattr(single[s.name], name))
 
 
-def test_fused_window_equals_single_runs(monkeypatch):
-    # A batch of only fuzzy + MR cars on MuJoCo runs each window in one compiled
-    # call, car after car: still each car's single run, bit for bit.
-    calls = []
-    run_window = plants._MujocoBatch.run_window
+_PLANTS = {"mujoco": plants._MujocoBatch, "linear": plants._LinearBatch}
 
-    def counted(self: plants._MujocoBatch, *args: object, **kwargs: object) -> object:
+
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_fused_window_equals_single_runs(monkeypatch, engine):
+    # A batch of only fuzzy + MR cars runs each window in one compiled call (MuJoCo
+    # car after car, linear step after step): still each car's single run, bit for
+    # bit, and its metrics in short windows those of the lockstep loop, bit for bit.
+    if engine == "linear" and kernels.natives() is None:
+        pytest.skip("numpy's BLAS dgemv not found: no compiled linear plant")
+    calls = []
+    plant = _PLANTS[engine]
+    run_window = plant.run_window
+
+    def counted(self: object, *args: object, **kwargs: object) -> object:
         calls.append(1)
         return run_window(self, *args, **kwargs)
 
-    monkeypatch.setattr(plants._MujocoBatch, "run_window", counted)
-    scenarios = _fuzzy_mr(0.4)
+    monkeypatch.setattr(plant, "run_window", counted)
+    scenarios = _fuzzy_mr(0.4, engine)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
         single = simulate(s)
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
     assert calls
+    monkeypatch.setattr(loop, "CHUNK_CAR_STEPS", 50)  # windows of 10 steps, a restart each
+    fused = batch_metrics(scenarios, settle=0.1)
+    monkeypatch.setattr(plant, "fusable", lambda self, c, d: False)
+    for a, b in zip(fused, batch_metrics(scenarios, settle=0.1), strict=True):
+        assert a.flat() == b.flat()
 
 
-def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch):
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
     # A runaway limit tight enough to stop some cars: the compiled window stops
     # them where the lockstep loop does, with its message; the others run on.
-    scenarios = _fuzzy_mr(0.3)
+    if engine == "linear" and kernels.natives() is None:
+        pytest.skip("numpy's BLAS dgemv not found: no compiled linear plant")
+    scenarios = _fuzzy_mr(0.3, engine)
     monkeypatch.setattr(loop, "RUNAWAY_EXTENSION", 0.03)
     monkeypatch.setattr(runner, "RUNAWAY_EXTENSION", 0.03)  # the message names the value
     fused = simulate_batch(scenarios, errors="return")
-    monkeypatch.setattr(plants._MujocoBatch, "fusable", lambda self, c, d: False)
+    monkeypatch.setattr(_PLANTS[engine], "fusable", lambda self, c, d: False)
     plain = simulate_batch(scenarios, errors="return")
     assert any(isinstance(r, SimulationDiverged) for r in plain)
     assert not all(isinstance(r, SimulationDiverged) for r in plain)

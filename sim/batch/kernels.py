@@ -202,46 +202,52 @@ def fuzzy_force(
     Returns:
         False where an input is NaN (``out`` then incomplete), else True.
     """
-    top = float(n - 1)
-    last = n - 2
     for g in range(e.shape[0]):
         for c in range(e.shape[1]):
-            x = e[g, c] * gx[g, c] + s
-            if 0.0 <= x < top:
-                i = int(x)
-            elif x >= top:
-                x, i = top, last
-            elif x < 0.0:
-                x, i = 0.0, 0
-            else:
+            ok, v = _fuzzy_one(e[g, c] * gx[g, c] + s, ec[g, c] * gy[g, c] + s, flat, anti, n)
+            if not ok:
                 return False
-            y = ec[g, c] * gy[g, c] + s
-            if 0.0 <= y < top:
-                j = int(y)
-            elif y >= top:
-                y, j = top, last
-            elif y < 0.0:
-                y, j = 0.0, 0
-            else:
-                return False
-            fx = x - i
-            fy = y - j
-            k = i * n + j
-            f00 = flat[k]
-            if anti[k]:
-                if fx + fy <= 1.0:
-                    v = f00 + (flat[k + n] - f00) * fx + (flat[k + 1] - f00) * fy
-                else:
-                    f11 = flat[k + n + 1]
-                    v = f11 + (flat[k + 1] - f11) * (1.0 - fx) + (flat[k + n] - f11) * (1.0 - fy)
-            elif fx >= fy:
-                f10 = flat[k + n]
-                v = f00 + (f10 - f00) * fx + (flat[k + n + 1] - f10) * fy
-            else:
-                f01 = flat[k + 1]
-                v = f00 + (f01 - f00) * fy + (flat[k + n + 1] - f01) * fx
             out[g, c] = ku[g, c] * v
     return True
+
+
+@numba.njit(cache=True, inline="always")
+def _fuzzy_one(
+    x: float, y: float, flat: np.ndarray, anti: np.ndarray, n: int
+) -> tuple[bool, float]:
+    """The table's value at grid point ``(x, y)`` (clamped to the grid), and False
+    where either is NaN (:func:`fuzzy_force`'s corner)."""
+    top = float(n - 1)
+    last = n - 2
+    if 0.0 <= x < top:
+        i = int(x)
+    elif x >= top:
+        x, i = top, last
+    elif x < 0.0:
+        x, i = 0.0, 0
+    else:
+        return False, 0.0
+    if 0.0 <= y < top:
+        j = int(y)
+    elif y >= top:
+        y, j = top, last
+    elif y < 0.0:
+        y, j = 0.0, 0
+    else:
+        return False, 0.0
+    fx = x - i
+    fy = y - j
+    k = i * n + j
+    # Each triangle's interpolation in full, then one chosen: the same arithmetic as
+    # branches, without the branches' mispredictions (which triangle varies car to car).
+    f00, f10, f01, f11 = flat[k], flat[k + n], flat[k + 1], flat[k + n + 1]
+    lower = f00 + (f10 - f00) * fx + (f01 - f00) * fy
+    upper = f11 + (f01 - f11) * (1.0 - fx) + (f10 - f11) * (1.0 - fy)
+    below = f00 + (f10 - f00) * fx + (f11 - f10) * fy
+    above = f00 + (f01 - f00) * fy + (f11 - f01) * fx
+    if anti[k]:
+        return True, lower if fx + fy <= 1.0 else upper
+    return True, below if fx >= fy else above
 
 
 @numba.njit(cache=True)
@@ -263,29 +269,36 @@ def mr_deliver(
         force: delivered forces, (G, 4), N (written).
     """
     for g in range(u.shape[0]):
-        c0_off, c0_amp = params[g, 0], params[g, 1]
-        fy_off, fy_amp = params[g, 2], params[g, 3]
-        inv_v0, i_max, decay = params[g, 4], params[g, 5], params[g, 6]
         for c in range(u.shape[1]):
-            ug, vg = u[g, c], v[g, c]
-            if vg > 0.0:
-                shape = math.tanh(vg * inv_v0)
-                a0 = c0_off * vg + fy_off * shape
-                a1 = c0_amp * vg + fy_amp * shape
-                command = (-ug - a0) / a1 if -ug > a0 and a1 > 1e-9 else 0.0
-            elif vg < 0.0:
-                shape = math.tanh(-vg * inv_v0)
-                a0 = -c0_off * vg + fy_off * shape
-                a1 = -c0_amp * vg + fy_amp * shape
-                command = (ug - a0) / a1 if ug > a0 and a1 > 1e-9 else 0.0
-            else:
-                a0 = a1 = command = 0.0
-            if command > i_max:
-                command = i_max
-            i_new = command + (current[g, c] - command) * decay
-            current[g, c] = i_new
-            f = a0 + i_new * a1
-            force[g, c] = -f if vg > 0.0 else f
+            current[g, c], force[g, c] = _mr_one(params, g, u[g, c], v[g, c], current[g, c])
+
+
+@numba.njit(cache=True, inline="always")
+def _mr_one(
+    params: np.ndarray, g: int, ug: float, vg: float, current: float
+) -> tuple[float, float]:
+    """One corner of :func:`mr_deliver`: the new coil current and the force, for the
+    demand ``ug`` at the rate ``vg`` with the coil at ``current``, car ``g``'s ``params``."""
+    c0_off, c0_amp = params[g, 0], params[g, 1]
+    fy_off, fy_amp = params[g, 2], params[g, 3]
+    inv_v0, i_max, decay = params[g, 4], params[g, 5], params[g, 6]
+    if vg > 0.0:
+        shape = math.tanh(vg * inv_v0)
+        a0 = c0_off * vg + fy_off * shape
+        a1 = c0_amp * vg + fy_amp * shape
+        command = (-ug - a0) / a1 if -ug > a0 and a1 > 1e-9 else 0.0
+    elif vg < 0.0:
+        shape = math.tanh(-vg * inv_v0)
+        a0 = -c0_off * vg + fy_off * shape
+        a1 = -c0_amp * vg + fy_amp * shape
+        command = (ug - a0) / a1 if ug > a0 and a1 > 1e-9 else 0.0
+    else:
+        a0 = a1 = command = 0.0
+    if command > i_max:
+        command = i_max
+    i_new = command + (current - command) * decay
+    f = a0 + i_new * a1
+    return i_new, -f if vg > 0.0 else f
 
 
 # --------------------------------------------------------------------------- plants
@@ -301,7 +314,6 @@ def linear_advance(
     end: np.ndarray,
     group: np.ndarray,
     maps: np.ndarray,
-    t_maps: np.ndarray,
     tb_maps: np.ndarray,
     wheels: np.ndarray,
     body: bool,
@@ -317,42 +329,54 @@ def linear_advance(
         force: damper forces held over the step, (N, 4), N.
         start, end: road heights at the step's ends, (N, 4), m.
         group: each car's vehicle, (N,) indices into the maps.
-        maps: step matrices ``W`` of ``[s', x''] = W [s; U; Q; Q+]``, (G, 21, 26).
-        t_maps: extension matrices ``T``, (G, 4, 7).
+        maps: step matrices ``W`` of ``[s', x'', T x', T xdot'] = W [s; U; Q; Q+]``
+            (``LinearCar._step_ext_map``), (G, 29, 26).
         tb_maps: body-corner matrices, (G, 4, 7).
         wheels: the wheel coordinates' indices, (4,).
         body: observe the body-corner velocities and accelerations too (two
             products a car; False leaves them as they are: no controller reads them).
-        z: scratch, (26,).
+        z: scratch, (26 + 29,).
         out: the state after the step, (N, 21) (written).
         obs: the packed observations after the step, (N, 34) (written; the
             layout of :data:`controllers.base.OBSERVATION_LAYOUT`).
     """
-    ns = 2 * N_COORDS  # z = [s (14), U, Q, Q+ (4 each)]; one car's at a time: it stays in cache
     for c in range(prev.shape[0]):
-        for k in range(ns):
-            z[k] = prev[c, k]
-        for k in range(N_CORNERS):
-            z[ns + k] = force[c, k]
-            z[ns + N_CORNERS + k] = start[c, k]
-            z[ns + 2 * N_CORNERS + k] = end[c, k]
         g = group[c]
-        row = out[c]
-        _gemv(gemv, ilp64, maps[g], z, row)
-        o = obs[c]
-        x = row[_POS : _POS + N_COORDS]
-        xdot = row[_VEL : _VEL + N_COORDS]
-        acc = row[_ACC : _ACC + N_COORDS]
-        _gemv(gemv, ilp64, t_maps[g], x, o[_EXT : _EXT + N_CORNERS])
-        _gemv(gemv, ilp64, t_maps[g], xdot, o[_EXT_RATE : _EXT_RATE + N_CORNERS])
-        if body:
-            _gemv(gemv, ilp64, tb_maps[g], xdot, o[_BODY_VEL : _BODY_VEL + N_CORNERS])
-            _gemv(gemv, ilp64, tb_maps[g], acc, o[_BODY_ACC : _BODY_ACC + N_CORNERS])
-        for k in range(N_CORNERS):
-            o[_WHEEL_VEL + k] = xdot[wheels[k]]
-        for k in range(N_COORDS):
-            o[_X + k] = x[k]
-            o[_XDOT + k] = xdot[k]
+        _linear_step(gemv, ilp64, prev[c], force[c], start[c], end[c], maps[g], tb_maps[g],
+                     wheels, body, z, out[c], obs[c])  # fmt: skip
+
+
+@numba.njit(cache=True, inline="always")
+def _linear_step(
+    gemv: int, ilp64: bool, prev: np.ndarray, force: np.ndarray, start: np.ndarray,
+    end: np.ndarray, step_map: np.ndarray, tb_map: np.ndarray, wheels: np.ndarray,
+    body: bool, z: np.ndarray, row: np.ndarray, o: np.ndarray,
+) -> None:  # fmt: skip
+    """One car's step of :func:`linear_advance` (its arguments' rows, its vehicle's maps)."""
+    ns = 2 * N_COORDS  # z = [s (14), U, Q, Q+ (4 each)]; one car's at a time: it stays in cache
+    nz = ns + 3 * N_CORNERS
+    for k in range(ns):
+        z[k] = prev[k]
+    for k in range(N_CORNERS):
+        z[ns + k] = force[k]
+        z[ns + N_CORNERS + k] = start[k]
+        z[ns + 2 * N_CORNERS + k] = end[k]
+    y = z[nz:]  # [s', x'', T x', T xdot']
+    _gemv(gemv, ilp64, step_map, z[:nz], y)
+    for k in range(3 * N_COORDS):
+        row[k] = y[k]
+    for k in range(N_CORNERS):
+        o[_EXT + k] = y[3 * N_COORDS + k]
+        o[_EXT_RATE + k] = y[3 * N_COORDS + N_CORNERS + k]
+    if body:
+        xdot, acc = row[_VEL : _VEL + N_COORDS], row[_ACC : _ACC + N_COORDS]
+        _gemv(gemv, ilp64, tb_map, xdot, o[_BODY_VEL : _BODY_VEL + N_CORNERS])
+        _gemv(gemv, ilp64, tb_map, acc, o[_BODY_ACC : _BODY_ACC + N_CORNERS])
+    for k in range(N_CORNERS):
+        o[_WHEEL_VEL + k] = y[_VEL + wheels[k]]
+    for k in range(N_COORDS):
+        o[_X + k] = y[_POS + k]
+        o[_XDOT + k] = y[_VEL + k]
 
 
 @numba.njit(cache=True)
@@ -488,45 +512,119 @@ def mujoco_fuzzy_mr_window(
         o = obs[c]
         for j in range(m):
             k = k0 + j
+            # The fuzzy controller and the MR damper, as linear_fuzzy_mr_window's car step
+            # (written out in both windows: as one inlined numba helper taking the arrays
+            # it cost 150 ns more a car-step in the linear window, measured).
             if k % every == 0:
                 finite = True
                 for i in range(o.shape[0]):
-                    if not math.isfinite(o[i]):
-                        finite = False
+                    finite &= math.isfinite(o[i])
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
-                one = slice(c, c + 1)  # this car, as a (1, 4) batch
-                fuzzy_force(obs[one, _EXT : _EXT + N_CORNERS],
-                            obs[one, _EXT_RATE : _EXT_RATE + N_CORNERS], gx[one], gy[one],
-                            ku[one], table, anti, s, n, u_cmd[one])  # fmt: skip
-            force = logs[1, j, c : c + 1]
-            mr_deliver(u_cmd[c : c + 1], obs[c : c + 1, _EXT_RATE : _EXT_RATE + N_CORNERS],
-                       current[c : c + 1], mr[c : c + 1], force)  # fmt: skip
+                for i in range(N_CORNERS):
+                    _, v = _fuzzy_one(o[_EXT + i] * gx[c, i] + s,
+                                      o[_EXT_RATE + i] * gy[c, i] + s, table, anti, n)  # fmt: skip
+                    u_cmd[c, i] = ku[c, i] * v
             ok = True
             for i in range(N_CORNERS):
-                logs[0, j, c, i], logs[2, j, c, i] = u_cmd[c, i], current[c, i]
-                if not abs(force[0, i]) < math.inf:
-                    ok = False
+                current[c, i], f = _mr_one(mr, c, u_cmd[c, i], o[_EXT_RATE + i], current[c, i])
+                logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
+                ok &= abs(f) < math.inf
             test = k % check == 0
             if test:
-                for i in range(_EXT, _EXT + N_CORNERS):
-                    if not abs(o[i]) < limit_ext:
-                        ok = False
+                for i in range(N_CORNERS):
+                    ok &= abs(o[_EXT + i]) < limit_ext
                 for i in range(_X, _X + N_COORDS):
-                    if not abs(o[i]) < limit_angle:
-                        ok = False
+                    ok &= abs(o[i]) < limit_angle
                 before[c] = o
             for i in range(N_CORNERS):
                 mocap[i] = q_mid[j, c, i] if flat[c] else q_mid[j, c, i] + base[c, i]
             _mujoco_step(step, gemv, ilp64, addresses[c], sizes, ctrl_at[c], logs[1, j, c],
                          mocap_at[c], mocap, obs_maps[template[c]], rows[j + 1, c], o)  # fmt: skip
+            if test and not (ok and not _warned(counters[c], kinds)):
+                stopped[c, 0], stopped[c, 1] = j, 2
+                break
+
+
+@numba.njit(cache=True)
+def linear_fuzzy_mr_window(
+    natives: tuple[int, bool, int],
+    group: np.ndarray,
+    maps: np.ndarray,
+    tb_maps: np.ndarray,
+    wheels: np.ndarray,
+    fuzzy: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int],
+    mr: np.ndarray,
+    timing: tuple[int, int, int, float, float],
+    q: np.ndarray,
+    alive: np.ndarray,
+    u_cmd: np.ndarray,
+    current: np.ndarray,
+    rows: np.ndarray,
+    obs: np.ndarray,
+    logs: np.ndarray,
+    stopped: np.ndarray,
+    before: np.ndarray,
+) -> None:
+    """A window of steps of N linear cars under the fuzzy controller and MR dampers:
+    :func:`mujoco_fuzzy_mr_window` with :func:`linear_advance`'s step (the body-corner
+    rows not observed: the fuzzy controller reads none), step after step over all
+    cars (a car's record rows lie a step's whole row apart; one step's are contiguous).
+
+    Args:
+        natives: :func:`natives`' ``dgemv`` address and integer width (the third unused).
+        group, maps, tb_maps, wheels: as :func:`linear_advance`.
+        fuzzy, mr, timing, alive, u_cmd, current, obs, logs, stopped, before: as
+            :func:`mujoco_fuzzy_mr_window`.
+        q: the road at the window's step ends, (m + 1, N, 4), m.
+        rows: the record window ``[s, x'']``, (m + 1, N, 21) (rows 1 .. m written).
+    """
+    gemv, ilp64 = natives[0], natives[1]
+    k0, every, check, limit_ext, limit_angle = timing
+    gx, gy, ku, table, anti, s, n = fuzzy
+    m = q.shape[0] - 1
+    z = np.empty(2 * N_COORDS + 3 * N_CORNERS + maps.shape[1])
+    for c in range(alive.shape[0]):
+        stopped[c, 0], stopped[c, 1] = 0, 0 if alive[c] else -1
+    for j in range(m):  # step after step, all cars: each step's rows are contiguous
+        k = k0 + j
+        control, test = k % every == 0, k % check == 0
+        for c in range(alive.shape[0]):
+            if stopped[c, 1]:
+                continue
+            o = obs[c]
+            # The fuzzy controller and the MR damper, as mujoco_fuzzy_mr_window's car step.
+            if control:
+                finite = True  # no early exit: a vector loop
+                for i in range(o.shape[0]):
+                    finite &= math.isfinite(o[i])
+                if not finite:
+                    stopped[c, 0], stopped[c, 1] = j, 1
+                    continue
+                for i in range(N_CORNERS):
+                    _, v = _fuzzy_one(o[_EXT + i] * gx[c, i] + s,
+                                      o[_EXT_RATE + i] * gy[c, i] + s, table, anti, n)  # fmt: skip
+                    u_cmd[c, i] = ku[c, i] * v
+            ok = True
+            for i in range(N_CORNERS):
+                current[c, i], f = _mr_one(mr, c, u_cmd[c, i], o[_EXT_RATE + i], current[c, i])
+                logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
+                ok &= abs(f) < math.inf
             if test:
-                if _warned(counters[c], kinds):
-                    ok = False
-                if not ok:
-                    stopped[c, 0], stopped[c, 1] = j, 2
-                    break
+                for i in range(N_CORNERS):
+                    ok &= abs(o[_EXT + i]) < limit_ext
+                for i in range(_X, _X + N_COORDS):
+                    ok &= abs(o[i]) < limit_angle
+                before[c] = o
+            g = group[c]
+            _linear_step(gemv, ilp64, rows[j, c], logs[1, j, c], q[j, c], q[j + 1, c],
+                         maps[g], tb_maps[g], wheels, False, z, rows[j + 1, c], o)  # fmt: skip
+            if test and not ok:
+                stopped[c, 0], stopped[c, 1] = j, 2
+    for c in range(alive.shape[0]):
+        if stopped[c, 1] < 0:  # not alive: ran nothing
+            stopped[c, 1] = 0
 
 
 @numba.njit(cache=True)

@@ -156,8 +156,8 @@ def _run(
         errors[i] = error
         alive[i] = False
 
-    # One fuzzy controller and MR damper group of all cars on MuJoCo (the paper's
-    # loop): each window in one compiled call, car after car (_MujocoBatch.run_window).
+    # One fuzzy controller and MR damper group of all cars (the paper's loop): each
+    # window in one compiled call, car after car (the plants' run_window).
     fused = (
         len(ctl_groups) == 1 and len(dmp_groups) == 1
         and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
@@ -196,8 +196,8 @@ def _run(
             if fused:  # the whole window in one call, car after car
                 stopped, before = plant.run_window(
                     ctl_groups[0][1], dmp_groups[0][1], first=lo, every=every, check=CHECK_EVERY,
-                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q_mid=q_mid, u_cmd=u_cmd,
-                    logs=logs,
+                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q, q_mid=q_mid,
+                    u_cmd=u_cmd, logs=logs,
                 )  # fmt: skip
                 for i in np.flatnonzero(stopped[:, 1]):
                     j, why = stopped[i]

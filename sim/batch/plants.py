@@ -186,8 +186,8 @@ class _MujocoBatch:
 
     def run_window(
         self, controller: Any, damper: Any, *, first: int, every: int, check: int,
-        limits: tuple[float, float], dt: float, q_mid: np.ndarray, u_cmd: np.ndarray,
-        logs: np.ndarray,
+        limits: tuple[float, float], dt: float, q: np.ndarray, q_mid: np.ndarray,
+        u_cmd: np.ndarray, logs: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """A window of the lockstep loop, car after car, in one compiled call
         (:func:`sim.batch.kernels.mujoco_fuzzy_mr_window`; :meth:`fusable` cases).
@@ -198,6 +198,8 @@ class _MujocoBatch:
             every, check: the control and runaway-test periods, steps.
             limits: the runaway limits of the extension (m) and the angles (rad).
             dt: the timestep, s.
+            q: the road at the step ends, (m + 1, N, 4), m (unused: MuJoCo's road
+                enters at each step's middle).
             q_mid: the road at each step's middle, (m, N, 4), m.
             u_cmd: the held commands, (N, 4), N (carried on).
             logs: command, force, current per step, (3, m, N, 4) (written).
@@ -295,20 +297,21 @@ class _LinearBatch:
             for i in idx:
                 self.cars[i] = car
             group[idx] = g
-            t, tb = car.linear.T, car._tb
-            maps.append((car._step_map, t, tb))
+            tb = car._tb
+            maps.append((car._step_ext_map, tb))
             pos, vel, acc = car.row_slices
             eye = np.eye(N_COORDS)
-            obs_map = np.zeros((_N_OBS, car.row_width))  # from [s (14), x'' (7)]
-            obs_map[_OBS["ext"], pos] = t
-            obs_map[_OBS["ext_rate"], vel] = t
+            # From [s (14), x'' (7)]; ext and ext_rate come from the step's own product.
+            obs_map = np.zeros((_N_OBS, car.row_width))
             obs_map[_OBS["body_vel"], vel] = tb
             obs_map[_OBS["wheel_vel"], vel] = eye[WHEEL_COORDS]
             obs_map[_OBS["body_acc"], acc] = tb
             obs_map[_OBS["x"], pos] = eye
             obs_map[_OBS["xdot"], vel] = eye
             # (cars, a car of them, its step and observation maps transposed)
-            self.groups.append((_index(idx, self.n), car, car._step_map.T.copy(), obs_map.T.copy()))
+            self.groups.append(
+                (_index(idx, self.n), car, car._step_ext_map.T.copy(), obs_map.T.copy())
+            )
         self.obs = np.zeros((self.n, _N_OBS))
         self.alive = np.ones(self.n, dtype=bool)
         self.quiet = True  # never warns: only cars past a runaway limit are diagnosed
@@ -316,14 +319,15 @@ class _LinearBatch:
         kernels = _kernels()
         self._natives = kernels.natives()
         self.native = self._natives is not None and all(
-            kernels.gemv_matches_numpy(a) for trio in maps for a in trio
+            kernels.gemv_matches_numpy(a) for pair in maps for a in pair
         )
         if self.native:
             self._kernel = kernels.linear_advance
+            self._window_kernel = kernels.linear_fuzzy_mr_window
             self._group = group
-            self._maps = [np.stack([trio[k] for trio in maps]) for k in range(3)]
+            self._maps = [np.stack([pair[k] for pair in maps]) for k in range(2)]
             self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
-            self._z = np.empty(26)
+            self._z = np.empty(26 + 29)
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
@@ -344,6 +348,31 @@ class _LinearBatch:
             *self._maps, self._wheels, self.observe_body, self._z, self.rows[j + 1], self.obs,
         )  # fmt: skip
 
+    def fusable(self, controller: Any, damper: Any) -> bool:
+        """Whether :meth:`run_window` can run these (one stacked controller and damper
+        for all cars): the fuzzy controller and the MR damper, on the native path."""
+        from sim.batch.stacked import StackedMR, _StackedFuzzy
+
+        return self.native and type(controller) is _StackedFuzzy and type(damper) is StackedMR
+
+    def run_window(
+        self, controller: Any, damper: Any, *, first: int, every: int, check: int,
+        limits: tuple[float, float], dt: float, q: np.ndarray, q_mid: np.ndarray,
+        u_cmd: np.ndarray, logs: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """:meth:`_MujocoBatch.run_window` on this plant
+        (:func:`sim.batch.kernels.linear_fuzzy_mr_window`): the road enters at the
+        step ends ``q`` (``q_mid`` unused)."""
+        damper._decay(dt)
+        stopped = np.zeros((self.n, 2), dtype=np.int64)
+        before = np.zeros_like(self.obs)
+        self._window_kernel(
+            self._natives, self._group, *self._maps, self._wheels, controller._args,
+            damper.params, (first, every, check, *limits), q, self.alive, u_cmd,
+            damper.current, self.rows, self.obs, logs, stopped, before,
+        )  # fmt: skip
+        return stopped, before
+
     def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
         """:meth:`advance` as one stacked product per vehicle (equal to rounding)."""
         z = self.z
@@ -351,14 +380,13 @@ class _LinearBatch:
         z[:, 14:18] = force
         z[:, 18:22] = start
         z[:, 22:] = end
-        out = self.rows[j + 1]
+        out, obs = self.rows[j + 1], self.obs
         for idx, _, step_t, obs_t in self.groups:
-            if isinstance(idx, slice):
-                np.dot(z, step_t, out=out)
-                np.dot(out, obs_t, out=self.obs)
-            else:
-                out[idx] = z[idx] @ step_t
-                self.obs[idx] = out[idx] @ obs_t
+            y = z[idx] @ step_t  # [s', x'', T x', T xdot'], (n, 29)
+            out[idx] = y[:, :21]
+            obs[idx] = y[:, :21] @ obs_t
+            obs[idx, _OBS["ext"]] = y[:, 21:25]
+            obs[idx, _OBS["ext_rate"]] = y[:, 25:]
 
     def warnings(self, i: int) -> str:
         return ""
