@@ -16,11 +16,15 @@ Figures (one JSON line):
   and so out of every rate, like the set-up;
 * ``linear_us_per_car_step``: at N = 1024 (floor 0.5);
 * ``mujoco_batch_ratio``: MuJoCo batch time per car-step at N = 1024 (the set-up
-  of its ``MjData`` taken out) over a bare loop of
-  ``mj_step`` with only the road driven, same model, same run (best of eight:
-  five in turns with the single runs before the batches, three after) (floor 1.2);
+  of its ``MjData`` taken out) over a bare loop of ``mj_step`` with only the
+  road driven, same model, timed in turns with it: three turns of a bare loop,
+  a batch of 10 steps and one of 100, each turn's ratio with the shortest
+  set-up of the three taken out, the best turn counting (floor 1.2; every
+  turn's in ``mujoco_batch_ratio_turns``: a batch takes 3-4 s, long enough for
+  the shared machine's load to change between it and a bare loop timed apart);
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
-  of five) over the same bare loop (floor 1.5);
+  of five) over the bare loop's best of all eight timings (five in turns with
+  the single runs before the batches, three after) (floor 1.5);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
   batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
@@ -67,7 +71,7 @@ blind to the other processes of a shared machine, which wall time is not."""
 
 # Simulated seconds per batch size: about 1-2 s of wall time each.
 DURATIONS = {
-    "linear": {1: 1.0, 64: 1.0, 1024: 1.0},
+    "linear": {1: 20.0, 64: 2.0, 1024: 1.0},
     "mujoco": {1: 0.5, 64: 0.3, 1024: 0.1},
     "lumped": {1: 0.3, 64: 0.05, 1024: 0.02},  # car by car inside the batch (sim.batch)
 }
@@ -161,7 +165,11 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
     for engine, sizes in DURATIONS.items():
         rate[engine], setup[engine] = {}, {}
         for n, duration in sizes.items():
-            repeats = 3 if n == 1024 else 1  # the figures the ratios use: best of three
+            if (engine, n) == ("mujoco", 1024):
+                continue  # timed in turns with the bare loop (_mujoco_turns)
+            # The figures the floors use, and the linear engine's (a fraction of a second
+            # each): best of three.
+            repeats = 3 if n == 1024 or engine == "linear" else 1
             # Each of the two runs' least disturbed time: the shortest set-up taken from
             # the shortest run (a set-up slowed by the host only lowers the rate).
             short = min(_wall(engine, n, 0.01) for _ in range(repeats))
@@ -170,6 +178,23 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
             rate[engine][n] = n * steps / (wall - short)
             setup[engine][n] = short
     return rate, setup
+
+
+def _mujoco_turns(
+    car: MujocoCar, n: int = 1024, turns: int = 3
+) -> tuple[float, float, list[float]]:
+    """The MuJoCo batch of ``n`` cars in turns with the bare loop: its car-steps per
+    second (best turn), its set-up (s, shortest), and each turn's ratio over the
+    bare loop timed just before it (the shortest set-up taken out of each turn)."""
+    duration = DURATIONS["mujoco"][n]
+    bares, shorts, walls = [], [], []
+    for _ in range(turns):
+        bares.append(_bare_us(car, 2000, repeats=1))
+        shorts.append(_wall("mujoco", n, 0.01))
+        walls.append(_wall("mujoco", n, duration))
+    steps = round(duration / 0.001) - 10
+    per_step = [1e6 * (wall - min(shorts)) / (n * steps) for wall in walls]
+    return 1e6 / min(per_step), min(shorts), [u / b for u, b in zip(per_step, bares, strict=True)]
 
 
 def _max_rel_diff() -> dict[str, float]:
@@ -215,6 +240,7 @@ def main() -> dict:
     # before and after the batches, and the best of all counts.
     single, bare_before = _single_us(car, 2000)
     throughput, setup = _throughput()
+    throughput["mujoco"][1024], setup["mujoco"][1024], turns = _mujoco_turns(car)
     bare = min(bare_before, _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
     mujoco_us = 1e6 / throughput["mujoco"][1024]
@@ -231,7 +257,8 @@ def main() -> dict:
         "linear_us_per_car_step": round(linear_us, 3),
         "mujoco_us_per_car_step": round(mujoco_us, 2),
         "bare_mj_step_us": round(bare, 2),
-        "mujoco_batch_ratio": round(mujoco_us / bare, 3),
+        "mujoco_batch_ratio": round(min(turns), 3),
+        "mujoco_batch_ratio_turns": [round(r, 3) for r in turns],
         "single_us_per_step": round(single, 2),
         "single_ratio": round(single / bare, 3),
         "rollout_us_per_car_step": rollout_us,
