@@ -48,9 +48,12 @@ each car's step and observation through MuJoCo's ``mj_step`` and the BLAS
 ``dgemv`` that numpy's ``dot`` calls (found in numpy's own library and
 checked against ``dot`` at set-up; without it the plants fall back to a Python
 loop over the MuJoCo cars and one stacked product per linear vehicle, the
-latter equal to rounding: 2e-13 relative, its MR current 4e-11). On MuJoCo a lockstep
-block of only fuzzy controllers and MR dampers runs each window in one call,
-car after car, so each ``MjData`` stays in cache over the window.
+latter equal to rounding: 2e-13 relative, its MR current 4e-11). A linear car's
+step is one ``dgemv``: its matrix also gives the extensions and their rates
+(``LinearCar._step_ext_map``, as the single car steps). A lockstep group of
+only fuzzy controllers and MR dampers runs each window in one compiled call:
+on MuJoCo car after car, so each ``MjData`` stays in cache over the window; on
+the linear plant step after step over all cars (no Python between the steps).
 
 Why MuJoCo steps in a loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves
