@@ -29,8 +29,11 @@ cost a sweep with a ``fuzzy`` case adds to each worker's start (its lookup
 table, built once per process; the grid here leaves ``fuzzy`` out so that the
 start-up measured is the cluster's own), and ``cpu_ceiling`` what two processes
 of a plain Python loop get from the machine just before and just after (2.0 on
-two free cores; a VM on a busy host gives less, and no sweep beats it), and
-``speedup_of_ceiling`` the end-to-end speedup over each.
+two free cores; a VM on a busy host gives less, and no sweep beats it; each
+the best of two turns of one loop alone and two together, since a reading
+above 2 only says that the host's load moved between them), and
+``speedup_of_ceiling`` the end-to-end speedup over each (over 2 where it read
+more).
 
 Two processes of a pure-Python loop contend for nothing but the cores; two
 processes of MuJoCo cases also share the caches and the memory bus (on the
@@ -113,9 +116,11 @@ def cpu_ceiling() -> float:
 
     with multiprocessing.get_context("spawn").Pool(WORKERS) as pool:
         pool.map(_spin, range(WORKERS))  # start-up and a warm loop
-        alone = min(pool.apply(_spin) for _ in range(2))
-        together = max(pool.map(_spin, range(WORKERS), chunksize=1))
-    return WORKERS * alone / together
+        alone, together = [], []
+        for _ in range(2):  # in turns, each the best of two: the host's load moves
+            alone.append(pool.apply(_spin))
+            together.append(max(pool.map(_spin, range(WORKERS), chunksize=1)))
+    return WORKERS * min(alone) / min(together)
 
 
 def _plain_chunks(chunks: list) -> list:
@@ -202,7 +207,9 @@ def main() -> dict[str, float | int | bool]:
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
         "cpu_ceiling": [round(c, 3) for c in ceiling],
-        "speedup_of_ceiling": [round(serial_s / (startup_s + parallel_s) / c, 3) for c in ceiling],
+        "speedup_of_ceiling": [
+            round(serial_s / (startup_s + parallel_s) / min(c, WORKERS), 3) for c in ceiling
+        ],
         "plain_2_process_s": round(plain_s, 2),
         "plain_speedup": round(serial_s / plain_s, 3),
         "speedup_of_plain": round(plain_s / (startup_s + parallel_s), 3),
