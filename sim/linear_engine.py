@@ -85,7 +85,8 @@ class LinearCar:
         self._step_map = np.vstack((advance, (advance[STATE_RATES] - rates_now) / self._dt))
         t = self.linear.T
         # The step's product also gives what the controller reads, T X and T X' after
-        # the step, (29, 26): one product a step instead of three (T from the new X, X').
+        # the step, (29, 26): one product a step instead of three (W's rows of the new
+        # X and X' times T).
         self._step_ext_map = np.vstack(
             (self._step_map, t @ advance[STATE_POSITIONS], t @ advance[STATE_RATES])
         )

@@ -217,8 +217,8 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
     # A batch of only fuzzy + MR cars runs each window in one compiled call (MuJoCo
     # car after car, linear step after step): still each car's single run, bit for
     # bit, and its metrics in short windows those of the lockstep loop, bit for bit.
-    if engine == "linear" and kernels.natives() is None:
-        pytest.skip("numpy's BLAS dgemv not found: no compiled linear plant")
+    if kernels.natives() is None:
+        pytest.skip("numpy's BLAS dgemv not found: no compiled plant, no fused window")
     calls = []
     plant = _PLANTS[engine]
     run_window = plant.run_window
@@ -246,8 +246,8 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
 def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
     # A runaway limit tight enough to stop some cars: the compiled window stops
     # them where the lockstep loop does, with its message; the others run on.
-    if engine == "linear" and kernels.natives() is None:
-        pytest.skip("numpy's BLAS dgemv not found: no compiled linear plant")
+    if kernels.natives() is None:
+        pytest.skip("numpy's BLAS dgemv not found: no compiled plant, no fused window")
     scenarios = _fuzzy_mr(0.3, engine)
     monkeypatch.setattr(loop, "RUNAWAY_EXTENSION", 0.03)
     monkeypatch.setattr(runner, "RUNAWAY_EXTENSION", 0.03)  # the message names the value

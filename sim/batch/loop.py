@@ -157,7 +157,8 @@ def _run(
         alive[i] = False
 
     # One fuzzy controller and MR damper group of all cars (the paper's loop): each
-    # window in one compiled call, car after car (the plants' run_window).
+    # window in one compiled call (the plants' run_window: MuJoCo car after car, the
+    # linear plant step after step).
     fused = (
         len(ctl_groups) == 1 and len(dmp_groups) == 1
         and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
@@ -193,7 +194,7 @@ def _run(
                 if error is not None:
                     kill(i, error)
             obs = plant.obs
-            if fused:  # the whole window in one call, car after car
+            if fused:  # the whole window in one call
                 stopped, before = plant.run_window(
                     ctl_groups[0][1], dmp_groups[0][1], first=lo, every=every, check=CHECK_EVERY,
                     limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q, q_mid=q_mid,
