@@ -52,3 +52,41 @@ def test_league_takes_the_median_of_per_road_improvements_over_passive() -> None
 def test_league_without_passive_has_no_improvement() -> None:
     table = league_frame([_league_row("skyhook", "ideal", "B", 0, 1.0)])
     assert math.isnan(table.loc[("skyhook (ideal)", "B"), "improvement_pct"])
+
+
+@pytest.mark.parametrize("variants", [4, 41])
+def test_league_figure_has_tight_layouts_margins_without_its_draw(variants) -> None:
+    # The figure's margins are set from the widest label, not by tight_layout (a
+    # quarter of the figure's time): they must be tight_layout's own, to 0.03 in
+    # (measured: 0.003 in), for a short league and a tall one with long labels,
+    # and the suptitle must clear the panels' titles.
+    import itertools
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from sim.sweep.league import league_plot
+
+    kinds = itertools.product(
+        ("skyhook", "groundhook", "add", "sh_add", "hybrid", "lqr", "fuzzy"),
+        ("ideal", "clipped", "mr"),
+        ("parallel", "replace"),
+    )
+    rows = [_league_row("passive", "none", c, 0, 1.0) for c in "ABCD"]
+    for k, (controller, damper, topology) in enumerate(itertools.islice(kinds, variants - 1)):
+        for c in "ABCD":
+            rows.append(_league_row(controller, damper, c, 0, 1.0 - 0.01 * k) | {
+                "case_id": f"{controller}{damper}{topology}{c}", "topology": topology})  # fmt: skip
+    fig = league_plot(rows, title="sweeps/a_long_name_for_a_sweep_file.toml")
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    suptitle = fig._suptitle.get_window_extent(renderer)
+    for ax in fig.axes:
+        assert suptitle.y0 > ax.title.get_window_extent(renderer).y1
+    ours = vars(fig.subplotpars).copy()
+    fig.tight_layout()
+    theirs = vars(fig.subplotpars)
+    width, height = fig.get_size_inches()
+    inches = {"left": width, "right": width, "bottom": height, "top": height}
+    for side, size in inches.items():
+        assert abs(ours[side] - theirs[side]) * size < 0.03, side
+    axis_width = (theirs["right"] - theirs["left"]) * width / (3 + 2 * theirs["wspace"])
+    assert abs(ours["wspace"] - theirs["wspace"]) * axis_width < 0.03
