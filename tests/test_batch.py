@@ -184,7 +184,8 @@ def test_blocks_and_short_windows_change_nothing(monkeypatch):
 
 
 def _fuzzy_mr(duration: float, engine: str = "mujoco") -> list[Scenario]:
-    """The paper's loop (fuzzy controller, MR damper) on several roads, vehicles, gains."""
+    """The paper's loop (fuzzy controller, MR damper) on several roads, vehicles, gains,
+    and at a control rate of 250 Hz (the command held over four steps)."""
     mixed = _mixed(engine, duration=duration)
     base = mixed[0]
     paper = FuzzyController.paper()
@@ -195,6 +196,7 @@ def _fuzzy_mr(duration: float, engine: str = "mujoco") -> list[Scenario]:
         base.replace(name="gains", controller_options={"ke": list(paper.ke * 1.5),
                      "kec": list(paper.kec * 0.7), "ku": list(paper.ku * 2.0)}),
         base.replace(name="rough", road=mixed[-1].road),
+        base.replace(name="slow", road=mixed[1].road, control_rate=250.0),  # its own group
     ]  # fmt: skip
 
 
@@ -235,7 +237,7 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
     assert calls
-    monkeypatch.setattr(loop, "CHUNK_CAR_STEPS", 50)  # windows of 10 steps, a restart each
+    monkeypatch.setattr(loop, "CHUNK_CAR_STEPS", 50)  # windows of 10 steps or more
     fused = batch_metrics(scenarios, settle=0.1)
     monkeypatch.setattr(plant, "fusable", lambda self, c, d: False)
     for a, b in zip(fused, batch_metrics(scenarios, settle=0.1), strict=True):
