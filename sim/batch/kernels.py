@@ -15,7 +15,14 @@ numbers equal the reference's bit for bit (``tests/test_batch.py``):
 * :func:`linear_advance` -- :meth:`sim.linear_engine.LinearCar.advance` and
   ``observe`` of N cars, through the BLAS ``dgemv`` numpy's ``dot`` calls;
 * :func:`mujoco_advance` -- :meth:`sim.mujoco_engine.MujocoCar.advance` and
-  ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``.
+  ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``;
+* :func:`mujoco_fuzzy_mr_window`, :func:`linear_fuzzy_mr_window` -- a window of
+  the lockstep loop (``sim.batch.loop``) of fuzzy + MR cars: the above, and the
+  runaway tests, in one call.
+
+Where the reference branches, a kernel may compute each branch's expression and
+choose one (:func:`_fuzzy_one`'s triangles): the same operations on the chosen
+one, without the branch's mispredictions.
 
 The matrix-vector products of the single runs are numpy's, that is the BLAS
 library's ``dgemv``, whose summation order is its own (vector lanes, fused
