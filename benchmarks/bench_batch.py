@@ -19,9 +19,10 @@ Figures (one JSON line):
   of its ``MjData`` taken out) over a bare loop of ``mj_step`` with only the
   road driven, same model, timed in turns with it: three turns of a bare loop,
   a batch of 10 steps and one of 100, each turn's ratio with the shortest
-  set-up of the three taken out, the best turn counting (floor 1.2; every
+  set-up of the three taken out, the median turn counting (floor 1.2; every
   turn's in ``mujoco_batch_ratio_turns``: a batch takes 3-4 s, long enough for
-  the shared machine's load to change between it and a bare loop timed apart);
+  the shared machine's load to change between it and a bare loop timed apart,
+  and the best turn would count a bare loop the host slowed: 0.67 once);
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
   of five) over the bare loop's best of all eight timings (five in turns with
   the single runs before the batches, three after) (floor 1.5);
@@ -45,6 +46,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import sys
 import time
 import tracemalloc
@@ -257,7 +259,7 @@ def main() -> dict:
         "linear_us_per_car_step": round(linear_us, 3),
         "mujoco_us_per_car_step": round(mujoco_us, 2),
         "bare_mj_step_us": round(bare, 2),
-        "mujoco_batch_ratio": round(min(turns), 3),
+        "mujoco_batch_ratio": round(statistics.median(turns), 3),
         "mujoco_batch_ratio_turns": [round(r, 3) for r in turns],
         "single_us_per_step": round(single, 2),
         "single_ratio": round(single / bare, 3),
