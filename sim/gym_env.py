@@ -76,6 +76,7 @@ from sim.runner import (
     Trajectory,
     _divergence,
     control_steps,
+    log_arrays,
     runaway,
     step_count,
 )
@@ -181,14 +182,9 @@ def build_trajectory(
     with np.errstate(all="ignore"):  # mid-episode, the record's tail is not written yet
         rec = {name: values[:n] for name, values in plant.recorded().items()}
     fields = {f.name for f in dataclasses.fields(Trajectory)}
-    currents = np.full((n, 4), np.nan) if current[0] is None else np.array(current[:n], dtype=float)
-    given = {
-        "t": times[:n],
-        "road": road[:n],
-        "force_cmd": np.array(force_cmd[:n]),
-        "force": np.array(force[:n]),
-        "current": currents,
-    }
+    cmd, delivered, currents = log_arrays(force_cmd[:n], force[:n], current[:n])
+    given = {"t": times[:n], "road": road[:n], "force_cmd": cmd, "force": delivered,
+             "current": currents}  # fmt: skip
     extra = {k: v for k, v in rec.items() if k in fields and k not in given}
     return Trajectory(**extra, **given, params=plant.params, meta=meta)
 

@@ -148,7 +148,8 @@ class LinearBatch:
         car = LinearCar(params, timestep=timestep)
         self.n = n
         self.timestep = car.timestep
-        self._w_t = np.ascontiguousarray(car._step_map.T)  # the single car's step, (26, 21)
+        # the single car's step to a record row [S', X''], (26, 21)
+        self._w_t = np.ascontiguousarray(car._step_ext_map[: car.row_width].T)
         self.layout = ObservationLayout.of(car.observe(0.0, np.zeros(4)))
         t_ext, tb = car.linear.T, body_corner_matrix(params)
         # Rows of the observation from [X, X', X''] (21 columns), by field name.

@@ -82,13 +82,13 @@ class LinearCar:
         # The step-average acceleration (X'_k+1 - X'_k) / dt: what MuJoCo's RK4
         # leaves in qacc, so both plants record the same quantity (centred at
         # t_k + dt / 2), exact for this discretisation.
-        self._step_map = np.vstack((advance, (advance[STATE_RATES] - rates_now) / self._dt))
+        accel = (advance[STATE_RATES] - rates_now) / self._dt
         t = self.linear.T
         # The step's product also gives what the controller reads, T X and T X' after
         # the step, (29, 26): one product a step instead of three (W's rows of the new
-        # X and X' times T).
+        # X and X' times T). Its first rows, [s'; X''], are a record row.
         self._step_ext_map = np.vstack(
-            (self._step_map, t @ advance[STATE_POSITIONS], t @ advance[STATE_RATES])
+            (advance, accel, t @ advance[STATE_POSITIONS], t @ advance[STATE_RATES])
         )
         self._tb = body_corner_matrix(params)
         self.reset()

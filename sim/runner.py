@@ -33,9 +33,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from controllers.base import FLOAT_LAYOUT, Controller, Observation
+from controllers.base import FLOAT_LAYOUT, Controller, CornerLaw, Observation
 from models.conventions import WHEEL_COORDS, Coord
-from models.damper import Damper
+from models.damper import CornerDamper, Damper
 from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
@@ -283,13 +283,13 @@ def _divergence(
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
         what = "the damper force became NaN or infinite"
-    elif np.abs(ext).max() > RUNAWAY_EXTENSION:
+    elif np.abs(ext).max() >= RUNAWAY_EXTENSION:  # as within_limits: the limit is out
         what = f"a suspension extension reached {np.abs(ext).max():.3g} m"
-    elif np.abs(tyre).max() > RUNAWAY_EXTENSION:
+    elif np.abs(tyre).max() >= RUNAWAY_EXTENSION:
         what = f"a tyre deflection reached {np.abs(tyre).max():.3g} m"
-    elif np.abs(x[ANGLES]).max() > RUNAWAY_ANGLE:
+    elif np.abs(x[ANGLES]).max() >= RUNAWAY_ANGLE:
         what = f"roll or pitch reached {np.abs(x[ANGLES]).max():.3g} rad"
-    elif np.abs(x).max() > RUNAWAY_ANGLE:
+    elif np.abs(x).max() >= RUNAWAY_ANGLE:
         what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
     else:
         return ""
@@ -382,12 +382,21 @@ def runaway(
     (:func:`runaway_problem`) only when it trips. The runner calls it every
     :data:`CHECK_EVERY` steps; the environments at the same cadence.
     """
-    if (
-        within_limits(obs.ext.tolist(), obs.x.tolist(), np.asarray(force).tolist())
-        and not plant.diverged()
-    ):
+    ext, x = obs.ext.tolist(), obs.x.tolist()
+    return runaway_floats(plant, ext, x, np.asarray(force).tolist(), road, t, damper_mode)
+
+
+def runaway_floats(
+    plant: Plant, ext: list[float], x: list[float], force: list[float], road: np.ndarray,
+    t: float, damper_mode: str,
+) -> str:  # fmt: skip
+    """:func:`runaway` on the float path's lists (the extensions, the coordinates and
+    the forces, 4, 7 and 4 floats): the one test and message of both loops."""
+    if within_limits(ext, x, force) and not plant.diverged():
         return ""
-    return runaway_problem(t, obs.x, obs.ext, road, force, damper_mode, plant.diverged())
+    return runaway_problem(
+        t, np.array(x), np.array(ext), road, force, damper_mode, plant.diverged()
+    )
 
 
 def runaway_problem(
@@ -488,16 +497,24 @@ def _step_loop(
                 if problem:
                     raise SimulationDiverged(problem)
 
-    currents = (
-        np.full((n, 4), np.nan) if current_log[0] is None else np.array(current_log, dtype=float)
-    )
-    return np.array(cmd_log), np.array(force_log), currents
+    return log_arrays(cmd_log, force_log, current_log)
+
+
+def log_arrays(
+    cmd: list[Any], force: list[Any], current: list[Any], *, stack: Callable = np.array
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A run's logs (a row of 4 values a step) as (n, 4) arrays, ``stack``-ed: the
+    commanded and delivered forces, N, and the coil current, A, NaN throughout for
+    a damper without a coil (its log holds ``None``)."""
+    no_coil = not current or current[0] is None
+    currents = np.full((len(cmd), 4), np.nan) if no_coil else stack(current)
+    return stack(cmd), stack(force), currents
 
 
 def _corner_loop(
     plant: Plant,
-    controller: Any,
-    damper: Any,
+    controller: CornerLaw,
+    damper: CornerDamper,
     q: np.ndarray,
     times: np.ndarray,
     *,
@@ -544,16 +561,13 @@ def _corner_loop(
             log_cmd(u_cmd)
             log_force(force)
             log_current(current)
-            if k % CHECK_EVERY == 0 and not (
-                within_limits(now[ext_at], now[x_at], force) and not plant.diverged()
-            ):  # runaway()'s test on the state before the step, as _step_loop makes it
-                x, ext = np.array(now[x_at]), np.array(now[ext_at])
-                raise SimulationDiverged(runaway_problem(
-                    t_list[k], x, ext, q[k], force, damper_mode, plant.diverged()
-                ))  # fmt: skip
+            if k % CHECK_EVERY == 0:
+                problem = runaway_floats(plant, now[ext_at], now[x_at], force, q[k], t_list[k],
+                                         damper_mode)  # fmt: skip
+                if problem:
+                    raise SimulationDiverged(problem)
 
-    currents = np.full((n, 4), np.nan) if current_log[0] is None else _stacked(current_log)
-    return _stacked(cmd_log), _stacked(force_log), currents
+    return log_arrays(cmd_log, force_log, current_log, stack=_stacked)
 
 
 def _stacked(log: list[list[float]]) -> np.ndarray:

@@ -226,16 +226,29 @@ def test_both_plants_record_the_step_average_acceleration(params) -> None:
         np.testing.assert_allclose(traj.xddot[:-1], average, rtol=0, atol=1e-9 * scale)
 
 
+_LIMIT = 0.5  # RUNAWAY_EXTENSION and RUNAWAY_ANGLE (asserted below)
+
+
 @pytest.mark.parametrize(
-    ("field", "index", "value"),
-    [("ext", 2, np.nan), ("ext", 0, -0.6), ("x", 1, 0.7), ("x", 6, np.nan), ("force", 3, np.inf),
-     ("force", 0, np.nan)],
+    ("field", "index", "value", "cause"),
+    [("ext", 2, np.nan, "the state became NaN or infinite"),
+     ("ext", 0, -0.6, "a suspension extension reached 0.6 m"),
+     ("ext", 0, _LIMIT, "a suspension extension reached 0.5 m"),  # the limit itself is out
+     ("ext", 0, np.nextafter(_LIMIT, 0.0), None),  # just inside: no runaway
+     ("x", 1, 0.7, "roll or pitch reached 0.7 rad"),
+     ("x", 2, -_LIMIT, "roll or pitch reached 0.5 rad"),
+     ("x", 0, np.nextafter(-_LIMIT, 0.0), None),
+     ("x", 6, np.nan, "the state became NaN or infinite"),
+     ("force", 3, np.inf, "the damper force became NaN or infinite"),
+     ("force", 0, np.nan, "the damper force became NaN or infinite")],
 )  # fmt: skip
-def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, index, value):
+def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, index, value, cause):
     """The cheap test of :func:`sim.runner.runaway` (chained comparisons on floats) trips
-    wherever numpy's ``abs(...).max() < limit`` would, NaN and infinity included."""
+    where numpy's ``abs(...).max() < limit`` fails, at the limit, NaN and infinity
+    included, and the message then names that cause (never the plant's empty words)."""
     from sim.runner import RUNAWAY_ANGLE, RUNAWAY_EXTENSION, runaway
 
+    assert RUNAWAY_EXTENSION == RUNAWAY_ANGLE == _LIMIT
     car = LinearCar(Scenario().vehicle)
     obs = car.observe(0.0, np.zeros(4))
     force = np.zeros(4)
@@ -247,10 +260,13 @@ def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, ind
         and np.abs(arrays["x"]).max() < RUNAWAY_ANGLE
         and np.abs(arrays["force"]).max() < np.inf
     )
-    assert not within  # the numpy form trips too
+    assert within == (cause is None)  # the numpy form agrees
     tripped = obs._replace(ext=arrays["ext"], x=arrays["x"])
     problem = runaway(car, tripped, arrays["force"], np.zeros(4), 0.25, "ideal")
-    assert problem.startswith("simulation diverged at t = 0.250 s")
+    if cause is None:
+        assert problem == ""
+    else:
+        assert problem.startswith(f"simulation diverged at t = 0.250 s: {cause}"), problem
 
 
 class ArraysOnly:
@@ -324,6 +340,43 @@ def test_the_float_path_diverges_where_the_reference_loop_does(params) -> None:
         messages.append(str(caught.value))
     assert messages[0] == messages[1]
     assert "ideal force source" in messages[0]
+
+
+class RefusingCorners(NegativeCorners):
+    """A self-exciting CornerLaw that refuses (``ValueError``, as the fuzzy controller
+    refuses NaN) an extension of ``at`` m or more."""
+
+    def __init__(self, at: float) -> None:
+        super().__init__()
+        self.at = at
+
+    def _refuse(self, ext) -> None:
+        if max(abs(v) for v in ext) >= self.at:
+            raise ValueError(f"refused: extension {max(abs(v) for v in ext):.6f} m")
+
+    def command(self, obs: Observation) -> np.ndarray:
+        self._refuse(obs.ext)
+        return super().command(obs)
+
+    def command_corners(self, ext, ext_rate):
+        self._refuse(ext)
+        return super().command_corners(ext, ext_rate)
+
+
+@pytest.mark.parametrize("plant", [MujocoCar, LinearCar])
+@pytest.mark.parametrize(("at", "raised"), [(0.05, ValueError), (0.5, SimulationDiverged)])
+def test_a_refusing_controller_stops_both_loops_alike(params, plant, at, raised) -> None:
+    """A controller that refuses its input (the float loop then builds an Observation
+    for the diagnosis): inside the limits its ``ValueError`` goes on; at a runaway it
+    becomes the divergence. Both loops raise the same, at the same step."""
+    messages = []
+    for ctrl in (RefusingCorners(at), ArraysOnly(RefusingCorners(at))):
+        with pytest.raises(raised) as caught:
+            run(plant(params), ctrl, make_damper("ideal"), SineRoad(params), duration=10.0,
+                meta={"damper": "ideal"})  # fmt: skip
+        messages.append(str(caught.value))
+    assert messages[0] == messages[1]
+    assert ("refused" in messages[0]) == (raised is ValueError)
 
 
 def test_a_replace_damper_offers_floats_only_where_its_inner_mode_does(params) -> None:

@@ -327,7 +327,8 @@ class _LinearBatch:
             self._group = group
             self._maps = [np.stack([pair[k] for pair in maps]) for k in range(2)]
             self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
-            self._z = np.empty(26 + 29)
+            rows_out, cols_in = self._maps[0].shape[1:]  # 29, 26
+            self._z = np.empty(cols_in + rows_out)  # linear_advance's [z; y] scratch
 
     def reset(self, steps: int) -> None:
         self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
