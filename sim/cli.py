@@ -22,6 +22,7 @@ from pathlib import Path
 from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
+from sim.forked import WorkerLost
 from sim.runner import SimulationDiverged
 
 EXIT_USAGE = 2
@@ -93,24 +94,22 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
     rendered (no OpenGL driver); every other output is written by then.
     """
-    from sim.forked import WorkerLost
     from sim.outputs import check_output_folder, terminate_as_exit
     from sim.reproduce import VARIANTS, check_duration, reproduce, summary
 
     terminate_as_exit()
     check_duration(args.duration)
     runs = tuple(f"{name}.npz" for name in VARIANTS)
-    if not args.no_video:  # only then: sim.render imports the renderer, SciPy and matplotlib
+    if args.no_video:
+        video: tuple[str, ...] = ()
+    else:  # only then: sim.render imports the renderer, SciPy and matplotlib
         from sim.render import VIDEO_NAME, RenderUnavailable, comparison_runs, render_video
-    video = () if args.no_video else (VIDEO_NAME,)
+
+        video = (VIDEO_NAME,)
     check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
-    try:
-        doc, runs = reproduce(
-            args.out, duration=args.duration, show_progress=not args.quiet, jobs=args.jobs
-        )
-    except WorkerLost as exc:
-        print(f"suspension: error: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
+    doc, runs = reproduce(
+        args.out, duration=args.duration, show_progress=not args.quiet, jobs=args.jobs
+    )
     print(summary(doc))
     print(
         f"wrote {args.out}/ (fig6-8 PNG, metrics.json, metrics.md, trajectories) "
@@ -558,7 +557,7 @@ def _run(args: argparse.Namespace) -> int:
     """The sub-command's exit status; user errors and failures as one line."""
     try:
         return int(args.func(args))
-    except SimulationDiverged as exc:
+    except (SimulationDiverged, WorkerLost) as exc:  # a run blew up; a worker died
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except UserError as exc:  # bad input: one line, exit 2

@@ -47,9 +47,6 @@ class WorkerLost(RuntimeError):
 class RemoteTraceback(Exception):
     """The traceback of an exception raised in a worker, as text (its ``__cause__``)."""
 
-    def __str__(self) -> str:
-        return self.args[0]
-
 
 def can_fork() -> bool:
     """Whether this platform has the ``fork`` start method."""

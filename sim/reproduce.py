@@ -25,6 +25,7 @@ from typing import Any
 from models.conventions import CORNERS
 from models.errors import UserError
 from sim.forked import Forked, can_fork, signals_held
+from sim.metrics import TrajectoryMetrics, crosscheck, improvement, trajectory_metrics
 from sim.outputs import write_json, write_text
 from sim.progress import Progress
 from sim.resources import cores
@@ -32,8 +33,9 @@ from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS, Variant
 
-# SciPy's filters (sim.metrics) and matplotlib (sim.plots) are imported on first
-# use: with --jobs 2 this process imports them while a worker runs simulations.
+# SciPy's filters (the Wk weighting, imported by sim.metrics on first use) and
+# matplotlib (sim.plots) are imported late: with --jobs 2 this process imports them
+# while a worker runs simulations.
 
 CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
 """Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
@@ -47,8 +49,6 @@ Run = tuple[str, str]
 
 def _column(name: str) -> tuple[str, str, float]:
     """``(metric name, table label with unit, display scale)``; lengths shown in mm."""
-    from sim.metrics import TrajectoryMetrics
-
     info = TrajectoryMetrics.info(name)
     unit, scale = ("mm", 1e3) if info["unit"] == "m" else (info["unit"], 1.0)
     return name, f"{info['label']} [{unit}]", scale
@@ -96,8 +96,6 @@ def collect_metrics(
         signal -> NRMSE of MuJoCo against the linear model over the whole
         run), ``crosscheck_floor`` and ``improvement_vs_passive``.
     """
-    from sim.metrics import crosscheck, improvement, trajectory_metrics
-
     variants = {
         name: trajectory_metrics(t, settle=settle).as_dict() for name, t in mujoco_runs.items()
     }
@@ -121,8 +119,6 @@ def collect_metrics(
 
 def metrics_markdown(doc: Mapping[str, Any]) -> str:
     """``metrics.md``: the same numbers as tables."""
-    from sim.metrics import TrajectoryMetrics
-
     table = [_column(name) for name in TABLE_METRICS]
     corner_table = [_column(name) for name in CORNER_METRICS]
     names = list(doc["variants"])
@@ -194,7 +190,7 @@ def check_duration(duration: float) -> None:
 
 def default_jobs() -> int:
     """``min(2, the cores this process may run on)``: more buys little (see :func:`plan_runs`)."""
-    return max(1, min(2, cores()))
+    return min(2, cores())
 
 
 def check_jobs(jobs: int | None) -> int:
@@ -265,7 +261,9 @@ def reproduce(
         SimulationDiverged: a run blew up (in whichever process ran it).
     """
     check_duration(duration)
-    jobs = check_jobs(jobs) if can_fork() else 1  # still refuses jobs < 1 without fork
+    jobs = check_jobs(jobs)  # refuses jobs < 1 with or without fork
+    if not can_fork():
+        jobs = 1  # not POSIX: everything in this process
     out = Path(out_dir)
     base = paper_scenario(duration=duration, settle=settle)
     progress = Progress(2 * len(VARIANTS) + 1, "reproduce", enabled=show_progress)
@@ -370,8 +368,7 @@ def _import_engines() -> None:
 def _import_readers() -> None:
     """SciPy's filters (the Wk weighting), sim.plots and matplotlib's Agg canvas."""
     with signals_held():  # a Ctrl-C meanwhile arrives after the imports, not inside one
-        for module in ("scipy.signal", "sim.metrics", "sim.plots",
-                       "matplotlib.backends.backend_agg"):  # fmt: skip
+        for module in ("scipy.signal", "sim.plots", "matplotlib.backends.backend_agg"):
             importlib.import_module(module)
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import sim.reproduce
+from helpers import proc_stat
 from models.errors import UserError
 from sim.runner import SimulationDiverged
 
@@ -84,13 +85,10 @@ def test_jobs_below_one_is_refused(run_cli, tmp_path) -> None:
 def _group(pgid: int) -> list[int]:
     """Live processes of process group ``pgid`` (zombies excluded)."""
     members = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (FileNotFoundError, ProcessLookupError):
-            continue
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            members.append(int(stat.parent.name))
+    for entry in Path("/proc").glob("[0-9]*"):
+        fields = proc_stat(int(entry.name))
+        if fields is not None and int(fields[2]) == pgid and fields[0] != "Z":
+            members.append(int(entry.name))
     return members
 
 

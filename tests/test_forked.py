@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
 
+from helpers import proc_stat
 from models.errors import UserError
 from sim.forked import Forked, RemoteTraceback, WorkerLost, signals_held
 from sim.outputs import write_atomic
@@ -17,11 +17,8 @@ from sim.runner import SimulationDiverged
 
 def _alive(pid: int) -> bool:
     """A running process (not a zombie awaiting its parent's wait)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+    stat = proc_stat(pid)
+    return stat is not None and stat[0] != "Z"
 
 
 def test_values_arrive_in_any_order_asked_and_the_files_before_wait(tmp_path) -> None:

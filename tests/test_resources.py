@@ -5,22 +5,19 @@ from __future__ import annotations
 import subprocess
 import sys
 import types
+from pathlib import Path
 
 import pytest
 
 from sim import resources
 from sim.resources import one_blas_thread
 
-# sim.resources alone, without the package (whose imports load SciPy and its BLAS).
 LATE_BLAS = """
-import importlib.util, json, sys
+import json, sys
 import numpy
 from threadpoolctl import threadpool_info
-spec = importlib.util.spec_from_file_location("resources", sys.argv[1])
-resources = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(resources)
-one_blas_thread = resources.one_blas_thread
-assert "scipy" not in sys.modules
+from sim.resources import one_blas_thread
+assert "scipy" not in sys.modules  # sim.resources loads no SciPy
 
 with one_blas_thread():  # inspects what is loaded now: numpy's BLAS only
     pass
@@ -34,15 +31,19 @@ print(json.dumps(inside))
 
 def test_a_blas_loaded_after_the_first_call_is_limited_too() -> None:
     """The cached view of the thread pools is renewed when an import adds modules:
-    SciPy's BLAS, loaded after the first call, runs on one thread in the second."""
+    SciPy's BLAS, loaded after the first call, runs on one thread in the second.
+    Every pool starts at two threads, so one thread inside shows the limit even on
+    a one-core machine."""
     import json
+    import os
 
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "2"}
     out = subprocess.run(
-        [sys.executable, "-c", LATE_BLAS, resources.__file__],
-        check=True, capture_output=True, text=True,
-    ).stdout  # fmt: skip
+        [sys.executable, "-c", LATE_BLAS], check=True, capture_output=True, text=True, env=env
+    ).stdout
     inside = json.loads(out)
-    assert any("scipy" in path for path, _ in inside), inside
+    assert any("scipy.libs" in path for path, _ in inside), inside  # SciPy's, not numpy's
     assert all(threads == 1 for _, threads in inside), inside
 
 
