@@ -119,15 +119,19 @@ def test_linear_batch_equals_single_runs_bit_for_bit():
     # Each car's matrix-vector products go through the BLAS dgemv numpy's own
     # dot calls (sim.batch.kernels), the controllers and dampers through the
     # scalar paths' arithmetic: bit for bit. Where that dgemv is not found the
-    # batch takes stacked products, held to rounding by the next test.
-    if kernels.natives() is None:
-        pytest.skip("numpy's BLAS dgemv not found: the stacked fallback (next test)")
+    # batch takes stacked products: rounding (measured 2e-13 of a field, 4.6e-11 of
+    # the MR current, whose (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's
+    # rounding near d' = 0), held to 1e-12 and 1e-9.
+    native = kernels.natives() is not None
     scenarios = _mixed("linear", duration=2.0)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
         single = simulate(s)
         for name in FIELDS:
-            np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
-                                          err_msg=f"{s.name}: {name}")  # fmt: skip
+            got, want = getattr(traj, name), getattr(single, name)
+            if native:
+                np.testing.assert_array_equal(got, want, err_msg=f"{s.name}: {name}")
+            elif not np.isnan(want).all():
+                assert _max_rel(got, want) <= (1e-9 if name == "current" else 1e-12), name
 
 
 def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
@@ -238,7 +242,9 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
     assert calls
     monkeypatch.setattr(loop, "CHUNK_CAR_STEPS", 50)  # windows of 10 steps or more
+    before = len(calls)
     fused = batch_metrics(scenarios, settle=0.1)
+    assert len(calls) > before  # the metrics too ran in the fused window
     monkeypatch.setattr(plant, "fusable", lambda self, c, d: False)
     for a, b in zip(fused, batch_metrics(scenarios, settle=0.1), strict=True):
         assert a.flat() == b.flat()

@@ -256,8 +256,9 @@ def test_ctrl_c_keeps_completed_cases_and_exits_130_in_one_line(tmp_path) -> Non
 
 def test_a_slow_table_is_rewritten_less_often(tmp_path, smoke, monkeypatch) -> None:
     """A rewrite of the running table that takes d seconds waits TABLE_SHARE * d before
-    the next: with every rewrite made 0.2 s slow and the interval 1 ms, the 8 rows of a
-    serial sweep get at most a few intermediate tables, not 8."""
+    the next: with every rewrite made 50 ms slow (so at least 1 s apart), the interval
+    1 ms, and a row every 0.3 s or more, the 8 rows of a serial sweep get a few running
+    tables, each at least that far after the one before, not 8."""
     from sim.sweep import run as sweep_run
     from sim.sweep.store import ResultStore as Store
 
@@ -266,13 +267,15 @@ def test_a_slow_table_is_rewritten_less_often(tmp_path, smoke, monkeypatch) -> N
 
     def slow(self, rows):
         writes.append(time.perf_counter())
-        time.sleep(0.2)
+        time.sleep(0.05)
         return real(self, rows)
 
     monkeypatch.setattr(Store, "write_table", slow)
-    run_sweep(smoke, tmp_path, workers=0, show_progress=False, table_interval_s=1e-3)
+    run_sweep(smoke, tmp_path, workers=0, show_progress=False, table_interval_s=1e-3,
+              on_row=lambda row: time.sleep(0.3))  # fmt: skip
     running = writes[:-1]  # the final table is written whatever the gap
     assert len(writes) < SMOKE_CASES  # not after every row
-    # Each running rewrite waits TABLE_SHARE times the 0.2 s the one before took.
+    assert len(running) >= 2, writes  # gaps to check: 8 rows over 2.4 s or more
+    # Each running rewrite waits TABLE_SHARE times the >= 50 ms the one before took.
     gaps = np.diff(running)
-    assert (gaps >= sweep_run.TABLE_SHARE * 0.2).all(), gaps
+    assert (gaps >= sweep_run.TABLE_SHARE * 0.05).all(), gaps
