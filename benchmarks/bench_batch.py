@@ -20,12 +20,15 @@ Figures (one JSON line):
   road driven, same model, timed in turns with it: three turns of a bare loop,
   a batch of 10 steps and one of 100, each turn's ratio with the shortest
   set-up of the three taken out, the median turn counting (floor 1.2; every
-  turn's in ``mujoco_batch_ratio_turns``: a batch takes 3-4 s, long enough for
-  the shared machine's load to change between it and a bare loop timed apart,
-  and the best turn would count a bare loop the host slowed: 0.67 once);
+  turn's in ``mujoco_batch_ratio_turns``, its two timings in ``mujoco_turns_us``:
+  a batch takes 3-4 s, long enough for the shared machine's load to change
+  between it and a bare loop timed apart, and the best turn would count a bare
+  loop the host slowed: 0.67 once); ``mujoco_us_per_car_step`` is the median
+  turn's batch;
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
-  of five) over the bare loop's best of all eight timings (five in turns with
-  the single runs before the batches, three after) (floor 1.5);
+  of five) over the bare loop's best of all eleven timings
+  (``bare_mj_step_us``: five in turns with the single runs before the batches,
+  three among them, three after) (floor 1.5);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
   batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
@@ -51,6 +54,7 @@ import sys
 import time
 import tracemalloc
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -68,10 +72,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from test_batch import FIELDS, _mixed  # the tests' mixed batch
 
 _clock = time.process_time
-"""Every timing is CPU seconds of this process (all its threads): per core, and
-blind to the other processes of a shared machine, which wall time is not."""
+"""Every timing is CPU seconds of this process (all its threads): per core, and blind
+to the time the other processes of a shared machine hold a core, which wall time is
+not; not to what they take while both run (a VM's vCPUs sharing a core, the caches,
+the memory bus), hence the bests and the turns below."""
 
-# Simulated seconds per batch size: about 1-2 s of wall time each.
+# Simulated seconds per batch size: a second or two of CPU time at most each (the
+# linear ones a fraction of a second, so three times each: _throughput).
 DURATIONS = {
     "linear": {1: 20.0, 64: 2.0, 1024: 1.0},
     "mujoco": {1: 0.5, 64: 0.3, 1024: 0.1},
@@ -160,7 +167,8 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
 
     The set-up (one ``MjData`` per car, about 1.5 ms each here; controllers,
     roads) is timed by a batch of 10 steps and taken out of the rate. At N = 1024
-    (the floors' figures) each of the two batches is the best of three.
+    (the floors' figures) and on the linear engine each of the two batches is the
+    best of three; MuJoCo at N = 1024 is :func:`_mujoco_turns`'.
     """
     rate: dict[str, dict[int, float]] = {}
     setup: dict[str, dict[int, float]] = {}
@@ -182,12 +190,10 @@ def _throughput() -> tuple[dict[str, dict[int, float]], dict[str, dict[int, floa
     return rate, setup
 
 
-def _mujoco_turns(
-    car: MujocoCar, n: int = 1024, turns: int = 3
-) -> tuple[float, float, list[float]]:
-    """The MuJoCo batch of ``n`` cars in turns with the bare loop: its car-steps per
-    second (best turn), its set-up (s, shortest), and each turn's ratio over the
-    bare loop timed just before it (the shortest set-up taken out of each turn)."""
+def _mujoco_turns(car: MujocoCar, n: int = 1024, turns: int = 3) -> dict[str, Any]:
+    """The MuJoCo batch of ``n`` cars in turns with the bare loop: per turn the bare
+    loop's and the batch's microseconds per car-step (the shortest set-up of the
+    turns taken out of each) and their ratio, and the shortest set-up, s."""
     duration = DURATIONS["mujoco"][n]
     bares, shorts, walls = [], [], []
     for _ in range(turns):
@@ -195,8 +201,9 @@ def _mujoco_turns(
         shorts.append(_wall("mujoco", n, 0.01))
         walls.append(_wall("mujoco", n, duration))
     steps = round(duration / 0.001) - 10
-    per_step = [1e6 * (wall - min(shorts)) / (n * steps) for wall in walls]
-    return 1e6 / min(per_step), min(shorts), [u / b for u, b in zip(per_step, bares, strict=True)]
+    batch = [1e6 * (wall - min(shorts)) / (n * steps) for wall in walls]
+    ratio = [u / b for u, b in zip(batch, bares, strict=True)]
+    return {"bare_us": bares, "batch_us": batch, "ratio": ratio, "setup_s": min(shorts)}
 
 
 def _max_rel_diff() -> dict[str, float]:
@@ -239,13 +246,14 @@ def main() -> dict:
     kernel_load = _load_kernels()
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
     # The machine's load moves between measurements: the bare loop is timed
-    # before and after the batches, and the best of all counts.
+    # before, among and after the batches, and the best of all counts.
     single, bare_before = _single_us(car, 2000)
     throughput, setup = _throughput()
-    throughput["mujoco"][1024], setup["mujoco"][1024], turns = _mujoco_turns(car)
-    bare = min(bare_before, _bare_us(car, 2000))
+    turns = _mujoco_turns(car)
+    mujoco_us = statistics.median(turns["batch_us"])  # as the ratio: the median turn
+    throughput["mujoco"][1024], setup["mujoco"][1024] = 1e6 / mujoco_us, turns["setup_s"]
+    bare = min(bare_before, *turns["bare_us"], _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
-    mujoco_us = 1e6 / throughput["mujoco"][1024]
     rollout_us = {f"{t}_threads": round(_rollout_us(car, 256, 100, t), 2) for t in (1, 2)}
     result = {
         "benchmark": "batch",
@@ -259,8 +267,9 @@ def main() -> dict:
         "linear_us_per_car_step": round(linear_us, 3),
         "mujoco_us_per_car_step": round(mujoco_us, 2),
         "bare_mj_step_us": round(bare, 2),
-        "mujoco_batch_ratio": round(statistics.median(turns), 3),
-        "mujoco_batch_ratio_turns": [round(r, 3) for r in turns],
+        "mujoco_batch_ratio": round(statistics.median(turns["ratio"]), 3),
+        "mujoco_batch_ratio_turns": [round(r, 3) for r in turns["ratio"]],
+        "mujoco_turns_us": {k: [round(v, 2) for v in turns[k]] for k in ("bare_us", "batch_us")},
         "single_us_per_step": round(single, 2),
         "single_ratio": round(single / bare, 3),
         "rollout_us_per_car_step": rollout_us,

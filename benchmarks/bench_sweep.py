@@ -8,8 +8,9 @@ process, one after the other:
   :data:`sim.sweep.case.BATCH_CASES` through :func:`sim.sweep.case.run_cases`
   (one :func:`sim.batch.batch_metrics` call each; its imports warmed first,
   which favours the serial run). ``serial_s`` is its wall time, the clock
-  every speedup divides (``serial_cpu_s`` beside it: what the shared machine
-  took from it is the difference);
+  every speedup divides (``serial_cpu_s`` beside it: the difference is the
+  waits on the row files, the table and the figure, and what the shared
+  machine took from it);
 * ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each,
   each Dask task one such batch (the same batches as the serial run), the
   whole sweep :data:`PARALLEL_RUNS` times on the one cluster
@@ -18,7 +19,8 @@ process, one after the other:
   see :func:`sim.sweep.dask_client`) and a warm-up call on each. ``speedup``
   is end to end, the first run after the start: ``serial_s / (startup_s +
   parallel_s)`` with ``parallel_s`` that run's time; ``speedup_warm`` is the
-  best run without the start-up (a run on a cluster already up).
+  last run's, on the cluster already up (the last, not the best: the serial
+  side has one run).
 
 The metrics of the serial run and of every parallel run are compared bit for
 bit (``identical``). Prints
@@ -64,7 +66,7 @@ from sim.sweep.league import write_league
 from sim.sweep.run import batch_order
 
 WORKERS = 2
-PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the best is the warm figure
+PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the last the warm figure
 SWEEP = {
     "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
     "grid": {
@@ -201,9 +203,9 @@ def main() -> dict[str, float | int | bool]:
         "parallel_s": round(parallel_s, 2),
         "parallel_runs_s": [round(t, 2) for t in parallel_runs],
         "speedup": round(serial_s / (startup_s + parallel_s), 3),
-        "speedup_warm": round(serial_s / min(parallel_runs), 3),
+        "speedup_warm": round(serial_s / parallel_runs[-1], 3),
         "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
-        "cases_per_s_warm": round(len(sweep.cases) / min(parallel_runs), 3),
+        "cases_per_s_warm": round(len(sweep.cases) / parallel_runs[-1], 3),
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
         "cpu_ceiling": [round(c, 3) for c in ceiling],
