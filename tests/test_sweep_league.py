@@ -55,11 +55,11 @@ def test_league_without_passive_has_no_improvement() -> None:
 
 
 @pytest.mark.parametrize("variants", [4, 41])
-def test_league_figure_has_tight_layouts_margins_without_its_draw(variants) -> None:
-    # The figure's margins are set from the widest label, not by tight_layout (a
-    # quarter of the figure's time): they must be tight_layout's own, to 0.03 in
-    # (measured: 0.003 in), for a short league and a tall one with long labels,
-    # and the suptitle must clear the panels' titles.
+def test_league_figure_lays_out_as_with_every_cell_measured(variants) -> None:
+    # The cells' labels are left out of tight_layout's measuring (a quarter of the
+    # figure's time): they lie inside the axes, so the margins must be those of a
+    # layout that measures them, to 0.01 in; and the suptitle must clear the panels'
+    # titles, in a short league and in a tall one with long labels.
     import itertools
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -82,11 +82,12 @@ def test_league_figure_has_tight_layouts_margins_without_its_draw(variants) -> N
     for ax in fig.axes:
         assert suptitle.y0 > ax.title.get_window_extent(renderer).y1
     ours = vars(fig.subplotpars).copy()
+    for ax in fig.axes:
+        for text in ax.texts:
+            text.set_in_layout(True)
     fig.tight_layout()
     theirs = vars(fig.subplotpars)
     width, height = fig.get_size_inches()
-    inches = {"left": width, "right": width, "bottom": height, "top": height}
+    inches = {"left": width, "right": width, "bottom": height, "top": height, "wspace": 1.0}
     for side, size in inches.items():
-        assert abs(ours[side] - theirs[side]) * size < 0.03, side
-    axis_width = (theirs["right"] - theirs["left"]) * width / (3 + 2 * theirs["wspace"])
-    assert abs(ours["wspace"] - theirs["wspace"]) * axis_width < 0.03
+        assert abs(ours[side] - theirs[side]) * size < 0.01, side

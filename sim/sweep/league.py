@@ -233,7 +233,9 @@ def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
             r, g, b, _ = image.cmap(image.norm(value)) if np.isfinite(value) else (1, 1, 1, 1)
             dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
             color = "white" if dark else "black"
-            ax.text(j, i, _fmt(value, spec), ha="center", va="center", fontsize=7, color=color)
+            # inside the axes: tight_layout need not measure them (a quarter of its time)
+            text = {"ha": "center", "va": "center", "fontsize": 7, "in_layout": False}
+            ax.text(j, i, _fmt(value, spec), color=color, **text)
         ax.set_xticks(range(len(classes)), classes)
         ax.set_yticks(range(len(variants)), variants)
         ax.set_xlabel("ISO 8608 road class")
@@ -242,39 +244,8 @@ def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
     # panels' titles in a tall league)
     height = fig.get_size_inches()[1]
     fig.suptitle(f"Controller league: {title} (medians)", fontsize=11, y=1.0 - 0.11 / height)
-    _fit_margins(fig, variants)
+    fig.tight_layout()
     return fig
-
-
-def _fit_margins(fig: Any, variants: Sequence[str]) -> None:
-    """The margins ``tight_layout`` finds for this figure, without its extra draw (a
-    quarter of the figure's time, on the client after a sweep's last case).
-
-    The left margin holds the widest variant label (measured); the others are
-    what ``tight_layout`` gives for these fonts and ticks at any size (measured
-    on the 11- and 38-variant leagues: the same to 0.003 in): 0.65 in above the
-    axes (suptitle and titles), 0.59 in below (tick labels and the axis label),
-    0.15 in at the right, 0.2 in between the panels (``tests/test_sweep_league.py``
-    holds them to ``tight_layout``'s own to 0.03 in).
-    """
-    import matplotlib as mpl
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.font_manager import FontProperties
-
-    renderer = FigureCanvasAgg(fig).get_renderer()
-    font = FontProperties(size=mpl.rcParams["ytick.labelsize"])
-    widest = max(
-        (renderer.get_text_width_height_descent(v, font, ismath=False)[0] for v in variants),
-        default=0.0,
-    )
-    width, height = fig.get_size_inches()
-    left = (widest / renderer.dpi + 0.25) / width  # label, tick and tight_layout's pad
-    right = 1.0 - 0.15 / width
-    span, gap = (right - left) * width, 0.2  # inches: the panels' row and their gaps
-    fig.subplots_adjust(
-        left=left, right=right, bottom=0.59 / height, top=1.0 - 0.65 / height,
-        wspace=3 * gap / (span - 2 * gap),
-    )  # fmt: skip
 
 
 def write_league(
