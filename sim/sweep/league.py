@@ -215,6 +215,9 @@ def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
         ("travel_mm", "susp. travel peak [mm]", "viridis", ".0f"),
         ("tyre_pct", "tyre load RMS [% static]", "viridis", ".1f"),
     )
+    # The cells' labels lie inside the axes: tight_layout need not measure them (a
+    # quarter of its time).
+    cell = {"ha": "center", "va": "center", "fontsize": 7, "in_layout": False}
     fig = Figure(figsize=(12, 1.2 + 0.38 * max(len(variants), 1)))
     axes = fig.subplots(1, 3, sharey=True, squeeze=False)
     for ax, (column, label, cmap, spec) in zip(axes[0], panels, strict=True):
@@ -233,9 +236,7 @@ def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
             r, g, b, _ = image.cmap(image.norm(value)) if np.isfinite(value) else (1, 1, 1, 1)
             dark = 0.299 * r + 0.587 * g + 0.114 * b < 0.5  # white text on dark cells
             color = "white" if dark else "black"
-            # inside the axes: tight_layout need not measure them (a quarter of its time)
-            text = {"ha": "center", "va": "center", "fontsize": 7, "in_layout": False}
-            ax.text(j, i, _fmt(value, spec), color=color, **text)
+            ax.text(j, i, _fmt(value, spec), color=color, **cell)
         ax.set_xticks(range(len(classes)), classes)
         ax.set_yticks(range(len(variants)), variants)
         ax.set_xlabel("ISO 8608 road class")
