@@ -42,6 +42,9 @@ from sim.road import SineRoad
 from sim.runner import run
 from sim.scenario import Scenario
 
+ROOT = Path(__file__).resolve().parents[1]
+REPRODUCE_RUNS = 3  # each a few seconds: fewer than --repeats of the loops
+
 
 def bare_loop(car: MujocoCar, heights: np.ndarray) -> float:
     """CPU seconds for ``len(heights)`` steps with only the road driven."""
@@ -62,9 +65,6 @@ def closed_loop(car: MujocoCar, road: SineRoad, duration: float) -> float:
     start = time.process_time()
     run(car, controller, damper, road, duration=duration, control_period=0.001)
     return time.process_time() - start
-
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def reproduce_command_line(out: str, *options: str) -> float:
@@ -106,7 +106,7 @@ def main() -> None:
 
         with tempfile.TemporaryDirectory() as out:
             times, one_job = [], []
-            for _ in range(3):  # in turns: a disturbance hits both alike
+            for _ in range(REPRODUCE_RUNS):  # in turns: a disturbance hits both alike
                 times.append(reproduce_command_line(out))
                 one_job.append(reproduce_command_line(out, "--jobs", "1"))
             result["reproduce_no_video_s"] = round(min(times), 2)

@@ -31,7 +31,7 @@ from sim.progress import Progress
 from sim.resources import cores
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
-from sim.variants import VARIANTS, Variant
+from sim.variants import VARIANTS
 
 # SciPy's filters (the Wk weighting, imported by sim.metrics on first use) and
 # matplotlib (sim.plots) are imported late: with --jobs 2 this process imports them
@@ -73,10 +73,10 @@ def paper_scenario(*, duration: float = 10.0, settle: float = 2.0) -> Scenario:
     )  # fmt: skip
 
 
-def run_one(base: Scenario, variants: Mapping[str, Variant], run: Run) -> Trajectory:
-    """One variant on one engine: ``base`` with the variant's controller and damper."""
+def run_one(base: Scenario, run: Run) -> Trajectory:
+    """One variant of :data:`VARIANTS` on one engine: ``base`` with its controller and damper."""
     name, engine = run
-    variant = variants[name]
+    variant = VARIANTS[name]
     scenario = base.replace(name=name, controller=variant.controller, damper=variant.damper)
     return simulate(scenario, engine=engine)
 
@@ -297,7 +297,7 @@ def _run_plans(
         }
         mine = {}
         for run in plans[0]:
-            mine[run] = run_one(base, VARIANTS, run)
+            mine[run] = run_one(base, run)
             progress.advance(f"{run[0]} on {run[1]}")
         _save_mujoco_runs(mine, out)
         _import_readers()  # while the workers run
@@ -310,7 +310,9 @@ def _run_plans(
             return traj
 
         mujoco_runs = {name: fetch((name, "mujoco")) for name in names}
-        _figures(mujoco_runs, out)
+        from sim.plots import paper_figures  # imported above, with the readers
+
+        paper_figures(mujoco_runs, out)
         linear_runs = {name: fetch((name, "linear")) for name in names}
         for worker in workers:
             worker.wait()  # its trajectories are written
@@ -338,7 +340,7 @@ def _worker_runs(
     """A worker's share: each run as it finishes, then its MuJoCo trajectories written."""
     done = {}
     for run in runs:
-        done[run] = run_one(base, VARIANTS, run)
+        done[run] = run_one(base, run)
         yield run, done[run]
     _save_mujoco_runs(done, out)
 
@@ -348,12 +350,6 @@ def _save_mujoco_runs(runs: Mapping[Run, Trajectory], out: Path) -> None:
     for (name, engine), traj in runs.items():
         if engine == "mujoco":
             traj.save(out / f"{name}.npz")
-
-
-def _figures(mujoco_runs: Mapping[str, Trajectory], out: Path) -> None:
-    from sim.plots import paper_figures
-
-    paper_figures(mujoco_runs, out)
 
 
 def _import_engines() -> None:

@@ -40,10 +40,10 @@ def test_a_failing_run_reads_the_same_in_a_worker_as_in_process(
 ) -> None:
     real = sim.reproduce.run_one
 
-    def run_one(base, variants, run):
+    def run_one(base, run):
         if run == WORKERS_RUN:
             raise error
-        return real(base, variants, run)
+        return real(base, run)
 
     monkeypatch.setattr(sim.reproduce, "run_one", run_one)
     results = {
@@ -60,10 +60,10 @@ def test_a_failing_run_reads_the_same_in_a_worker_as_in_process(
 def test_a_worker_that_dies_is_one_line_and_exit_1(run_cli, monkeypatch, tmp_path) -> None:
     real, test_process = sim.reproduce.run_one, os.getpid()
 
-    def run_one(base, variants, run):
+    def run_one(base, run):
         if run == WORKERS_RUN and os.getpid() != test_process:
             os._exit(9)
-        return real(base, variants, run)
+        return real(base, run)
 
     monkeypatch.setattr(sim.reproduce, "run_one", run_one)
     result = run_cli("reproduce", "--no-video", "--quiet", "--duration", "1", "--jobs", "2",
