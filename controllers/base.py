@@ -157,8 +157,8 @@ class CornerLaw(Protocol):
 
     ``command_corners(obs.ext.tolist(), obs.ext_rate.tolist())`` equals
     ``command(obs).tolist()`` bit for bit (tested). The runner then skips the
-    :class:`Observation` and numpy's per-call cost on arrays of four: about
-    2.5 us of a 39 us closed-loop step (``sim.runner``).
+    :class:`Observation` and numpy's per-call cost on arrays of four
+    (``sim.runner._corner_loop``; the figure: ``docs/controllers.md``).
     """
 
     def command_corners(self, ext: list[float], ext_rate: list[float]) -> list[float]:

@@ -528,8 +528,8 @@ def _corner_loop(
     The same steps in the same order with the same arithmetic, so the same
     trajectory bit for bit, divergences and their messages included (tested
     against :func:`_step_loop`, the reference). What it leaves out is the
-    :class:`Observation` and numpy's per-call cost on arrays of four: about
-    2.5 us of a 39 us MuJoCo step (``benchmarks/bench_closed_loop.py``).
+    :class:`Observation` and numpy's per-call cost on arrays of four (what that
+    saves: ``docs/controllers.md``, ``benchmarks/bench_closed_loop.py``).
     Arguments and returns as :func:`_step_loop`'s.
     """
     n = len(times) - 1
