@@ -61,9 +61,8 @@ import time
 import pandas as pd
 
 from sim.sweep import Sweep, dask_client, run_sweep, sweep_from_mapping
-from sim.sweep.case import BATCH_CASES, batches, run_cases
+from sim.sweep.case import BATCH_CASES, run_cases, sweep_tasks
 from sim.sweep.league import write_league
-from sim.sweep.run import batch_order
 
 WORKERS = 2
 PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the last the warm figure
@@ -125,9 +124,9 @@ def cpu_ceiling() -> float:
     return WORKERS * min(alone) / min(together)
 
 
-def _plain_chunks(chunks: list) -> list:
+def _plain_chunk(chunk: list) -> list:
     """One batch of cases in a plain worker process: its rows."""
-    return run_cases(chunks)
+    return run_cases(chunk)
 
 
 def plain_parallel_s(sweep: Sweep) -> float:
@@ -136,10 +135,10 @@ def plain_parallel_s(sweep: Sweep) -> float:
     ceiling of what any scheduler gets from this machine for these cases."""
     import multiprocessing
 
-    chunks = batches(batch_order(sweep.cases), BATCH_CASES)  # the sweep's own tasks
+    chunks = sweep_tasks(sweep.cases, BATCH_CASES)  # the sweep's own tasks
     t0 = time.perf_counter()
     with multiprocessing.get_context("fork").Pool(WORKERS) as pool:
-        rows = [r for chunk in pool.imap(_plain_chunks, chunks) for r in chunk]
+        rows = [r for chunk in pool.imap(_plain_chunk, chunks) for r in chunk]
     assert all(r["status"] == "ok" for r in rows), "a case failed"
     return time.perf_counter() - t0
 
@@ -159,7 +158,7 @@ def main() -> dict[str, float | int | bool]:
     # workers, forked after this, inherit them), and the league (matplotlib's
     # import and first figure, 0.35 s, would otherwise fall to the serial run alone).
     warm_rows = []
-    for chunk in batches(batch_order(sweep.cases), BATCH_CASES):
+    for chunk in sweep_tasks(sweep.cases, BATCH_CASES):
         warm_rows += run_cases([dataclasses.replace(c, scenario=c.scenario.replace(
             duration=0.05, settle=0.0)) for c in chunk])  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:

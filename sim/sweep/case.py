@@ -126,6 +126,26 @@ def batches(cases: Sequence[Case], batch: int) -> list[list[Case]]:
     return head + [[case] for case in cases[split:]]
 
 
+def batch_order(cases: Sequence[Case]) -> list[Case]:
+    """``cases`` in the order a sweep batches them: those that can share a lockstep
+    group and one stacked controller and damper call (engine, timestep, duration,
+    control rate, controller, damper, topology) next to each other, grid order
+    within; a pure function of the cases, so a batch does not depend on where it runs."""
+
+    def key(case: Case) -> tuple:
+        s = case.scenario
+        return (s.engine, s.timestep, s.duration, s.control_rate, s.controller, s.damper,
+                s.topology, case.index)  # fmt: skip
+
+    return sorted(cases, key=key)
+
+
+def sweep_tasks(cases: Sequence[Case], batch: int) -> list[list[Case]]:
+    """The tasks a sweep of ``cases`` runs, in-process or on a cluster: the cases in
+    :func:`batch_order` cut by :func:`batches` (``batch`` 1: one case a task, grid order)."""
+    return batches(batch_order(cases) if batch > 1 else cases, batch)
+
+
 def run_cases(cases: Sequence[Case], case_fn: CaseFn | None = None) -> list[dict[str, Any]]:
     """Rows of several cases: one :func:`sim.batch.batch_metrics` call (metrics only).
 

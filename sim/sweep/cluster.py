@@ -17,7 +17,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.resources import available_memory, cores
-from sim.sweep.case import CaseFn, batches, failed_row, run_cases
+from sim.sweep.case import CaseFn, failed_row, run_cases, sweep_tasks
 from sim.sweep.grid import Case
 
 WORKER_MIB = 220
@@ -206,7 +206,7 @@ def dask_rows(
         cases: what to compute.
         case_fn: computes one row (picklable).
         batch: cases per task; above 1 each task is
-            :func:`sim.sweep.case.run_cases` of one of :func:`~sim.sweep.case.batches` (one
+            :func:`sim.sweep.case.run_cases` of one of :func:`~sim.sweep.case.sweep_tasks` (one
             :func:`sim.batch.batch_metrics` call for :func:`run_case`), and its
             rows arrive together.
         stop: polled every ``poll_s`` while waiting; true raises
@@ -222,7 +222,7 @@ def dask_rows(
 
     token = uuid.uuid4().hex[:8]  # a rerun in the same client never meets an old key
     if batch > 1:
-        chunks = batches(cases, batch)
+        chunks = sweep_tasks(cases, batch)
         futures = {
             client.submit(
                 run_cases, chunk, case_fn, key=f"cases-{chunk[0].case_id}-{token}", retries=0

@@ -11,7 +11,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.outputs import sigint_handler
-from sim.sweep.case import BATCH_CASES, CaseFn, batches, run_case, run_cases
+from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases, sweep_tasks
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
 from sim.sweep.league import write_league
@@ -96,26 +96,12 @@ TABLE_SHARE = 20.0
 at most 5 % of the client's time goes to the table, however many rows it holds."""
 
 
-def batch_order(cases: Sequence[Case]) -> list[Case]:
-    """``cases`` in the order a sweep batches them: those that can share a lockstep
-    group and one stacked controller and damper call (engine, timestep, duration,
-    control rate, controller, damper, topology) next to each other, grid order
-    within; a pure function of the cases, so a batch does not depend on where it runs."""
-
-    def key(case: Case) -> tuple:
-        s = case.scenario
-        return (s.engine, s.timestep, s.duration, s.control_rate, s.controller, s.damper,
-                s.topology, case.index)  # fmt: skip
-
-    return sorted(cases, key=key)
-
-
 def _serial_rows(cases: Sequence[Case], case_fn: CaseFn, batch: int) -> Iterator[dict[str, Any]]:
     if batch <= 1:
         for case in cases:
             yield case_fn(case)
         return
-    for chunk in batches(cases, batch):
+    for chunk in sweep_tasks(cases, batch):
         yield from run_cases(chunk, case_fn)
 
 
@@ -195,8 +181,6 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
     ids = [case.case_id for case in sweep.cases]
     rows = {} if kw["force"] else store.load(ids)
     pending = [case for case in sweep.cases if rows.get(case.case_id, {}).get("status") != "ok"]
-    if kw["batch"] > 1:
-        pending = batch_order(pending)
     if rows:
         store.write_table([rows[cid] for cid in ids if cid in rows])
     start = time.perf_counter()
