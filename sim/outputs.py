@@ -156,6 +156,13 @@ def write_json(path: str | Path, data: Any) -> Path:
 
 def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
     """Save a matplotlib figure atomically (format from the suffix)."""
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+
+    if isinstance(fig.get_layout_engine(), PlaceHolderLayoutEngine):
+        # What ``tight_layout()`` leaves behind: the layout is done, yet savefig would
+        # draw the whole figure once more first, unrendered (a fifth of a heatmap's
+        # save). None: no engine (or the one ``figure.autolayout`` asks for).
+        fig.set_layout_engine(None)
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
     return write_atomic(path, lambda f: fig.savefig(f, format=fmt, **kwargs), binary=True)

@@ -78,6 +78,35 @@ def test_write_atomic_fsyncs_the_folder_after_the_rename(tmp_path, monkeypatch) 
     assert calls == [("replace", tmp_path / "x.txt"), ("fsync_dir", tmp_path)]
 
 
+def test_a_tight_laid_out_figure_is_drawn_once_and_saved_the_same(tmp_path, monkeypatch) -> None:
+    # tight_layout() leaves a placeholder layout engine, for which savefig would draw
+    # the figure once more before rendering it; save_figure drops it. The pixels are
+    # those of matplotlib's own save, which draws twice.
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    from sim.outputs import save_figure
+
+    def figure() -> Figure:
+        fig = Figure(figsize=(4, 3))
+        ax = fig.subplots()
+        ax.imshow(np.arange(12.0).reshape(3, 4))
+        ax.set_title("a title")
+        ax.set_xlabel("a label")
+        fig.tight_layout()
+        return fig
+
+    reference = figure()
+    reference.savefig(tmp_path / "reference.png", dpi=80)
+    draws = []
+    real_draw = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, r: (draws.append(r), real_draw(self, r))[1])
+    save_figure(figure(), tmp_path / "saved.png", dpi=80)
+    assert len(draws) == 1
+    a, b = (np.asarray(Image.open(tmp_path / f"{n}.png")) for n in ("reference", "saved"))
+    assert np.array_equal(a, b)
+
+
 _WRITER = """
 import sys, time
 from sim.outputs import terminate_as_exit, write_atomic

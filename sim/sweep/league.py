@@ -88,7 +88,11 @@ def league_frame(rows: Sequence[Mapping[str, Any]] | Any):
         ``cases``. Variants are ranked by their median improvement over all
         road cases (:func:`overall_improvement`), best first; classes in ISO order.
     """
-    scored = scored_cases(rows)
+    return _ranked_table(scored_cases(rows))
+
+
+def _ranked_table(scored: Any):
+    """:func:`league_frame` of :func:`scored_cases`' frame."""
     table = scored.groupby(["variant", "road_class"]).agg(
         **{k: (k, "median") for k in _SCORES}, cases=("wk_rms", "size")
     )
@@ -123,7 +127,12 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
     """
     frame = rows_frame(rows)
     scored = scored_cases(frame)
-    table = league_frame(frame)
+    return _markdown(frame, scored, _ranked_table(scored), title=title)
+
+
+def _markdown(frame: Any, scored: Any, table: Any, *, title: str) -> str:
+    """:func:`league_markdown` of the rows' frame, its :func:`scored_cases` and their
+    :func:`league_frame` (``table``)."""
     ok = scored
     lines = [f"# Controller league: `{title}`", ""]
     if ok.empty:
@@ -197,17 +206,25 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
 def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title: str) -> Path:
     """Three heatmaps, variants x road classes: comfort gain, travel, tyre load
     (:func:`league_plot`), saved atomically to ``path`` (PNG); returns ``path``."""
+    return _save_plot(league_frame(rows), path, title=title)
+
+
+def _save_plot(table: Any, path: str | Path, *, title: str) -> Path:
     from sim.outputs import save_figure
 
-    return save_figure(league_plot(rows, title=title), path, dpi=110)
+    return save_figure(_plot(table, title=title), path, dpi=110)
 
 
 def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
     """The league's three heatmaps as a laid-out matplotlib ``Figure``."""
+    return _plot(league_frame(rows), title=title)
+
+
+def _plot(table: Any, *, title: str) -> Any:
+    """:func:`league_plot` of the rows' :func:`league_frame` (``table``)."""
     import numpy as np
     from matplotlib.figure import Figure
 
-    table = league_frame(rows)
     variants = list(dict.fromkeys(table.index.get_level_values(0)))
     classes = list(dict.fromkeys(table.index.get_level_values(1)))
     panels = (
@@ -264,9 +281,13 @@ def write_league(
     from sim.outputs import write_text
 
     out_dir = Path(out_dir)
-    markdown = league_markdown(rows, title=title)
+    # The rows scored and ranked once, for both (each a tenth of the league's time).
+    frame = rows_frame(rows)
+    scored = scored_cases(frame)
+    table = _ranked_table(scored)
+    markdown = _markdown(frame, scored, table, title=title)
     write_text(out_dir / "league.md", markdown)
     if league_md is not None:
         write_text(league_md, markdown)
-    league_figure(rows, out_dir / "league.png", title=title)
+    _save_plot(table, out_dir / "league.png", title=title)
     return markdown
