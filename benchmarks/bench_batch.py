@@ -25,10 +25,14 @@ Figures (one JSON line):
   between it and a bare loop timed apart, and the best turn would count a bare
   loop the host slowed: 0.67 once); ``mujoco_us_per_car_step`` is the median
   turn's batch;
-* ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, best
-  of five) over the bare loop's best of all eleven timings
-  (``bare_mj_step_us``: five in turns with the single runs before the batches,
-  three among them, three after) (floor 1.5);
+* ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, its
+  set-up included) over the bare loop, timed in five turns with it, the best
+  of each counting (floor 1.5), as ``bench_closed_loop.py`` times it; every
+  turn's two timings in ``single_turns_us``. The bare loop's best of all
+  eleven timings (the five, three among the batches, three after) is
+  ``bare_mj_step_us``; dividing by it compared the single runs with a bare
+  loop timed in another state of a shared host (1.70 once, where
+  ``bench_closed_loop.py`` read 1.28 and 1.38 the minute after);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
   batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
@@ -106,18 +110,18 @@ def _bare_us(car: MujocoCar, steps: int, *, repeats: int = 3) -> float:
     return 1e6 * best / steps
 
 
-def _single_us(car: MujocoCar, steps: int) -> tuple[float, float]:
+def _single_us(car: MujocoCar, steps: int, turns: int = 5) -> dict[str, list[float]]:
     """Microseconds per step of one closed-loop run and of the bare loop, timed in
-    turns (best of 5 each: a disturbance of the shared machine hits both alike)."""
+    ``turns`` turns (a disturbance of the shared machine hits both alike)."""
     controller = Scenario(controller="fuzzy").make_controller()
     road = SineRoad(car.params)
-    best, bare = np.inf, np.inf
-    for _ in range(5):
-        bare = min(bare, _bare_us(car, steps, repeats=1))
+    bare, single = [], []
+    for _ in range(turns):
+        bare.append(_bare_us(car, steps, repeats=1))
         t0 = _clock()
         run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
-        best = min(best, _clock() - t0)
-    return 1e6 * best / steps, bare
+        single.append(1e6 * (_clock() - t0) / steps)
+    return {"bare_us": bare, "single_us": single}
 
 
 def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
@@ -247,12 +251,13 @@ def main() -> dict:
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
     # The machine's load moves between measurements: the bare loop is timed
     # before, among and after the batches, and the best of all counts.
-    single, bare_before = _single_us(car, 2000)
+    singles = _single_us(car, 2000)
+    single, bare_single = min(singles["single_us"]), min(singles["bare_us"])
     throughput, setup = _throughput()
     turns = _mujoco_turns(car)
     mujoco_us = statistics.median(turns["batch_us"])  # as the ratio: the median turn
     throughput["mujoco"][1024], setup["mujoco"][1024] = 1e6 / mujoco_us, turns["setup_s"]
-    bare = min(bare_before, *turns["bare_us"], _bare_us(car, 2000))
+    bare = min(bare_single, *turns["bare_us"], _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
     rollout_us = {f"{t}_threads": round(_rollout_us(car, 256, 100, t), 2) for t in (1, 2)}
     result = {
@@ -271,7 +276,8 @@ def main() -> dict:
         "mujoco_batch_ratio_turns": [round(r, 3) for r in turns["ratio"]],
         "mujoco_turns_us": {k: [round(v, 2) for v in turns[k]] for k in ("bare_us", "batch_us")},
         "single_us_per_step": round(single, 2),
-        "single_ratio": round(single / bare, 3),
+        "single_ratio": round(single / bare_single, 3),
+        "single_turns_us": {k: [round(v, 2) for v in singles[k]] for k in ("bare_us", "single_us")},
         "rollout_us_per_car_step": rollout_us,
         "max_rel_diff_batch_vs_single": _max_rel_diff(),
         "peak_mib": _peak_mib(),

@@ -29,13 +29,21 @@ of one case alone and with both cores busy, ``worker_rss_mib`` the resident
 memory of each worker after the run, ``fuzzy_table_s_per_worker`` the one-off
 cost a sweep with a ``fuzzy`` case adds to each worker's start (its lookup
 table, built once per process; the grid here leaves ``fuzzy`` out so that the
-start-up measured is the cluster's own), and ``cpu_ceiling`` what two processes
-of a plain Python loop get from the machine just before and just after (2.0 on
-two free cores; a VM on a busy host gives less, and no sweep beats it; each
-the best of two turns of one loop alone and two together, since a reading
-above 2 only says that the host's load moved between them), and
-``speedup_of_ceiling`` the end-to-end speedup over each (over 2 where it read
-more).
+start-up measured is the cluster's own).
+
+``cpu_ceiling`` is what two processes of a plain Python loop get from the
+machine over what one gets, read where the speedup's two clocks ran: the loop
+alone just before and just after the serial run, two at once just before and
+just after the end-to-end parallel run (``spin_s``, a mean of each pair),
+``2 alone / together``. On two free cores of a steady machine it is 2.0 and
+no sweep beats it. On a VM whose host moves between fast and slow spells (the
+development VM: a bare ``mj_step`` loop reads 26 us, then 42 us for a while,
+with no steal time shown) the serial and the parallel run may meet different
+spells, and the ceiling read around them moves with the speedup: above 2
+where the parallel run met the faster spell, well under where it met the
+slower. A ceiling read in turns of its own, apart from the sweep, compared the
+speedup with a third state of the host (0.78-1.27 of it in one run).
+``speedup_of_ceiling`` is the end-to-end speedup over it (floor 0.9).
 
 Two processes of a pure-Python loop contend for nothing but the cores; two
 processes of MuJoCo cases also share the caches and the memory bus (on the
@@ -55,6 +63,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import statistics
 import tempfile
 import time
 
@@ -102,26 +111,30 @@ def _spin(_: object = None) -> float:
     """A pure-Python loop of about half a second; returns its time, s."""
     t0 = time.perf_counter()
     x = 0
-    for i in range(4_000_000):
+    for i in range(16_000_000):
         x += i
     return time.perf_counter() - t0
 
 
-def cpu_ceiling() -> float:
-    """What 2 processes get from this machine right now: ``2 t_alone / t_together``.
+class Spins:
+    """Two spawned processes that time :func:`_spin`, one alone or both at once: what
+    the machine gives one process, and each of two, at that moment."""
 
-    2.0 on two free cores; less where the cores are shared (a VM's vCPUs on a
-    busy host). No sweep can beat it.
-    """
-    import multiprocessing
+    def __enter__(self) -> Spins:
+        import multiprocessing
 
-    with multiprocessing.get_context("spawn").Pool(WORKERS) as pool:
-        pool.map(_spin, range(WORKERS))  # start-up and a warm loop
-        alone, together = [], []
-        for _ in range(2):  # in turns, each the best of two: the host's load moves
-            alone.append(pool.apply(_spin))
-            together.append(max(pool.map(_spin, range(WORKERS), chunksize=1)))
-    return WORKERS * min(alone) / min(together)
+        self._pool = multiprocessing.get_context("spawn").Pool(WORKERS)
+        self._pool.map(_spin, range(WORKERS))  # start-up and a warm loop
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._pool.terminate()
+
+    def alone(self) -> float:
+        return self._pool.apply(_spin)
+
+    def together(self) -> float:
+        return max(self._pool.map(_spin, range(WORKERS), chunksize=1))
 
 
 def _plain_chunk(chunk: list) -> list:
@@ -163,12 +176,15 @@ def main() -> dict[str, float | int | bool]:
             duration=0.05, settle=0.0)) for c in chunk])  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         write_league(warm_rows, tmp, title="warm-up")
-    ceiling_before = cpu_ceiling()
-    with tempfile.TemporaryDirectory() as tmp:
+    alone, together = [], []  # the spin loop's seconds around each phase
+    with Spins() as spins, tempfile.TemporaryDirectory() as tmp:
+        alone.append(spins.alone())
         t0, c0 = time.perf_counter(), time.process_time()
         serial = run_sweep(sweep, f"{tmp}/serial", workers=0, show_progress=False)
         serial_s, serial_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+        alone.append(spins.alone())
 
+        together.append(spins.together())
         t0 = time.perf_counter()
         with dask_client(workers=WORKERS) as client:
             client.run(_warm)
@@ -180,6 +196,8 @@ def main() -> dict[str, float | int | bool]:
                     run_sweep(sweep, f"{tmp}/parallel{k}", client=client, show_progress=False)
                 )
                 parallel_runs.append(time.perf_counter() - t1)
+                if k == 0:  # the end-to-end run bracketed (the workers idle meanwhile)
+                    together.append(spins.together())
             parallel_s = parallel_runs[0]  # end to end: the first run after the start
             rss = sorted(client.run(_rss_mib).values())
             fuzzy_s = max(client.run(_fuzzy_table_s).values())
@@ -189,7 +207,8 @@ def main() -> dict[str, float | int | bool]:
     assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
     b = runs[0]
     plain_s = plain_parallel_s(sweep)
-    ceiling = [ceiling_before, cpu_ceiling()]
+    ceiling = WORKERS * statistics.mean(alone) / statistics.mean(together)
+    speedup = serial_s / (startup_s + parallel_s)
     result = {
         "cases": len(sweep.cases),
         "workers": WORKERS,
@@ -201,16 +220,17 @@ def main() -> dict[str, float | int | bool]:
         "startup_s": round(startup_s, 2),
         "parallel_s": round(parallel_s, 2),
         "parallel_runs_s": [round(t, 2) for t in parallel_runs],
-        "speedup": round(serial_s / (startup_s + parallel_s), 3),
+        "speedup": round(speedup, 3),
         "speedup_warm": round(serial_s / parallel_runs[-1], 3),
         "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
         "cases_per_s_warm": round(len(sweep.cases) / parallel_runs[-1], 3),
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
-        "cpu_ceiling": [round(c, 3) for c in ceiling],
-        "speedup_of_ceiling": [
-            round(serial_s / (startup_s + parallel_s) / min(c, WORKERS), 3) for c in ceiling
-        ],
+        "spin_s": {
+            k: [round(t, 3) for t in v] for k, v in (("alone", alone), ("together", together))
+        },
+        "cpu_ceiling": round(ceiling, 3),
+        "speedup_of_ceiling": round(speedup / ceiling, 3),
         "plain_2_process_s": round(plain_s, 2),
         "plain_speedup": round(serial_s / plain_s, 3),
         "speedup_of_plain": round(plain_s / (startup_s + parallel_s), 3),

@@ -67,6 +67,24 @@ MIN_SAMPLE_RATE = 400.0
 """Lowest sample rate the Wk filter accepts, Hz (its f2 = 100 Hz edge must not fold)."""
 
 
+def _wk_factors() -> tuple[tuple[np.ndarray, np.ndarray, float], ...]:
+    """The four factors of :func:`wk_analog`, ``Hh``, ``Hl``, ``Ht``, ``Hs``, each as its
+    analogue zeros, poles (rad/s, complex) and gain, the roots of its own quadratics."""
+    p = WK_PARAMETERS
+    w1, w2, w3, w4, w5, w6 = (2 * np.pi * p[k] for k in ("f1", "f2", "f3", "f4", "f5", "f6"))
+    sqrt2 = math.sqrt(2.0)
+
+    def roots(*coefficients: float) -> np.ndarray:
+        return np.roots(coefficients).astype(complex)
+
+    return (
+        (np.zeros(2, complex), roots(1.0, sqrt2 * w1, w1**2), 1.0),
+        (np.zeros(0, complex), roots(1.0, sqrt2 * w2, w2**2), w2**2),
+        (np.array([-w3], complex), roots(1.0, w4 / p["q4"], w4**2), w4**2 / w3),
+        (roots(1.0, w5 / p["q5"], w5**2), roots(1.0, w6 / p["q6"], w6**2), 1.0),
+    )
+
+
 def wk_zpk() -> tuple[np.ndarray, np.ndarray, float]:
     """The Wk weighting of :func:`wk_analog` as analogue zeros, poles and gain (rad/s).
 
@@ -76,31 +94,28 @@ def wk_zpk() -> tuple[np.ndarray, np.ndarray, float]:
     Returns:
         ``(zeros, poles, gain)``: zeros shape (5,), poles shape (8,), complex.
     """
-    p = WK_PARAMETERS
-    w1, w2, w3, w4, w5, w6 = (2 * np.pi * p[k] for k in ("f1", "f2", "f3", "f4", "f5", "f6"))
-    sqrt2 = math.sqrt(2.0)
-    zeros = np.array([0.0, 0.0, -w3, *np.roots([1.0, w5 / p["q5"], w5**2])], dtype=complex)
-    poles = np.array(
-        [
-            *np.roots([1.0, sqrt2 * w1, w1**2]),
-            *np.roots([1.0, sqrt2 * w2, w2**2]),
-            *np.roots([1.0, w4 / p["q4"], w4**2]),
-            *np.roots([1.0, w6 / p["q6"], w6**2]),
-        ],
-        dtype=complex,
-    )
-    return zeros, poles, w2**2 * w4**2 / w3
+    factors = _wk_factors()
+    zeros = np.concatenate([z for z, _, _ in factors])
+    poles = np.concatenate([q for _, q, _ in factors])
+    return zeros, poles, math.prod(k for _, _, k in factors)
 
 
 def wk_sos(fs: float) -> np.ndarray:
     """The Wk weighting as a digital filter (second-order sections) at sample rate ``fs``.
 
-    Bilinear transform of :func:`wk_zpk` in pole-zero form, then paired into
-    sections: stable at every rate (the largest pole is 0.99998 at 100 kHz).
-    The polynomial form loses the 0.4 Hz poles to round-off, already at
-    1 kHz (0.07 % at 0.5 Hz) and beyond the unit circle from 4 kHz. It
-    matches the analogue weighting within the bilinear warping, ~2 (pi f /
-    fs)^2 (tested from 400 Hz to 100 kHz).
+    One section per factor of :func:`wk_analog` (the band limits, the
+    transition, the step), each factor's zeros, poles and gain bilinear-
+    transformed in pole-zero form (a zero at infinity goes to z = -1), so each
+    section is its factor and the sections are scaled alike: stable at every
+    rate (the largest pole is 0.99998 at 100 kHz). The polynomial form loses
+    the 0.4 Hz poles to round-off, already at 1 kHz (0.07 % at 0.5 Hz) and
+    beyond the unit circle from 4 kHz. It matches the analogue weighting within
+    the bilinear warping, ~2 (pi f / fs)^2 (tested from 400 Hz to 100 kHz), and
+    SciPy's ``zpk2sos`` design to round-off (tested); written out here, it
+    spares a run's metrics SciPy's signal package (0.6 s to import).
+
+    Returns:
+        Shape (4, 6): per section ``[b0, b1, b2, 1, a1, a2]``.
 
     Raises:
         ValueError: ``fs`` below 400 Hz (the f2 = 100 Hz band edge would fold).
@@ -109,11 +124,39 @@ def wk_sos(fs: float) -> np.ndarray:
         raise ValueError(
             f"ISO 2631 weighting needs a sample rate of at least {MIN_SAMPLE_RATE:g} Hz, got {fs}"
         )
-    import scipy.signal  # on first use: ~0.4 s to import (SciPy 1.17 loads scipy.stats)
+    fs2 = 2.0 * fs
+    sections = []
+    for zeros, poles, gain in _wk_factors():
+        z = np.concatenate([(fs2 + zeros) / (fs2 - zeros), -np.ones(len(poles) - len(zeros))])
+        k = gain * (np.prod(fs2 - zeros) / np.prod(fs2 - poles)).real
+        sections.append([*(k * np.poly(z).real), *np.poly((fs2 + poles) / (fs2 - poles)).real])
+    return np.array(sections)
 
-    zeros, poles, gain = wk_zpk()
-    zd, pd, kd = scipy.signal.bilinear_zpk(zeros, poles, gain, fs)
-    return scipy.signal.zpk2sos(zd, pd, kd)
+
+def sosfilt(sos: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` through the second-order sections ``sos``, from rest: ``scipy.signal.sosfilt``
+    (its transposed direct form II, in its order of operations: the same numbers
+    bit for bit, tested) on Python floats, section after section.
+
+    Args:
+        sos: sections ``[b0, b1, b2, 1, a1, a2]``, shape (S, 6).
+        x: samples, shape (N,).
+
+    Returns:
+        Shape (N,).
+    """
+    signal = np.asarray(x, dtype=float).tolist()
+    for b0, b1, b2, _, a1, a2 in np.asarray(sos, dtype=float).tolist():
+        z0 = z1 = 0.0
+        out = []
+        put = out.append
+        for v in signal:
+            y = b0 * v + z0
+            z0 = b1 * v - a1 * y + z1
+            z1 = b2 * v - a2 * y
+            put(y)
+        signal = out
+    return np.array(signal)
 
 
 class NonFiniteMetric(ArithmeticError):
@@ -134,10 +177,8 @@ def iso2631_wk(acc: np.ndarray, fs: float) -> np.ndarray:
         NonFiniteMetric: a finite ``acc`` gave a non-finite output (never
             reported as a number).
     """
-    import scipy.signal
-
     acc = np.asarray(acc, dtype=float)
-    weighted = scipy.signal.sosfilt(wk_sos(fs), acc)
+    weighted = sosfilt(wk_sos(fs), acc)
     if np.isfinite(acc).all() and not np.isfinite(weighted).all():
         raise NonFiniteMetric(
             f"the ISO 2631 Wk filter at {fs:g} Hz gave a non-finite output from a finite input"

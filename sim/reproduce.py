@@ -6,8 +6,8 @@ controller through the MR damper; runs each again on the linear model as a
 cross-check; writes Figures 6-8, ``metrics.json`` and ``metrics.md``.
 
 On two cores a forked worker (:mod:`sim.forked`) runs the fuzzy MuJoCo runs
-and the linear runs while this process runs the passive car, imports SciPy's
-filters and matplotlib and draws the figures (:func:`plan_runs`); the outputs
+and the linear runs while this process runs the passive car, imports
+matplotlib and draws the figures (:func:`plan_runs`); the outputs
 are those of the serial run, bit for bit.
 """
 
@@ -33,9 +33,9 @@ from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS
 
-# SciPy's filters (the Wk weighting, imported by sim.metrics on first use) and
-# matplotlib (sim.plots) are imported late: with --jobs 2 this process imports them
-# while a worker runs simulations.
+# matplotlib (sim.plots) is imported late: with --jobs 2 this process imports it while
+# a worker runs simulations. The metrics need no SciPy filters (sim.metrics writes out
+# the Wk weighting).
 
 CROSSCHECK_FLOOR = {"passive": 0.01, "fuzzy_ideal": 0.03, "fuzzy_mr": 0.03}
 """Largest NRMSE (MuJoCo vs linear) each variant may show on any signal."""
@@ -211,8 +211,8 @@ def plan_runs(names: Sequence[str], jobs: int) -> list[list[Run]]:
 
     With one job, every run in the serial order (each variant on MuJoCo, then
     on the linear model). With more, this process keeps only the first
-    variant's MuJoCo run, because it also imports SciPy's filters and
-    matplotlib, draws the figures and computes the metrics; the other MuJoCo
+    variant's MuJoCo run, because it also imports matplotlib, draws the
+    figures and computes the metrics; the other MuJoCo
     runs, which the figures wait for, are dealt to the workers first, then
     every linear run. There are never more workers than runs to give them.
 
@@ -362,9 +362,9 @@ def _import_engines() -> None:
 
 
 def _import_readers() -> None:
-    """SciPy's filters (the Wk weighting), sim.plots and matplotlib's Agg canvas."""
+    """sim.plots and matplotlib's Agg canvas."""
     with signals_held():  # a Ctrl-C meanwhile arrives after the imports, not inside one
-        for module in ("scipy.signal", "sim.plots", "matplotlib.backends.backend_agg"):
+        for module in ("sim.plots", "matplotlib.backends.backend_agg"):
             importlib.import_module(module)
 
 

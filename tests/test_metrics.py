@@ -13,6 +13,7 @@ from sim.metrics import (
     iso2631_wk,
     nrmse,
     rms,
+    sosfilt,
     vdv,
     wk_analog,
     wk_sos,
@@ -218,3 +219,42 @@ def test_a_non_finite_weighted_signal_is_refused(monkeypatch) -> None:
     monkeypatch.setattr(metrics, "wk_sos", lambda fs: unstable)
     with pytest.raises(NonFiniteMetric, match="non-finite"):
         iso2631_wk(np.ones(20000), 1000.0)
+
+
+# --------------------------------------------------------------------------- issue 12
+
+# Both designs' outputs on white noise agree to their round-off, which grows as the
+# 0.4 Hz poles near the unit circle (1 - |p| ~ 2.5e-3 at 1 kHz, 2.5e-5 at 100 kHz):
+# measured 2e-13, 1e-12, 9e-12 and 2e-9 at these rates; ten times that allowed.
+DESIGN_RTOL = {400.0: 3e-12, 1000.0: 1e-11, 4000.0: 1e-10, 1e5: 3e-8}
+
+
+@pytest.mark.parametrize("fs", list(DESIGN_RTOL))
+def test_wk_sections_are_scipys_design_to_round_off(fs: float) -> None:
+    """wk_sos writes out the bilinear transform in pole-zero form and pairs each of
+    Wk's factors into one section; SciPy's ``bilinear_zpk`` and ``zpk2sos`` pair
+    by distance instead. The same filter: the same output to round-off."""
+    zeros, poles, gain = wk_zpk()
+    reference = scipy.signal.zpk2sos(*scipy.signal.bilinear_zpk(zeros, poles, gain, fs))
+    x = np.random.default_rng(3).normal(size=40000)
+    a, b = scipy.signal.sosfilt(reference, x), scipy.signal.sosfilt(wk_sos(fs), x)
+    assert np.abs(a - b).max() <= DESIGN_RTOL[fs] * np.abs(a).max()
+
+
+def test_sosfilt_is_scipys_bit_for_bit() -> None:
+    """The same transposed direct form II in the same order of operations: equal
+    outputs, for Wk's sections and for arbitrary stable ones (random signs and
+    scales), a step and NaN included."""
+    rng = np.random.default_rng(5)
+    poles = 0.95 * np.exp(1j * rng.uniform(0, np.pi, 3))
+    arbitrary = np.array(
+        [[*rng.normal(size=3), 1.0, -2 * p.real, abs(p) ** 2] for p in poles]
+    )  # fmt: skip
+    signals = [rng.normal(size=5000) * 10.0 ** rng.uniform(-3, 3, 5000), np.ones(3000)]
+    for sos in (wk_sos(1000.0), wk_sos(1e5), arbitrary):
+        for x in signals:
+            np.testing.assert_array_equal(sosfilt(sos, x), scipy.signal.sosfilt(sos, x))
+    with_nan = np.r_[np.ones(10), np.nan, np.ones(10)]
+    np.testing.assert_array_equal(
+        sosfilt(wk_sos(1000.0), with_nan), scipy.signal.sosfilt(wk_sos(1000.0), with_nan)
+    )

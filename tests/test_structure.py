@@ -95,6 +95,24 @@ def test_the_command_line_and_the_packages_start_without_scipy() -> None:
     assert result.returncode == 0, result.stderr
 
 
+def test_a_run_and_its_metrics_need_no_scipy_signal() -> None:
+    """SciPy's signal package (0.6 s of import: it loads scipy.stats) stays out of a
+    single run and its ISO 2631 metrics (sim.metrics writes out the Wk filter)."""
+    code = (
+        "import sys\n"
+        "from sim.scenario import Scenario, simulate\n"
+        "from sim.metrics import trajectory_metrics\n"
+        "trajectory_metrics(simulate(Scenario(duration=1.0, settle=0.2)))\n"
+        "loaded = sorted(m for m in sys.modules if m.startswith('scipy.signal'))\n"
+        "assert not loaded, loaded[:5]\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+
+
 def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
     """The video and the viewer read Trajectory.road_speed (saved and loaded), never a
     silent 20 m/s (the viewer did until this was one function)."""
