@@ -26,13 +26,17 @@ Figures (one JSON line):
   loop the host slowed: 0.67 once); ``mujoco_us_per_car_step`` is the median
   turn's batch;
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, its
-  set-up included) over the bare loop, timed in five turns with it, the best
-  of each counting (floor 1.5), as ``bench_closed_loop.py`` times it; every
-  turn's two timings in ``single_turns_us``. The bare loop's best of all
-  eleven timings (the five, three among the batches, three after) is
-  ``bare_mj_step_us``; dividing by it compared the single runs with a bare
-  loop timed in another state of a shared host (1.70 once, where
-  ``bench_closed_loop.py`` read 1.28 and 1.38 the minute after);
+  set-up included) over the bare loop timed just before it, in seven turns,
+  the median turn counting (floor 1.5; every turn's two timings in
+  ``single_turns_us``, its best run in ``single_us_per_step``), as the MuJoCo
+  batch's ratio. The host moves between
+  fast and slow spells (a bare loop of 26 us, then 45-64 us for a while): a
+  ratio of timings taken apart compares two spells. Over the best bare loop
+  of the whole run it read 1.70 once where ``bench_closed_loop.py`` read 1.28
+  and 1.38 the minute after; over the best bare loop of the turns, 1.57 where
+  the turns' own ratios were 0.85-1.68, median 1.45. ``bare_mj_step_us`` is
+  the best of all the bare loops (the turns', three among the batches, three
+  after);
 * ``rollout_us_per_car_step``: the alternative considered for the MuJoCo
   batch, ``mujoco.rollout`` one step per call for N = 256 cars (open loop:
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
@@ -110,7 +114,7 @@ def _bare_us(car: MujocoCar, steps: int, *, repeats: int = 3) -> float:
     return 1e6 * best / steps
 
 
-def _single_us(car: MujocoCar, steps: int, turns: int = 5) -> dict[str, list[float]]:
+def _single_us(car: MujocoCar, steps: int, turns: int = 7) -> dict[str, list[float]]:
     """Microseconds per step of one closed-loop run and of the bare loop, timed in
     ``turns`` turns (a disturbance of the shared machine hits both alike)."""
     controller = Scenario(controller="fuzzy").make_controller()
@@ -252,12 +256,12 @@ def main() -> dict:
     # The machine's load moves between measurements: the bare loop is timed
     # before, among and after the batches, and the best of all counts.
     singles = _single_us(car, 2000)
-    single, bare_single = min(singles["single_us"]), min(singles["bare_us"])
+    single_turns = [a / b for a, b in zip(singles["single_us"], singles["bare_us"], strict=True)]
     throughput, setup = _throughput()
     turns = _mujoco_turns(car)
     mujoco_us = statistics.median(turns["batch_us"])  # as the ratio: the median turn
     throughput["mujoco"][1024], setup["mujoco"][1024] = 1e6 / mujoco_us, turns["setup_s"]
-    bare = min(bare_single, *turns["bare_us"], _bare_us(car, 2000))
+    bare = min(*singles["bare_us"], *turns["bare_us"], _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
     rollout_us = {f"{t}_threads": round(_rollout_us(car, 256, 100, t), 2) for t in (1, 2)}
     result = {
@@ -275,8 +279,9 @@ def main() -> dict:
         "mujoco_batch_ratio": round(statistics.median(turns["ratio"]), 3),
         "mujoco_batch_ratio_turns": [round(r, 3) for r in turns["ratio"]],
         "mujoco_turns_us": {k: [round(v, 2) for v in turns[k]] for k in ("bare_us", "batch_us")},
-        "single_us_per_step": round(single, 2),
-        "single_ratio": round(single / bare_single, 3),
+        "single_us_per_step": round(min(singles["single_us"]), 2),
+        "single_ratio": round(statistics.median(single_turns), 3),
+        "single_ratio_turns": [round(r, 3) for r in single_turns],
         "single_turns_us": {k: [round(v, 2) for v in singles[k]] for k in ("bare_us", "single_us")},
         "rollout_us_per_car_step": rollout_us,
         "max_rel_diff_batch_vs_single": _max_rel_diff(),
