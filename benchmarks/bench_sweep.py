@@ -33,16 +33,18 @@ start-up measured is the cluster's own).
 
 ``cpu_ceiling`` is what two processes of a plain Python loop get from the
 machine over what one gets, read where the speedup's two clocks ran: the loop
-alone just before and just after the serial run, two at once just before and
-just after the end-to-end parallel run (``spin_s``, a mean of each pair),
-``2 alone / together``. On two free cores of a steady machine it is 2.0 and
-no sweep beats it. On a VM whose host moves between fast and slow spells (the
-development VM: a bare ``mj_step`` loop reads 26 us, then 42 us for a while,
-with no steal time shown) the serial and the parallel run may meet different
-spells, and the ceiling read around them moves with the speedup: above 2
-where the parallel run met the faster spell, well under where it met the
-slower. A ceiling read in turns of its own, apart from the sweep, compared the
-speedup with a third state of the host (0.78-1.27 of it in one run).
+alone :data:`SPINS` times just before and just after the serial run, two at
+once as often just before and just after the end-to-end parallel run
+(``spin_s``), ``2 alone / together`` of their medians. On two free cores of a
+steady machine it is 2.0 and no sweep beats it. The development VM's host
+moves between fast and slow spells (a bare ``mj_step`` loop reads 26 us, then
+42 us for a while, with no steal time shown), so the serial and the parallel
+run may meet different spells, and the ceiling read around each moves with
+the speedup (above 2 where the parallel run met the faster spell); the
+medians leave out a spin that a passing disturbance slowed (one read 0.70 s
+among 0.48-0.50 s). A ceiling read in turns of its own, apart from the sweep,
+compared the speedup with a third state of the host (0.78-1.27 of it in one
+run).
 ``speedup_of_ceiling`` is the end-to-end speedup over it (floor 0.9).
 
 Two processes of a pure-Python loop contend for nothing but the cores; two
@@ -74,6 +76,7 @@ from sim.sweep.case import BATCH_CASES, run_cases, sweep_tasks
 from sim.sweep.league import write_league
 
 WORKERS = 2
+SPINS = 3  # spin loops on each side of a phase
 PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the last the warm figure
 SWEEP = {
     "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
@@ -108,10 +111,10 @@ def _fuzzy_table_s() -> float:
 
 
 def _spin(_: object = None) -> float:
-    """A pure-Python loop of about half a second; returns its time, s."""
+    """A pure-Python loop of about a quarter of a second; returns its time, s."""
     t0 = time.perf_counter()
     x = 0
-    for i in range(16_000_000):
+    for i in range(8_000_000):
         x += i
     return time.perf_counter() - t0
 
@@ -130,11 +133,11 @@ class Spins:
     def __exit__(self, *exc: object) -> None:
         self._pool.terminate()
 
-    def alone(self) -> float:
-        return self._pool.apply(_spin)
+    def alone(self) -> list[float]:
+        return [self._pool.apply(_spin) for _ in range(SPINS)]
 
-    def together(self) -> float:
-        return max(self._pool.map(_spin, range(WORKERS), chunksize=1))
+    def together(self) -> list[float]:
+        return [max(self._pool.map(_spin, range(WORKERS), chunksize=1)) for _ in range(SPINS)]
 
 
 def _plain_chunk(chunk: list) -> list:
@@ -178,13 +181,13 @@ def main() -> dict[str, float | int | bool]:
         write_league(warm_rows, tmp, title="warm-up")
     alone, together = [], []  # the spin loop's seconds around each phase
     with Spins() as spins, tempfile.TemporaryDirectory() as tmp:
-        alone.append(spins.alone())
+        alone += spins.alone()
         t0, c0 = time.perf_counter(), time.process_time()
         serial = run_sweep(sweep, f"{tmp}/serial", workers=0, show_progress=False)
         serial_s, serial_cpu_s = time.perf_counter() - t0, time.process_time() - c0
-        alone.append(spins.alone())
+        alone += spins.alone()
 
-        together.append(spins.together())
+        together += spins.together()
         t0 = time.perf_counter()
         with dask_client(workers=WORKERS) as client:
             client.run(_warm)
@@ -197,7 +200,7 @@ def main() -> dict[str, float | int | bool]:
                 )
                 parallel_runs.append(time.perf_counter() - t1)
                 if k == 0:  # the end-to-end run bracketed (the workers idle meanwhile)
-                    together.append(spins.together())
+                    together += spins.together()
             parallel_s = parallel_runs[0]  # end to end: the first run after the start
             rss = sorted(client.run(_rss_mib).values())
             fuzzy_s = max(client.run(_fuzzy_table_s).values())
@@ -207,7 +210,7 @@ def main() -> dict[str, float | int | bool]:
     assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
     b = runs[0]
     plain_s = plain_parallel_s(sweep)
-    ceiling = WORKERS * statistics.mean(alone) / statistics.mean(together)
+    ceiling = WORKERS * statistics.median(alone) / statistics.median(together)
     speedup = serial_s / (startup_s + parallel_s)
     result = {
         "cases": len(sweep.cases),
