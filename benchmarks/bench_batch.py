@@ -120,6 +120,10 @@ def _single_us(car: MujocoCar, steps: int, turns: int = 7) -> dict[str, list[flo
     controller = Scenario(controller="fuzzy").make_controller()
     road = SineRoad(car.params)
     bare, single = [], []
+    # An untimed turn first: the first bare loop of the process ran 20-30 % slow
+    # (a first turn's ratio read 0.72-0.82 where the others read 1.3-1.5).
+    _bare_us(car, steps, repeats=1)
+    run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
     for _ in range(turns):
         bare.append(_bare_us(car, steps, repeats=1))
         t0 = _clock()
