@@ -41,16 +41,19 @@ moves between fast and slow spells (a bare ``mj_step`` loop reads 26 us, then
 42 us for a while, with no steal time shown), so the serial and the parallel
 run may meet different spells, and the ceiling read around each moves with
 the speedup (above 2 where the parallel run met the faster spell); the
-medians leave out a spin that a passing disturbance slowed (one read 0.70 s
-among 0.48-0.50 s). A ceiling read in turns of its own, apart from the sweep,
-compared the speedup with a third state of the host (0.78-1.27 of it in one
-run).
+medians leave out a spin that a passing disturbance slowed (a lone spin read
+0.70 s where the other read 0.48 s, with one a side). A ceiling read in turns
+of its own, apart from the sweep, compared the speedup with a third state of
+the host (0.78-1.27 of it in one run). Where the host changes spells inside
+a phase the spins around it miss part of that, and no reading of the ceiling
+taken outside the phase catches it.
+
 ``speedup_of_ceiling`` is the end-to-end speedup over it (floor 0.9).
 
 Two processes of a pure-Python loop contend for nothing but the cores; two
 processes of MuJoCo cases also share the caches and the memory bus (on the
-development VM a case costs 7-26 % more CPU time beside another). So the
-benchmark also runs the sweep's own batches on 2 plain ``multiprocessing``
+development VM a case costs 5-9 % more CPU time beside another on a steady
+host, up to 30 % more in a slow spell). So the benchmark also runs the sweep's own batches on 2 plain ``multiprocessing``
 processes forked from this one (no Dask, no row files):
 ``plain_2_process_s``, ``plain_speedup`` (serial over it) and
 ``speedup_of_plain`` (its time over the cluster's, start-up included): what
