@@ -53,8 +53,9 @@ taken outside the phase catches it.
 Two processes of a pure-Python loop contend for nothing but the cores; two
 processes of MuJoCo cases also share the caches and the memory bus (on the
 development VM a case costs 5-9 % more CPU time beside another on a steady
-host, up to 30 % more in a slow spell). So the benchmark also runs the sweep's own batches on 2 plain ``multiprocessing``
-processes forked from this one (no Dask, no row files):
+host, up to 30 % more in a slow spell). So the benchmark also runs the sweep's
+own batches on 2 plain ``multiprocessing`` processes forked from this one (no
+Dask, no row files):
 ``plain_2_process_s``, ``plain_speedup`` (serial over it) and
 ``speedup_of_plain`` (its time over the cluster's, start-up included): what
 Dask and the sweep's bookkeeping cost against the best two processes do with

@@ -106,13 +106,13 @@ def wk_sos(fs: float) -> np.ndarray:
     One section per factor of :func:`wk_analog` (the band limits, the
     transition, the step), each factor's zeros, poles and gain bilinear-
     transformed in pole-zero form (a zero at infinity goes to z = -1), so each
-    section is its factor and the sections are scaled alike: stable at every
-    rate (the largest pole is 0.99998 at 100 kHz). The polynomial form loses
-    the 0.4 Hz poles to round-off, already at 1 kHz (0.07 % at 0.5 Hz) and
-    beyond the unit circle from 4 kHz. It matches the analogue weighting within
-    the bilinear warping, ~2 (pi f / fs)^2 (tested from 400 Hz to 100 kHz), and
-    SciPy's ``zpk2sos`` design to round-off (tested); written out here, it
-    spares a run's metrics SciPy's signal package (0.6 s to import).
+    section is its factor, gain included: stable at every rate (the largest
+    pole is 0.99998 at 100 kHz). The polynomial form loses the 0.4 Hz poles to
+    round-off, already at 1 kHz (0.07 % at 0.5 Hz) and beyond the unit circle
+    from 4 kHz. It matches the analogue weighting within the bilinear warping,
+    ~2 (pi f / fs)^2 (tested from 400 Hz to 100 kHz), and SciPy's ``zpk2sos``
+    design to round-off (tested); written out here, it spares a run's metrics
+    SciPy's signal package (0.6 s to import).
 
     Returns:
         Shape (4, 6): per section ``[b0, b1, b2, 1, a1, a2]``.

@@ -225,8 +225,9 @@ def test_a_non_finite_weighted_signal_is_refused(monkeypatch) -> None:
 
 # Both designs' outputs on white noise agree to their round-off, which grows as the
 # 0.4 Hz poles near the unit circle (1 - |p| ~ 2.5e-3 at 1 kHz, 2.5e-5 at 100 kHz):
-# measured 2e-13, 1e-12, 9e-12 and 2e-9 at these rates; ten times that allowed.
-DESIGN_RTOL = {400.0: 3e-12, 1000.0: 1e-11, 4000.0: 1e-10, 1e5: 3e-8}
+# measured 1.9e-13, 8.9e-13, 1.2e-11 and 7.1e-9 at these rates on the test's signal;
+# about ten times that allowed.
+DESIGN_RTOL = {400.0: 2e-12, 1000.0: 1e-11, 4000.0: 1e-10, 1e5: 7e-8}
 
 
 @pytest.mark.parametrize("fs", list(DESIGN_RTOL))

@@ -281,7 +281,7 @@ def write_league(
     from sim.outputs import write_text
 
     out_dir = Path(out_dir)
-    # The rows scored and ranked once, for both (each a tenth of the league's time).
+    # The rows scored and ranked once for both (they were scored three times, 25 ms each).
     frame = rows_frame(rows)
     scored = scored_cases(frame)
     table = _ranked_table(scored)
