@@ -52,7 +52,7 @@ taken outside the phase catches it.
 
 Two processes of a pure-Python loop contend for nothing but the cores; two
 processes of MuJoCo cases also share the caches and the memory bus (on the
-development VM a case costs 5-9 % more CPU time beside another on a steady
+development VM a case costs 5-13 % more CPU time beside another on a steady
 host, up to 30 % more in a slow spell). So the benchmark also runs the sweep's
 own batches on 2 plain ``multiprocessing`` processes forked from this one (no
 Dask, no row files):
