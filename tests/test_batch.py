@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from controllers.fuzzy import FuzzyController
+from helpers import fresh_python
 from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
@@ -309,9 +305,7 @@ def test_numba_is_imported_by_the_batch_only():
         "simulate(Scenario(duration=0.05, settle=0.0))\n"
         "assert 'numba' not in sys.modules\n"
     )
-    root = Path(__file__).resolve().parents[1]
-    env = os.environ | {"PYTHONPATH": str(root)}
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=root, env=env)
+    fresh_python(code)
 
 
 @pytest.mark.parametrize("engine", ["linear", "mujoco", "lumped"])

@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -16,9 +12,8 @@ from controllers.base import (
     Observation,
     observation_from_packed,
 )
+from helpers import fresh_python
 from models.conventions import CORNERS, N_COORDS, N_CORNERS
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_observation_layout_covers_every_array_field_once() -> None:
@@ -73,11 +68,7 @@ def test_importing_changes_no_global_state() -> None:
         "eng.MujocoCar(VehicleParams.paper())\n"
         "assert eng._WARNING_HOOK_SET\n"
     )
-    env = {**os.environ, "MPLBACKEND": "svg", "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
-    )
-    assert result.returncode == 0, result.stderr
+    fresh_python(code, MPLBACKEND="svg")
 
 
 def test_the_command_line_and_the_packages_start_without_scipy() -> None:
@@ -88,11 +79,7 @@ def test_the_command_line_and_the_packages_start_without_scipy() -> None:
         "loaded = sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')\n"
         "assert not loaded, loaded[:5]\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
-    )
-    assert result.returncode == 0, result.stderr
+    fresh_python(code)
 
 
 def test_a_run_and_its_metrics_need_no_scipy_signal() -> None:
@@ -106,11 +93,7 @@ def test_a_run_and_its_metrics_need_no_scipy_signal() -> None:
         "loaded = sorted(m for m in sys.modules if m.startswith('scipy.signal'))\n"
         "assert not loaded, loaded[:5]\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
-    )
-    assert result.returncode == 0, result.stderr
+    fresh_python(code)
 
 
 def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
