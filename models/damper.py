@@ -227,6 +227,11 @@ class ClippedDamper:
         return [u * (u * v <= 0.0) for u, v in zip(u_cmd, ext_rate, strict=True)], None
 
 
+def coil_decay(dt: float, tau: float) -> float:
+    """The MR coil's first-order lag over ``dt``: ``exp(-dt / tau)``, 0 with none (tau 0)."""
+    return 0.0 if tau == 0.0 else math.exp(-dt / tau)
+
+
 class MRDamperMode:
     """The desired force realised by an MR damper with current limits and coil lag.
 
@@ -246,8 +251,10 @@ class MRDamperMode:
     def __init__(self, device: MRDamper | None = None) -> None:
         self.device = MRDamper() if device is None else device
         p = self.device.params
-        self._p = (p.c0_off, p.c0_per_amp, p.fy_off, p.fy_per_amp, 1.0 / p.v0, p.i_max)
-        self._decay: tuple[float, float] = (-1.0, 1.0)  # (dt, exp(-dt / tau)) cache
+        self.corner_params = (p.c0_off, p.c0_per_amp, p.fy_off, p.fy_per_amp, 1.0 / p.v0, p.i_max)
+        """What :meth:`deliver_corners` reads of the device, in this order (the batch's
+        compiled kernel reads the same columns: ``sim.batch.stacked.StackedMR``)."""
+        self._decay: tuple[float, float] = (-1.0, 1.0)  # (dt, coil_decay(dt, tau)) cache
         self.reset()
 
     def reset(self) -> None:
@@ -280,10 +287,9 @@ class MRDamperMode:
         self, u_cmd: list[float], ext_rate: list[float], dt: float
     ) -> tuple[list[float], list[float]]:
         """:meth:`deliver` on 4-lists of floats (:class:`CornerDamper`), the hot path."""
-        c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = self._p
+        c0_off, c0_amp, fy_off, fy_amp, inv_v0, i_max = self.corner_params
         if self._decay[0] != dt:
-            tau = self.device.params.tau
-            self._decay = (dt, 0.0 if tau == 0.0 else math.exp(-dt / tau))
+            self._decay = (dt, coil_decay(dt, self.device.params.tau))
         decay = self._decay[1]
         tanh = math.tanh
         forces, currents = [], []

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -19,7 +18,13 @@ from controllers.base import (
 from controllers.fuzzy import FuzzyController
 from controllers.passive import PassiveController
 from controllers.skyhook import GroundhookController, HybridController, SkyhookController
-from models.damper import ClippedDamper, IdealDamper, MRDamperMode, ReplacingDamper
+from models.damper import (
+    ClippedDamper,
+    IdealDamper,
+    MRDamperMode,
+    ReplacingDamper,
+    coil_decay,
+)
 
 CHUNK_STEPS = 250
 """Most steps a metrics-only batch holds at a time (about 64 kB per car on MuJoCo)."""
@@ -168,9 +173,8 @@ class StackedMR:
     mode = "mr"
 
     def __init__(self, dampers: Sequence[MRDamperMode]) -> None:
-        # Per car: the scalar path's c0_off, c0_per_amp, fy_off, fy_per_amp, 1 / v0, i_max,
-        # then exp(-dt / tau) (set by _decay).
-        self.params = np.array([(*d._p, 1.0) for d in dampers], dtype=float)
+        # Per car: the scalar path's corner_params, then coil_decay(dt, tau) (set by _decay).
+        self.params = np.array([(*d.corner_params, 1.0) for d in dampers], dtype=float)
         self.tau = [d.device.params.tau for d in dampers]
         self._dt = -1.0
         from sim.batch.kernels import mr_deliver  # numba: only here, not on import
@@ -185,7 +189,7 @@ class StackedMR:
         """The coil's lag factor per car, ``exp(-dt / tau)`` as the scalar path's, (G,)."""
         if dt != self._dt:
             self._dt = dt
-            self.params[:, 6] = [0.0 if t == 0.0 else math.exp(-dt / t) for t in self.tau]
+            self.params[:, 6] = [coil_decay(dt, tau) for tau in self.tau]
         return self.params[:, 6]
 
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
