@@ -82,14 +82,18 @@ def test_the_command_line_and_the_packages_start_without_scipy() -> None:
     fresh_python(code)
 
 
-def test_a_run_and_its_metrics_need_no_scipy_signal() -> None:
+def test_runs_and_their_metrics_need_no_scipy_signal() -> None:
     """SciPy's signal package (0.6 s of import: it loads scipy.stats) stays out of a
-    single run and its ISO 2631 metrics (sim.metrics writes out the Wk filter)."""
+    single run and its ISO 2631 metrics (sim.metrics writes out the Wk filter) and
+    out of a batch's (the compiled fold filters): no sweep worker pays it."""
     code = (
         "import sys\n"
         "from sim.scenario import Scenario, simulate\n"
         "from sim.metrics import trajectory_metrics\n"
-        "trajectory_metrics(simulate(Scenario(duration=1.0, settle=0.2)))\n"
+        "from sim.batch import batch_metrics\n"
+        "scenario = Scenario(duration=1.0, settle=0.2)\n"
+        "trajectory_metrics(simulate(scenario))\n"
+        "batch_metrics([scenario, scenario.replace(engine='linear')])\n"
         "loaded = sorted(m for m in sys.modules if m.startswith('scipy.signal'))\n"
         "assert not loaded, loaded[:5]\n"
     )

@@ -6,7 +6,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-import scipy.signal
 
 from models.errors import UserError
 from models.linear import FullCarLinear
@@ -68,6 +67,8 @@ class _RunningMetrics:
 
     def add_reference(self, t: np.ndarray, sig: dict[str, np.ndarray]) -> None:
         """:meth:`add` in numpy and scipy (the plain form the compiled fold is tested against)."""
+        import scipy.signal  # here only: 0.6 s of import that no batch needs
+
         zi = np.ascontiguousarray(self.zi.transpose(1, 2, 0))  # (S, 2, N): axis 0 filtered
         wk, zi = scipy.signal.sosfilt(self.sos, sig["acc"], axis=0, zi=zi)
         self.zi[:] = zi.transpose(2, 0, 1)
