@@ -106,9 +106,33 @@ def test_mujoco_batch_equals_single_runs_bit_for_bit():
         assert traj.road_speed == single.road_speed
 
 
-def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
-    scale = np.nanmax(np.abs(b)) if np.isfinite(b).any() else 1.0
-    return 0.0 if scale == 0 else float(np.nanmax(np.abs(a - b)) / scale)
+needs_dgemv = pytest.mark.skipif(
+    kernels.natives() is None,
+    reason="numpy's BLAS dgemv not found: no compiled plant, no fused window",
+)
+
+
+def _assert_rounding(a: np.ndarray, b: np.ndarray, name: str) -> None:
+    """``a`` equals ``b`` to rounding: the same NaNs (the coil current of a car without
+    one), elsewhere within 1e-12 of ``b``'s largest magnitude, 1e-9 for the MR current
+    (see the tests below)."""
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
+    if np.isnan(b).all():
+        return
+    scale = np.nanmax(np.abs(b))
+    diff = 0.0 if scale == 0 else float(np.nanmax(np.abs(a - b)) / scale)
+    assert diff <= (1e-9 if name == "current" else 1e-12), (name, diff)
+
+
+def _count_calls(monkeypatch: pytest.MonkeyPatch, cls: type, name: str, calls: list) -> None:
+    """``cls.name`` appends ``name`` to ``calls`` at each call (a path did run)."""
+    real = getattr(cls, name)
+
+    def counted(self: object, *args: object, **kwargs: object) -> object:
+        calls.append(name)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, name, counted)
 
 
 def test_linear_batch_equals_single_runs_bit_for_bit():
@@ -126,8 +150,8 @@ def test_linear_batch_equals_single_runs_bit_for_bit():
             got, want = getattr(traj, name), getattr(single, name)
             if native:
                 np.testing.assert_array_equal(got, want, err_msg=f"{s.name}: {name}")
-            elif not np.isnan(want).all():
-                assert _max_rel(got, want) <= (1e-9 if name == "current" else 1e-12), name
+            else:
+                _assert_rounding(got, want, name)
 
 
 def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
@@ -140,24 +164,15 @@ def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
     linear = _mixed("linear", duration=1.0)
     compiled_linear = simulate_batch(linear)
     monkeypatch.setattr(kernels, "natives", lambda: None)
-    fallbacks = []  # the fallback paths did run: counted
-    for cls, name in ((plants._MujocoBatch, "_advance_python"),
-                      (plants._LinearBatch, "_advance_numpy")):  # fmt: skip
-        real = getattr(cls, name)
-
-        def counted(self, *args, _real=real, _name=name):
-            fallbacks.append(_name)
-            return _real(self, *args)
-
-        monkeypatch.setattr(cls, name, counted)
+    fallbacks: list[str] = []  # the fallback paths did run: counted
+    _count_calls(monkeypatch, plants._MujocoBatch, "_advance_python", fallbacks)
+    _count_calls(monkeypatch, plants._LinearBatch, "_advance_numpy", fallbacks)
     for a, b in zip(simulate_batch(scenarios), compiled, strict=True):
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     for a, b in zip(simulate_batch(linear), compiled_linear, strict=True):
         for name in FIELDS:
-            x, y = getattr(a, name), getattr(b, name)
-            if not np.isnan(y).all():
-                assert _max_rel(x, y) <= (1e-9 if name == "current" else 1e-12), name
+            _assert_rounding(getattr(a, name), getattr(b, name), name)
     assert {"_advance_python", "_advance_numpy"} <= set(fallbacks)
 
 
@@ -214,22 +229,15 @@ def test_one_scenario_many_times_equals_its_single_run(engine):
 _PLANTS = {"mujoco": plants._MujocoBatch, "linear": plants._LinearBatch}
 
 
+@needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_fused_window_equals_single_runs(monkeypatch, engine):
     # A batch of only fuzzy + MR cars runs each window in one compiled call (MuJoCo
     # car after car, linear step after step): still each car's single run, bit for
     # bit, and its metrics in short windows those of the lockstep loop, bit for bit.
-    if kernels.natives() is None:
-        pytest.skip("numpy's BLAS dgemv not found: no compiled plant, no fused window")
-    calls = []
+    calls: list[str] = []
     plant = _PLANTS[engine]
-    run_window = plant.run_window
-
-    def counted(self: object, *args: object, **kwargs: object) -> object:
-        calls.append(1)
-        return run_window(self, *args, **kwargs)
-
-    monkeypatch.setattr(plant, "run_window", counted)
+    _count_calls(monkeypatch, plant, "run_window", calls)
     scenarios = _fuzzy_mr(0.4, engine)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
         single = simulate(s)
@@ -246,12 +254,11 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
         assert a.flat() == b.flat()
 
 
+@needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
     # A runaway limit tight enough to stop some cars: the compiled window stops
     # them where the lockstep loop does, with its message; the others run on.
-    if kernels.natives() is None:
-        pytest.skip("numpy's BLAS dgemv not found: no compiled plant, no fused window")
     scenarios = _fuzzy_mr(0.3, engine)
     monkeypatch.setattr(loop, "RUNAWAY_EXTENSION", 0.03)
     monkeypatch.setattr(runner, "RUNAWAY_EXTENSION", 0.03)  # the message names the value
