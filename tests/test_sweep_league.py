@@ -58,8 +58,9 @@ def test_league_without_passive_has_no_improvement() -> None:
 def test_league_figure_lays_out_as_with_every_cell_measured(variants) -> None:
     # The cells' labels are left out of tight_layout's measuring (a quarter of the
     # figure's time): they lie inside the axes, so the margins must be those of a
-    # layout that measures them, to 0.01 in; and the suptitle must clear the panels'
-    # titles, in a short league and in a tall one with long labels.
+    # layout that measures them, to rounding (measured: equal to 4e-15 of the figure);
+    # and the suptitle must clear the panels' titles, in a short league and in a tall
+    # one with long labels.
     import itertools
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -87,7 +88,5 @@ def test_league_figure_lays_out_as_with_every_cell_measured(variants) -> None:
             text.set_in_layout(True)
     fig.tight_layout()
     theirs = vars(fig.subplotpars)
-    width, height = fig.get_size_inches()
-    inches = {"left": width, "right": width, "bottom": height, "top": height, "wspace": 1.0}
-    for side, size in inches.items():
-        assert abs(ours[side] - theirs[side]) * size < 0.01, side
+    for side in ("left", "right", "bottom", "top", "wspace"):  # subplot parameters
+        assert ours[side] == pytest.approx(theirs[side], rel=0, abs=1e-12), side
