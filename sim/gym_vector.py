@@ -39,10 +39,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from models.conventions import WHEEL_COORDS
 from models.damper import make_damper
 from models.errors import UserError
-from models.linear import body_corner_matrix
 from models.mr_damper import MRDamper
 from sim.gym_env import (
     DEFAULT_DIVERGENCE_PENALTY,
@@ -134,7 +132,9 @@ class LinearBatch:
     The state of car ``i`` is row ``i`` of ``S`` (N, 14); a step is
     ``[S'; X''] = [S, U, Q_k, Q_k+1] W^T`` with the single plant's ``W``
     (:class:`sim.linear_engine.LinearCar`), and the observation one more
-    product of ``[S, X'']`` with the map of :meth:`LinearCar.observe`.
+    product of ``[S, X'']`` with the maps of :meth:`LinearCar.observed_fields`
+    (the single car takes ``ext`` and ``ext_rate`` from its step's product: equal
+    to rounding).
 
     Args:
         params: the vehicle.
@@ -151,20 +151,10 @@ class LinearBatch:
         # the single car's step to a record row [S', X''], (26, 21)
         self._w_t = np.ascontiguousarray(car._step_ext_map[: car.row_width].T)
         self.layout = ObservationLayout.of(car.observe(0.0, np.zeros(4)))
-        t_ext, tb = car.linear.T, body_corner_matrix(params)
-        # Rows of the observation from [X, X', X''] (21 columns), by field name.
-        blocks = {
-            "ext": (t_ext, 0),
-            "ext_rate": (t_ext, 7),
-            "body_vel": (tb, 7),
-            "wheel_vel": (np.eye(7)[WHEEL_COORDS], 7),
-            "body_acc": (tb, 14),
-            "x": (np.eye(7), 0),
-            "xdot": (np.eye(7), 7),
-        }
-        obs_map = np.zeros((self.layout.size, 21))
-        for name, (rows, col) in blocks.items():
-            obs_map[self.layout.slices[name], col : col + 7] = rows
+        # Rows of the observation from a record row [X, X', X''], by field name.
+        obs_map = np.zeros((self.layout.size, car.row_width))
+        for name, (rows, part) in car.observed_fields().items():
+            obs_map[self.layout.slices[name], part] = rows
         self._obs_map_t = obs_map.T
         self._t_col = self.layout.slices["t"].start
         self._road_cols = self.layout.slices["road"]

@@ -173,6 +173,23 @@ class LinearCar:
         return {"x": x, "xdot": xdot, "xddot": rows[1:, ..., acc], "ext": x @ t.T,
                 "ext_rate": xdot @ t.T}  # fmt: skip
 
+    def observed_fields(self) -> dict[str, tuple[np.ndarray, slice]]:
+        """Each observed field (:class:`Observation`'s arrays) as the matrix that gives it
+        from a record row ``[X, X', X'']`` and the part of the row it multiplies: the
+        maps of :meth:`observe` (``ext`` and ``ext_rate`` come out of the step's own
+        product there, equal to these to rounding) for a batch to stack."""
+        pos, vel, acc = self.row_slices
+        eye, t = np.eye(N_COORDS), self.linear.T
+        return {
+            "ext": (t, pos),
+            "ext_rate": (t, vel),
+            "body_vel": (self._tb, vel),
+            "wheel_vel": (eye[WHEEL_COORDS], vel),
+            "body_acc": (self._tb, acc),
+            "x": (eye, pos),
+            "xdot": (eye, vel),
+        }
+
     def element_forces(
         self, x: np.ndarray, xdot: np.ndarray, ext: np.ndarray, road: np.ndarray,
         road_rate: np.ndarray,

@@ -390,13 +390,24 @@ def runaway_floats(
     plant: Plant, ext: list[float], x: list[float], force: list[float], road: np.ndarray,
     t: float, damper_mode: str,
 ) -> str:  # fmt: skip
-    """:func:`runaway` on the float path's lists (the extensions, the coordinates and
-    the forces, 4, 7 and 4 floats): the one test and message of both loops."""
-    if within_limits(ext, x, force) and not plant.diverged():
+    """:func:`runaway` on the float path's lists: the one test and message of both loops.
+
+    Args:
+        plant: the running plant (its own check, ``diverged``).
+        ext: the suspension extensions, 4 floats, m.
+        x: the coordinates, 7 floats (m, rad).
+        force: the damper forces, 4 floats, N.
+        road: the road under the wheels, (4,), m.
+        t: s.
+        damper_mode: for the message (:func:`_divergence`).
+
+    Returns:
+        The message, or ``""`` inside every limit.
+    """
+    warned = plant.diverged()
+    if not warned and within_limits(ext, x, force):
         return ""
-    return runaway_problem(
-        t, np.array(x), np.array(ext), road, force, damper_mode, plant.diverged()
-    )
+    return runaway_problem(t, np.array(x), np.array(ext), road, force, damper_mode, warned)
 
 
 def runaway_problem(
@@ -404,9 +415,18 @@ def runaway_problem(
     warned: str,
 ) -> str:  # fmt: skip
     """The message :class:`SimulationDiverged` carries for a state that failed
-    :func:`within_limits` or the plant's own check (``warned``, its words, or ``""``):
-    :func:`_divergence`'s, or the plant's where the state is inside every limit.
-    Arguments as :func:`_divergence`'s."""
+    :func:`within_limits` or the plant's own check: :func:`_divergence`'s, or the
+    plant's where the state is inside every limit.
+
+    Args:
+        t: s.
+        x: the coordinates, (7,) (m, rad).
+        ext: the suspension extensions, (4,), m.
+        road: the road under the wheels, (4,), m.
+        force: the damper forces, 4 values, N.
+        damper_mode: the damper mode, or ``"passive"`` (:func:`_divergence`).
+        warned: the plant's own words (a MuJoCo warning), or ``""``.
+    """
     return _divergence(t, x, ext, road, force, damper_mode) or (
         f"simulation diverged at t = {t:.3f} s: {warned}; "
         "likely cause: timestep too coarse or forces too large"

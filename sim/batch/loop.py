@@ -162,7 +162,7 @@ def _run(
     fused = (
         len(ctl_groups) == 1 and len(dmp_groups) == 1
         and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
-        and getattr(plant, "fusable", lambda c, d: False)(ctl_groups[0][1], dmp_groups[0][1])
+        and plant.fusable(ctl_groups[0][1], dmp_groups[0][1])
     )  # fmt: skip
     plant.reset(window)
     for _, c in ctl_groups:

@@ -8,7 +8,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from models.conventions import N_COORDS, WHEEL_COORDS
+from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS
 from models.elements import linear_tyre_force
 from models.errors import UserError
 from models.params import VehicleParams
@@ -271,8 +271,15 @@ class _MujocoBatch:
         return self.cars[i].record_of(self.rows[: rows + 1, i])
 
 
+_ROW = 3 * N_COORDS
+"""A linear record row ``[s, x'']`` (``sim.linear_engine.LinearCar.row_width``)."""
+_STEP_IN = 2 * N_COORDS + 3 * N_CORNERS
+"""The linear step's input ``[s, U, Q_k, Q_k+1]`` (``LinearCar._step_ext_map``'s columns)."""
+
+
 class _LinearBatch:
-    """N linear cars in one state array (N, 14).
+    """N linear cars stepped together: per step one record row ``[s, x'']`` a car,
+    (steps + 1, N, 21), and the packed observations (N, 34).
 
     Each car steps and observes as :class:`sim.linear_engine.LinearCar` does,
     its matrix-vector products through the BLAS ``dgemv`` numpy calls
@@ -297,17 +304,12 @@ class _LinearBatch:
             for i in idx:
                 self.cars[i] = car
             group[idx] = g
-            tb = car._tb
-            maps.append((car._step_ext_map, tb))
-            pos, vel, acc = car.row_slices
-            eye = np.eye(N_COORDS)
-            # From [s (14), x'' (7)]; ext and ext_rate come from the step's own product.
+            maps.append((car._step_ext_map, car._tb))
+            # From a record row [s, x'']; ext and ext_rate come from the step's own product.
             obs_map = np.zeros((_N_OBS, car.row_width))
-            obs_map[_OBS["body_vel"], vel] = tb
-            obs_map[_OBS["wheel_vel"], vel] = eye[WHEEL_COORDS]
-            obs_map[_OBS["body_acc"], acc] = tb
-            obs_map[_OBS["x"], pos] = eye
-            obs_map[_OBS["xdot"], vel] = eye
+            for name, (rows, part) in car.observed_fields().items():
+                if name not in ("ext", "ext_rate"):
+                    obs_map[_OBS[name], part] = rows
             # (cars, a car of them, its step and observation maps transposed)
             self.groups.append(
                 (_index(idx, self.n), car, car._step_ext_map.T.copy(), obs_map.T.copy())
@@ -326,13 +328,13 @@ class _LinearBatch:
             self._window_kernel = kernels.linear_fuzzy_mr_window
             self._group = group
             self._maps = [np.stack([pair[k] for pair in maps]) for k in range(2)]
-            self._wheels = np.arange(7, dtype=np.int64)[WHEEL_COORDS]
+            self._wheels = np.arange(N_COORDS, dtype=np.int64)[WHEEL_COORDS]
             rows_out, cols_in = self._maps[0].shape[1:]  # 29, 26
             self._z = np.empty(cols_in + rows_out)  # linear_advance's [z; y] scratch
 
     def reset(self, steps: int) -> None:
-        self.rows = np.zeros((steps + 1, self.n, 21))  # [s_k, x''_(k-1)]
-        self.z = np.zeros((self.n, 26))  # [s, U, Q, Q+]
+        self.rows = np.zeros((steps + 1, self.n, _ROW))  # [s_k, x''_(k-1)]
+        self.z = np.zeros((self.n, _STEP_IN))  # [s, U, Q, Q+]
         self.obs[:] = 0.0
 
     def restart(self) -> None:
@@ -377,17 +379,18 @@ class _LinearBatch:
     def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
         """:meth:`advance` as one stacked product per vehicle (equal to rounding)."""
         z = self.z
-        z[:, :14] = self.rows[j, :, :14]
-        z[:, 14:18] = force
-        z[:, 18:22] = start
-        z[:, 22:] = end
+        s, u, q0 = 2 * N_COORDS, 2 * N_COORDS + N_CORNERS, 2 * N_COORDS + 2 * N_CORNERS
+        z[:, :s] = self.rows[j, :, :s]
+        z[:, s:u] = force
+        z[:, u:q0] = start
+        z[:, q0:] = end
         out, obs = self.rows[j + 1], self.obs
         for idx, _, step_t, obs_t in self.groups:
             y = z[idx] @ step_t  # [s', x'', T x', T xdot'], (n, 29)
-            out[idx] = y[:, :21]
-            obs[idx] = y[:, :21] @ obs_t
-            obs[idx, _OBS["ext"]] = y[:, 21:25]
-            obs[idx, _OBS["ext_rate"]] = y[:, 25:]
+            out[idx] = y[:, :_ROW]
+            obs[idx] = y[:, :_ROW] @ obs_t
+            obs[idx, _OBS["ext"]] = y[:, _ROW : _ROW + N_CORNERS]
+            obs[idx, _OBS["ext_rate"]] = y[:, _ROW + N_CORNERS :]
 
     def warnings(self, i: int) -> str:
         return ""
@@ -407,7 +410,7 @@ class _LinearBatch:
 
     def signals(self, rows: int) -> dict[str, np.ndarray]:
         """Every car's first ``rows`` steps of :meth:`recorded`: (rows, N, ...) arrays."""
-        r = self.rows[: rows + 1]  # (rows + 1, N, 21)
+        r = self.rows[: rows + 1]  # (rows + 1, N, _ROW)
         if len(self.groups) == 1:  # one vehicle: x, xdot, xddot stay views of the record
             return self.groups[0][1].record_of(r)
         out = {k: np.empty((rows, self.n, w)) for k, w in (("x", 7), ("xdot", 7),

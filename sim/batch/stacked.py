@@ -50,7 +50,9 @@ _N_OBS = OBSERVATION_PACKED_SIZE
 
 
 def _observation(t: float, obs: np.ndarray, road: np.ndarray) -> Observation:
-    """An :class:`Observation` of the packed rows of ``obs`` ((G, 34) or (34,))."""
+    """An :class:`Observation` of the packed rows ``obs``, (G, 34): the stacked form of
+    :func:`controllers.base.observation_from_packed`, which slices one row (indexing
+    ``[..., sl]`` there would cost every single-run step about 0.2 us)."""
     return Observation(t=t, road=road, **{name: obs[..., sl] for name, sl in _OBS.items()})
 
 
