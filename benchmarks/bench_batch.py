@@ -27,9 +27,9 @@ Figures (one JSON line):
   turn's batch;
 * ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, its
   set-up included) over the bare loop timed just before it, in seven turns,
-  the median turn counting (floor 1.5; every turn's two timings in
-  ``single_turns_us``, its best run in ``single_us_per_step``), as the MuJoCo
-  batch's ratio. The host moves between
+  the median turn counting (floor 1.5; every turn's ratio in
+  ``single_ratio_turns``, its two timings in ``single_turns_us``, the best run in
+  ``single_us_per_step``), as the MuJoCo batch's ratio. The host moves between
   fast and slow spells (a bare loop of 26 us, then 45-64 us for a while): a
   ratio of timings taken apart compares two spells. Over the best bare loop
   of the whole run it read 1.70 once where ``bench_closed_loop.py`` read 1.28
@@ -116,7 +116,8 @@ def _bare_us(car: MujocoCar, steps: int, *, repeats: int = 3) -> float:
 
 def _single_us(car: MujocoCar, steps: int, turns: int = 7) -> dict[str, list[float]]:
     """Microseconds per step of one closed-loop run and of the bare loop, timed in
-    ``turns`` turns (a disturbance of the shared machine hits both alike)."""
+    ``turns`` turns (a disturbance of the shared machine hits both alike), and each
+    turn's ratio, as :func:`_mujoco_turns`."""
     controller = Scenario(controller="fuzzy").make_controller()
     road = SineRoad(car.params)
     bare, single = [], []
@@ -129,7 +130,8 @@ def _single_us(car: MujocoCar, steps: int, turns: int = 7) -> dict[str, list[flo
         t0 = _clock()
         run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
         single.append(1e6 * (_clock() - t0) / steps)
-    return {"bare_us": bare, "single_us": single}
+    ratio = [u / b for u, b in zip(single, bare, strict=True)]
+    return {"bare_us": bare, "single_us": single, "ratio": ratio}
 
 
 def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
@@ -257,13 +259,14 @@ def main() -> dict:
     start = time.perf_counter()
     kernel_load = _load_kernels()
     car = MujocoCar(VehicleParams.paper(), timestep=0.001)
-    # The machine's load moves between measurements: the bare loop is timed
-    # before, among and after the batches, and the best of all counts.
+    # The host moves between spells: each ratio is the median of turns timed with a
+    # bare loop; the bare loops' best (before, among and after the batches) is only
+    # reported.
     singles = _single_us(car, 2000)
-    single_turns = [a / b for a, b in zip(singles["single_us"], singles["bare_us"], strict=True)]
     throughput, setup = _throughput()
     turns = _mujoco_turns(car)
-    mujoco_us = statistics.median(turns["batch_us"])  # as the ratio: the median turn
+    median_turn = turns["ratio"].index(statistics.median(turns["ratio"]))  # 3 turns: odd
+    mujoco_us = turns["batch_us"][median_turn]
     throughput["mujoco"][1024], setup["mujoco"][1024] = 1e6 / mujoco_us, turns["setup_s"]
     bare = min(*singles["bare_us"], *turns["bare_us"], _bare_us(car, 2000))
     linear_us = 1e6 / throughput["linear"][1024]
@@ -284,8 +287,8 @@ def main() -> dict:
         "mujoco_batch_ratio_turns": [round(r, 3) for r in turns["ratio"]],
         "mujoco_turns_us": {k: [round(v, 2) for v in turns[k]] for k in ("bare_us", "batch_us")},
         "single_us_per_step": round(min(singles["single_us"]), 2),
-        "single_ratio": round(statistics.median(single_turns), 3),
-        "single_ratio_turns": [round(r, 3) for r in single_turns],
+        "single_ratio": round(statistics.median(singles["ratio"]), 3),
+        "single_ratio_turns": [round(r, 3) for r in singles["ratio"]],
         "single_turns_us": {k: [round(v, 2) for v in singles[k]] for k in ("bare_us", "single_us")},
         "rollout_us_per_car_step": rollout_us,
         "max_rel_diff_batch_vs_single": _max_rel_diff(),

@@ -41,8 +41,8 @@ moves between fast and slow spells (a bare ``mj_step`` loop reads 26 us, then
 42 us for a while, with no steal time shown), so the serial and the parallel
 run may meet different spells, and the ceiling read around each moves with
 the speedup (above 2 where the parallel run met the faster spell); the
-medians leave out a spin that a passing disturbance slowed (a lone spin read
-0.70 s where the other read 0.48 s, with one a side). A ceiling read in turns
+medians leave out a spin that a passing disturbance slowed (with one spin a
+side, one once read 1.5 times the other). A ceiling read in turns
 of its own, apart from the sweep, compared the speedup with a third state of
 the host (0.78-1.27 of it in one run). Where the host changes spells inside
 a phase the spins around it miss part of that, and no reading of the ceiling
