@@ -130,10 +130,9 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
     return _markdown(frame, scored, _ranked_table(scored), title=title)
 
 
-def _markdown(frame: Any, scored: Any, table: Any, *, title: str) -> str:
-    """:func:`league_markdown` of the rows' frame, its :func:`scored_cases` and their
-    :func:`league_frame` (``table``)."""
-    ok = scored
+def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
+    """:func:`league_markdown` of the rows' frame, its ``ok`` cases scored
+    (:func:`scored_cases`) and their :func:`league_frame` (``table``)."""
     lines = [f"# Controller league: `{title}`", ""]
     if ok.empty:
         return "\n".join([*lines, f"No completed case among {len(frame)}.", ""])
@@ -157,7 +156,7 @@ def _markdown(frame: Any, scored: Any, table: Any, *, title: str) -> str:
         "| rank | controller (damper) | " + " | ".join(classes) + " | all |",
         "|---:|---|" + "---:|" * (len(classes) + 1),
     ]
-    overall = overall_improvement(scored)
+    overall = overall_improvement(ok)
     for rank, variant in enumerate(variants, start=1):
         cells = [
             _fmt(table.loc[(variant, c), "improvement_pct"], "+.1f")
@@ -206,13 +205,9 @@ def _markdown(frame: Any, scored: Any, table: Any, *, title: str) -> str:
 def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title: str) -> Path:
     """Three heatmaps, variants x road classes: comfort gain, travel, tyre load
     (:func:`league_plot`), saved atomically to ``path`` (PNG); returns ``path``."""
-    return _save_plot(league_frame(rows), path, title=title)
-
-
-def _save_plot(table: Any, path: str | Path, *, title: str) -> Path:
     from sim.outputs import save_figure
 
-    return save_figure(_plot(table, title=title), path, dpi=110)
+    return save_figure(_plot(league_frame(rows), title=title), path, dpi=110)
 
 
 def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
@@ -278,7 +273,7 @@ def write_league(
     Returns:
         The Markdown text.
     """
-    from sim.outputs import write_text
+    from sim.outputs import save_figure, write_text
 
     out_dir = Path(out_dir)
     # The rows scored and ranked once for both (they were scored three times, 25 ms each).
@@ -289,5 +284,5 @@ def write_league(
     write_text(out_dir / "league.md", markdown)
     if league_md is not None:
         write_text(league_md, markdown)
-    _save_plot(table, out_dir / "league.png", title=title)
+    save_figure(_plot(table, title=title), out_dir / "league.png", dpi=110)
     return markdown
