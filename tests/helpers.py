@@ -16,15 +16,16 @@ from models.linear import FullCarLinear
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def fresh_python(code: str, **env: str) -> None:
+def fresh_python(code: str, **env: str) -> str:
     """Run ``code`` in a fresh interpreter, the project on its path and ``env`` added to
     the environment (what only a new process shows: its imports, its global state);
-    fails the test with the child's stderr where the code fails."""
+    fails the test with the child's stderr where the code fails. Returns its stdout."""
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
         env={**os.environ, "PYTHONPATH": str(ROOT), **env}, timeout=120,
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
+    return result.stdout
 
 
 def linear_reference(lin: FullCarLinear, road, times: np.ndarray, force=None) -> np.ndarray:

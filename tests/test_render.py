@@ -17,6 +17,7 @@ import imageio_ffmpeg
 import numpy as np
 import pytest
 
+from helpers import fresh_python
 from models.conventions import CORNERS
 from models.mjcf import NAMES
 from sim.render.gl import _LIBRARIES, _loadable
@@ -170,8 +171,7 @@ def test_ground_repeats_over_its_period_so_wrapping_shows_no_seam() -> None:
 
 def test_cli_import_leaves_mujoco_for_the_backend_choice() -> None:
     # main() picks MUJOCO_GL before anything imports mujoco; importing the CLI must not.
-    code = "import sys, sim.cli; assert 'mujoco' not in sys.modules, 'mujoco imported'"
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+    fresh_python("import sys, sim.cli; assert 'mujoco' not in sys.modules, 'mujoco imported'")
 
 
 def test_render_pose_is_the_recorded_physics(short_run) -> None:

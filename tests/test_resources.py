@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 import types
-from pathlib import Path
 
 import pytest
 
+from helpers import fresh_python
 from sim import resources
 from sim.resources import one_blas_thread
 
@@ -35,14 +34,8 @@ def test_a_blas_loaded_after_the_first_call_is_limited_too() -> None:
     Every pool starts at two threads, so one thread inside shows the limit even on
     a one-core machine."""
     import json
-    import os
 
-    root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "PYTHONPATH": str(root), "OPENBLAS_NUM_THREADS": "2"}
-    out = subprocess.run(
-        [sys.executable, "-c", LATE_BLAS], check=True, capture_output=True, text=True, env=env
-    ).stdout
-    inside = json.loads(out)
+    inside = json.loads(fresh_python(LATE_BLAS, OPENBLAS_NUM_THREADS="2"))
     assert any("scipy.libs" in path for path, _ in inside), inside  # SciPy's, not numpy's
     assert all(threads == 1 for _, threads in inside), inside
 
