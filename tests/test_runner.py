@@ -7,6 +7,7 @@ import pytest
 
 from controllers.base import Observation
 from helpers import linear_reference
+from models.conventions import Coord, Corner
 from models.damper import make_damper
 from models.linear import body_corner_matrix
 from sim.linear_engine import LinearCar, discretise
@@ -231,16 +232,16 @@ _LIMIT = 0.5  # RUNAWAY_EXTENSION and RUNAWAY_ANGLE (asserted below)
 
 @pytest.mark.parametrize(
     ("field", "index", "value", "cause"),
-    [("ext", 2, np.nan, "the state became NaN or infinite"),
-     ("ext", 0, -0.6, "a suspension extension reached 0.6 m"),
-     ("ext", 0, _LIMIT, "a suspension extension reached 0.5 m"),  # the limit itself is out
-     ("ext", 0, np.nextafter(_LIMIT, 0.0), None),  # just inside: no runaway
-     ("x", 1, 0.7, "roll or pitch reached 0.7 rad"),
-     ("x", 2, -_LIMIT, "roll or pitch reached 0.5 rad"),
-     ("x", 0, np.nextafter(-_LIMIT, 0.0), None),
-     ("x", 6, np.nan, "the state became NaN or infinite"),
-     ("force", 3, np.inf, "the damper force became NaN or infinite"),
-     ("force", 0, np.nan, "the damper force became NaN or infinite")],
+    [("ext", Corner.FR, np.nan, "the state became NaN or infinite"),
+     ("ext", Corner.FL, -0.6, "a suspension extension reached 0.6 m"),
+     ("ext", Corner.FL, _LIMIT, "a suspension extension reached 0.5 m"),  # the limit itself is out
+     ("ext", Corner.FL, np.nextafter(_LIMIT, 0.0), None),  # just inside: no runaway
+     ("x", Coord.ROLL, 0.7, "roll or pitch reached 0.7 rad"),
+     ("x", Coord.PITCH, -_LIMIT, "roll or pitch reached 0.5 rad"),
+     ("x", Coord.HEAVE, np.nextafter(-_LIMIT, 0.0), None),
+     ("x", Coord.WHEEL_RR, np.nan, "the state became NaN or infinite"),
+     ("force", Corner.RR, np.inf, "the damper force became NaN or infinite"),
+     ("force", Corner.FL, np.nan, "the damper force became NaN or infinite")],
 )  # fmt: skip
 def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, index, value, cause):
     """The cheap test of :func:`sim.runner.runaway` (chained comparisons on floats) trips
