@@ -100,7 +100,8 @@ def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     tmp_path, how, code
 ) -> None:
     """Signalled while the worker simulates (the parent has written its own run): the
-    signal's exit status and message, and no process left, the worker included. (No
+    signal's exit status, its one line (Ctrl-C) or nothing (SIGTERM: no traceback from
+    either process), and no process left, the worker included. (No
     file is being written at that moment; that a signalled worker removes the one it
     was writing is ``tests/test_forked.py``'s.)"""
     out = tmp_path / "out"
@@ -125,8 +126,8 @@ def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == code, stderr
-    if how == "ctrl_c":
-        assert stderr == "suspension: interrupted\n"
+    if how != "kill_parent":  # a killed parent writes nothing itself
+        assert stderr == {"ctrl_c": "suspension: interrupted\n", "sigterm": ""}[how]
     deadline = time.monotonic() + 10  # a killed parent's worker is told by the kernel
     while _group(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.05)
