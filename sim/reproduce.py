@@ -300,7 +300,7 @@ def _run_plans(
             mine[run] = run_one(base, run)
             progress.advance(f"{run[0]} on {run[1]}")
         _save_mujoco_runs(mine, out)
-        _import_readers()  # while the workers run
+        _import_readers()  # while the workers run (if any: --jobs 1 has none)
 
         def fetch(run: Run) -> Trajectory:
             if run in mine:
