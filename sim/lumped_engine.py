@@ -64,7 +64,8 @@ class LumpedCar(LinearCar):
         return acc
 
     def step(self) -> None:
-        """One classical RK4 step; keeps the step-average acceleration (as MuJoCo's RK4)."""
+        """One classical RK4 step; keeps the step-average acceleration (as MuJoCo's RK4)
+        and the extensions and their rates after the step."""
         s, dt, u = self._s, self._dt, self._force
         # The static tyre load is balanced by gravity and the spring preload:
         # in deviation coordinates the tyre adds max(spring, 0) - F0.
@@ -88,6 +89,9 @@ class LumpedCar(LinearCar):
         new = s + dt / 6.0 * np.concatenate((v1 + 2 * v2 + 2 * v3 + v4, a1 + 2 * a2 + 2 * a3 + a4))
         self._acc = (new[7:] - s[7:]) / dt
         self._s = new
+        # What the controller reads next (LinearCar's step keeps them from its product).
+        self._ext = self._t.dot(new[:7])
+        self._ext_rate = self._t.dot(new[7:])
 
     def begin_record(self, n: int, road: RoadSamples) -> None:
         """Allocate a record of ``n`` steps over ``road`` (this plant reads its step

@@ -16,9 +16,11 @@ from models.conventions import WHEEL_COORDS, Corner
 from models.elements import STOP_STAGES, stop_force
 from models.linear import FullCarLinear
 from models.params import VehicleParams
+from sim.linear_engine import LinearCar
 from sim.lumped_engine import LumpedCar
 from sim.metrics import nrmse
 from sim.mujoco_engine import MujocoCar
+from sim.road import RoadSamples
 from sim.scenario import Scenario, simulate
 
 SIGNALS = ("x", "xdot", "xddot", "ext", "ext_rate", "tyre_force", "stop_force")
@@ -247,6 +249,62 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
     # A stop touched for a few ms: its RMS is tiny, so its NRMSE measures when
     # contact starts to the sample; 3 % on ISO D (measured 2.5e-2).
     assert max(sparse.values(), default=0.0) <= (3e-2 if case == "iso_d_30" else 1e-2), sparse
+
+
+# (controller, damper): the worst NRMSE allowed on the states and tyre forces, and on
+# the damper force (measured worst over the three cases: 7.7e-4 and 1.9e-3 for
+# skyhook through an ideal damper; 9.3e-3 and 4.3e-2 for fuzzy through the MR
+# damper, on ISO D at 30 m/s, whose rule table turns the engines' 0.4 % difference
+# in roll (sin against the angle) into a larger one in its command).
+CONTROLLED = {("skyhook", "ideal"): (1e-2, 1e-2), ("fuzzy", "mr"): (2e-2, 8e-2)}
+
+
+@pytest.mark.parametrize("law", list(CONTROLLED), ids="-".join)
+@pytest.mark.parametrize("case", list(CASES))
+def test_mujoco_agrees_with_the_lumped_engine_under_control(case: str, law) -> None:
+    """The large-signal cases under a controller: the two engines' controllers see
+    their own plant's state, so a plant that showed its controller a stale or zero
+    state (the lumped car once kept the extensions of its reset) is off by the
+    whole control force (a 0.93 NRMSE on the bump's extensions)."""
+    controller, damper = law
+    states_tol, force_tol = CONTROLLED[law]
+    sc = Scenario.from_mapping({"road": CASES[case], "duration": 2.0, "settle": 0.2,
+                                "controller": controller, "damper": damper})  # fmt: skip
+    a, b = simulate(sc, "mujoco"), simulate(sc, "lumped")
+    assert np.sqrt(np.mean(b.force**2)) > 10.0  # the controller acts on the lumped car
+    for name in ("x", "xdot", "ext", "ext_rate", "tyre_force", "force"):
+        ours, ref = getattr(a, name), getattr(b, name)
+        tol = force_tol if name == "force" else states_tol
+        for i in range(ours.shape[1]):
+            if np.ptp(ref[:, i]) < 1e-9 * max(1.0, np.abs(ref).max()):
+                continue  # zero or rounding noise in both (roll on a symmetric road)
+            assert nrmse(ours[:, i], ref[:, i]) <= tol, (name, i, nrmse(ours[:, i], ref[:, i]))
+
+
+@pytest.mark.parametrize("plant", [LinearCar, LumpedCar])
+def test_a_controller_sees_the_extensions_of_the_state_stepped_to(params, plant) -> None:
+    """After each step ``observe`` and ``observe_floats`` give ``T X`` and ``T X'`` of the
+    plant's own new state (docs/paper.md's extension matrix, applied here to the
+    coordinates), to 1e-12 of the largest (the linear car takes them from its step
+    product, ``T`` folded into the step matrix)."""
+    car = plant(params)
+    n = 200
+    times = np.arange(n + 1) * car.timestep
+    road = Scenario.from_mapping({"road": CASES["bump_reaches_the_stop"]}).make_road()
+    samples = RoadSamples.of(road, times + 0.35)  # over the bump
+    t = FullCarLinear(params).T
+    car.reset()
+    car.begin_record(n, samples)
+    force = np.array([400.0, -300.0, 200.0, -100.0])
+    for k in range(n):
+        car.advance(k, force)
+        obs = car.observe(times[k + 1], samples.ends[k + 1])
+        floats = car.observe_floats()
+        x, xdot = car.coords(), car.coord_rates()
+        for got, want in ((obs.ext, t @ x), (obs.ext_rate, t @ xdot),
+                          (floats[:4], t @ x), (floats[4:8], t @ xdot)):  # fmt: skip
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert np.abs(t @ car.coords()).max() > 1e-3  # the bump moved the car
 
 
 def test_iso_d_statistics_agree_over_ten_seconds() -> None:
