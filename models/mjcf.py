@@ -9,7 +9,8 @@ Layout (every element named; the names are in :data:`NAMES`):
 * ``road_<C>``: a mocap body under each wheel, driven kinematically by the
   runner (``data.mocap_pos[:, 2]`` is the road height).
 * ``tyre_<C>``: an undamped spatial tendon of stiffness ``k_t`` from the wheel
-  centre to the road pad: the paper's tyre spring ``k_t (q - x_wheel)``.
+  centre to a site :data:`TYRE_ANCHOR_DEPTH` under the road pad: the paper's
+  tyre spring ``k_t (q - x_wheel)``, linear at any deflection.
 * ``susp_<C>``: the suspension: a spatial tendon with the spring stiffness
   ``k_s`` and the passive damping ``c_s``, from the chassis corner up to an
   anchor on the wheel :data:`SUSPENSION_ANCHOR_HEIGHT` above it. Its length
@@ -63,6 +64,20 @@ SUSPENSION_ANCHOR_HEIGHT = 2.0
 
 Long enough that the tendon stays vertical to 1e-3 rad when the chassis
 corner moves a millimetre sideways; it does not enter the vertical dynamics.
+"""
+
+TYRE_ANCHOR_DEPTH = 10.0
+"""Depth of each tyre tendon's road-side site below the road surface, m.
+
+The tendon runs from the wheel centre down through the road pad to this
+site, so its length is ``wheel radius + depth - deflection`` and stays
+positive for any deflection a run reaches before the runaway check stops it.
+Ending at the road surface, it would shrink to zero where the wheel centre
+meets the road and then grow again, the spring pulling the wheel *into* the
+road (a 0.4 m bump at 10 m/s once ran to the end that way, with a 1.2 MN
+tyre force); the lumped engine's tyre has no such end. It does not enter
+the dynamics otherwise: the tendon is vertical (wheel and pad move only
+vertically).
 """
 
 LIFTED = 100.0
@@ -163,9 +178,10 @@ def build_spec(
     # Suspension tendon: length L = anchor height at rest; tension k (L - L0)
     # lifts the corner by the static spring load.
     strut_rest = SUSPENSION_ANCHOR_HEIGHT - susp_load / k_s
-    # Tyre tendon from road surface to wheel centre, length r at rest; it
-    # pushes the wheel up by the static tyre load (compression: L < L0).
-    tyre_rest = r + tyre_load / k_t
+    # Tyre tendon from TYRE_ANCHOR_DEPTH under the road surface to the wheel centre,
+    # length r + depth at rest; it pushes the wheel up by the static tyre load
+    # (compression: L < L0).
+    tyre_rest = r + TYRE_ANCHOR_DEPTH + tyre_load / k_t
     wheel_z = r - h  # wheel centre below the wheel body frame (which is at CG height)
     offsets = stop_stage_offsets(params)
     # The stops sit at their free travel from the *static* position: the design
@@ -202,7 +218,8 @@ def build_spec(
                        size=[0.01, 0, 0])  # fmt: skip
     for i in range(len(CORNERS)):
         road = spec.worldbody.add_body(name=NAMES.roads[i], mocap=True, pos=[xs[i], ys[i], 0.0])
-        road.add_site(name=NAMES.contact_sites[i], size=[0.01, 0, 0])
+        road.add_site(name=NAMES.contact_sites[i], pos=[0.0, 0.0, -TYRE_ANCHOR_DEPTH],
+                      size=[0.01, 0, 0])  # fmt: skip
     for i in range(len(CORNERS)):
         tyre_sites = (NAMES.contact_sites[i], NAMES.hub_sites[i])
         strut_sites = (NAMES.corner_sites[i], NAMES.strut_anchor_sites[i])

@@ -15,12 +15,14 @@ from scipy.optimize import brentq
 from models.conventions import WHEEL_COORDS, Corner
 from models.elements import STOP_STAGES, stop_force
 from models.linear import FullCarLinear
+from models.mjcf import TYRE_ANCHOR_DEPTH
 from models.params import VehicleParams
 from sim.linear_engine import LinearCar
 from sim.lumped_engine import LumpedCar
 from sim.metrics import nrmse
 from sim.mujoco_engine import MujocoCar
 from sim.road import RoadSamples
+from sim.runner import SimulationDiverged
 from sim.scenario import Scenario, simulate
 
 SIGNALS = ("x", "xdot", "xddot", "ext", "ext_rate", "tyre_force", "stop_force")
@@ -57,6 +59,21 @@ def test_tyre_pushes_with_exactly_k_t_and_never_pulls(params: VehicleParams) -> 
         lifted = _wheel_passive(car, corner, 0.0, -2.0 * f0[corner] / params.k_tyre) - base
         assert lifted == pytest.approx(-f0[corner], rel=1e-9)  # tyre force F0 + change = 0
         assert _wheel_passive(car, corner, 0.0, -0.3) == pytest.approx(base - f0[corner])
+
+
+@pytest.mark.parametrize("radius", [0.30, 0.05])
+def test_tyre_stays_linear_past_the_wheel_radius(params: VehicleParams, radius: float) -> None:
+    """Compressed by more than the (visual) wheel radius, the tyre still pushes the wheel
+    up by exactly k_t per metre (rel. 1e-9, as above): the tendon ends
+    TYRE_ANCHOR_DEPTH under the road, not at its surface, where its length would
+    pass through zero at the wheel centre and the spring then pull the wheel into
+    the road."""
+    car = MujocoCar(params.replace(wheel_radius=radius))
+    for corner in Corner:
+        base = _wheel_passive(car, corner, 0.0, 0.0)
+        for rise in (radius, 1.5 * radius, 0.45, 0.5 * TYRE_ANCHOR_DEPTH):
+            change = _wheel_passive(car, corner, 0.0, rise) - base
+            assert change == pytest.approx(params.k_tyre * rise, rel=1e-9), (corner, rise)
 
 
 @pytest.mark.parametrize("side", ["bump", "rebound"])
@@ -305,6 +322,20 @@ def test_a_controller_sees_the_extensions_of_the_state_stepped_to(params, plant)
                           (floats[:4], t @ x), (floats[4:8], t @ xdot)):  # fmt: skip
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
     assert np.abs(t @ car.coords()).max() > 1e-3  # the bump moved the car
+
+
+def test_a_bump_beyond_the_model_stops_both_engines_alike() -> None:
+    """A 0.4 m bump at 10 m/s drives a tyre past 0.5 m of deflection: both engines stop
+    at the same check (t = 0.670 s) with a tyre-deflection runaway. MuJoCo once ran to
+    the end there, its tyre tendon through zero length and pulling the wheel down."""
+    bump = {"type": "bump", "height": 0.4, "length": 0.5, "speed": 10.0}
+    sc = Scenario.from_mapping({"road": bump, "duration": 2.0, "settle": 0.2})
+    said = []
+    for engine in ("mujoco", "lumped"):
+        with pytest.raises(SimulationDiverged, match="a tyre deflection reached") as info:
+            simulate(sc, engine)
+        said.append(str(info.value).split(":")[0])
+    assert said[0] == said[1] == "simulation diverged at t = 0.670 s", said
 
 
 def test_iso_d_statistics_agree_over_ten_seconds() -> None:
