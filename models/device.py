@@ -53,7 +53,10 @@ class BoucWenParamsSchema(SpencerParams):
 
 
 class FitSchema(Schema):
-    """What ``fit-damper`` records about the fit (RMS errors in N and relative to the RMS force)."""
+    """What ``fit-damper`` records about the fit (RMS errors in N and relative to the RMS
+    force; the data files relative to the device file's folder). ``seconds`` and
+    ``cpu_seconds``, the fit's time, are read from files written before they moved to
+    the command's output (a refit of the same data now writes the same file)."""
 
     data: str
     rms_n: NonNeg
@@ -61,7 +64,7 @@ class FitSchema(Schema):
     samples: int = pydantic.Field(ge=1)
     records: int = pydantic.Field(ge=1)
     levels: list[float]
-    seconds: NonNeg
+    seconds: NonNeg | None = None
     cpu_seconds: NonNeg | None = None
     validate_data: str | None = None
     validate_rms_n: NonNeg | None = None

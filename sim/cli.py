@@ -2,10 +2,11 @@
 
 Every user error (:class:`models.errors.UserError`: bad file, unknown key,
 invalid value) becomes one line on stderr naming the problem and exit status
-2; a failure while running (a diverging simulation, a missing render driver)
-exits 1 with one line; ``reproduce`` exits 3 when everything but the video was
-written; Ctrl-C exits 130. Any other exception is a bug: its traceback is
-printed and the exit status is 1.
+2; a failure while running (a diverging simulation, a missing render driver,
+a file system or a scheduler that refuses) exits 1 with one line;
+``reproduce`` exits 3 when everything but the video was written; Ctrl-C
+exits 130. Any other exception is a bug: its traceback is printed and the
+exit status is 1.
 """
 
 from __future__ import annotations
@@ -164,6 +165,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from sim.render import RenderUnavailable, load_runs
     from sim.render.viewer import NoDisplay, check_display, view
 
+    if args.screenshot is not None:
+        from sim.outputs import check_output_file
+
+        check_output_file(args.screenshot, what="screenshot file")
     try:
         check_display()  # before a scenario is simulated
         runs = load_runs(args.source)
@@ -198,16 +203,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     with _run_progress("simulate"):
         traj = simulate(scenario)
     metrics = trajectory_metrics(traj, settle=scenario.settle)
+    warning = validity_warning(traj, metrics)  # flagged beside the numbers, then explained
+    note = "outside the linear model's validity" if warning else ""
+    flag = f" [{note}]" if note else ""
     traj.save(out / "trajectory.npz")
     write_json(
         out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
     )
-    overview_figure(traj, out / "overview.png")
+    overview_figure(traj, out / "overview.png", note=note)
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
-        f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}); wrote {out}/"
+        f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}){flag}; wrote {out}/"
     )
-    warning = validity_warning(traj, metrics)
     if warning:
         print(f"suspension: {warning}", file=sys.stderr)
     return 0
@@ -256,10 +263,18 @@ SWEEP_FILES = ("results.parquet", "league.md", "league.png")
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from sim.outputs import check_output_file, check_output_folder, terminate_as_exit
-    from sim.sweep import SchedulerLost, SweepInterrupted, check_workers, load_sweep, run_sweep
+    from sim.sweep import (
+        SchedulerLost,
+        SweepInterrupted,
+        check_scheduler,
+        check_workers,
+        load_sweep,
+        run_sweep,
+    )
 
     terminate_as_exit()
     check_workers(args.workers)
+    check_scheduler(args.scheduler)
     check_output_folder(args.out, files=SWEEP_FILES)
     if args.league_md is not None:
         check_output_file(args.league_md, what="--league-md file")
@@ -303,7 +318,9 @@ def _float_list(text: str) -> list[float]:
 def _cmd_fit_damper(args: argparse.Namespace) -> int:
     """Fit a device model to rig CSV; write the device file and loop plots."""
     from sim.fit_damper import fit_damper
+    from sim.outputs import check_output_file
 
+    check_output_file(args.out, what="device file")  # and its plots beside it
     summary = fit_damper(
         args.data, model=args.model, out=args.out, validate=args.validate, lag=args.lag
     )
@@ -328,8 +345,10 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     """A synthetic test rig: CSV of sinusoidal tests of a device model."""
     from models.device import load_device
     from models.mr_damper import MRDamperParams, SpencerParams
+    from sim.outputs import check_output_file
     from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
 
+    check_output_file(args.out, what="rig CSV file")
     if args.device is not None:
         device = load_device(args.device)
         params, input_name = device.params, device.input
@@ -355,8 +374,15 @@ def _cmd_rig(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
+    from sim.outputs import check_output_file, check_output_folder
+    from sim.sweep import check_scheduler
     from sim.tune import TuneInterrupted, load_tune, run_tune
 
+    check_scheduler(args.scheduler)
+    check_output_folder(args.out, what="study folder")
+    for flag, path in (("--tuning-md", args.tuning_md), ("--league-md", args.league_md)):
+        if path is not None:  # before the study runs, not after
+            check_output_file(path, what=f"{flag} file")
     tune = load_tune(args.tune)  # the whole file is checked before anything runs
     try:
         report = run_tune(
@@ -417,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="processes (default min(2, cores)): N - 1 forked workers run simulations while "
         "this one imports the plotting libraries and draws the figures; 1 runs everything "
-        "in this process; the outputs are the same bit for bit",
+        "in this process; the outputs are the same bit for bit (but for wall_time_s)",
     )
     rep.add_argument("--quiet", action="store_true", help="no progress bar")
     rep.set_defaults(func=_cmd_reproduce)
@@ -502,10 +528,11 @@ def build_parser() -> argparse.ArgumentParser:
     rig = sub.add_parser(
         "rig", help="synthetic damper test-rig CSV from a device model (for fit-damper)"
     )
-    rig.add_argument("--model", choices=("algebraic", "bouc-wen"), default="algebraic",
-                     help="the project's device (default algebraic: MRDamperParams(); "
-                     "bouc-wen: Spencer et al.'s published parameters)")  # fmt: skip
-    rig.add_argument("--device", metavar="DEVICE.toml", help="a device file instead of --model")
+    device = rig.add_mutually_exclusive_group()
+    device.add_argument("--model", choices=("algebraic", "bouc-wen"),
+                        help="the project's device (default algebraic: MRDamperParams(); "
+                        "bouc-wen: Spencer et al.'s published parameters)")  # fmt: skip
+    device.add_argument("--device", metavar="DEVICE.toml", help="a device file instead of --model")
     rig.add_argument("--out", required=True, metavar="DATA.csv")
     rig.add_argument("--frequencies", type=_float_list, metavar="F1,F2", help="Hz (2,3.5,5)")
     rig.add_argument("--amplitudes", type=_float_list, metavar="A1,A2", help="m (0.005,0.01)")
@@ -553,6 +580,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def _os_problem(exc: OSError) -> str:
+    """One line for an ``OSError``: its path(s) and the system's words, or its message."""
+    if exc.filename is None or exc.strerror is None:
+        return " ".join(str(exc).split()) or type(exc).__name__
+    paths = repr(str(exc.filename))
+    if exc.filename2 is not None:
+        paths += f" -> {str(exc.filename2)!r}"
+    return f"{paths}: {exc.strerror}"
+
+
 def _run(args: argparse.Namespace) -> int:
     """The sub-command's exit status; user errors and failures as one line."""
     try:
@@ -563,6 +600,9 @@ def _run(args: argparse.Namespace) -> int:
     except UserError as exc:  # bad input: one line, exit 2
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # the file system or the network refused (read-only, full, gone)
+        print(f"suspension: error: {_os_problem(exc)}", file=sys.stderr)
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         print("suspension: interrupted", file=sys.stderr)
         return 130

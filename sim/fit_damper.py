@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import difflib
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -269,18 +270,20 @@ def fit_damper(
         "samples": result.samples,
         "records": result.records,
     }
+    # No times in the file: a refit of the same data writes the same bytes (and the
+    # same sha256, which a scenario run records); they are in the summary.
     fit_info: dict[str, Any] = {
-        "data": str(data),
+        "data": _beside(data, out),
         "rms_n": result.rms_n,
         "rms_rel": result.rms_rel,
         "samples": result.samples,
         "records": result.records,
         "levels": list(result.levels),
-        "seconds": result.seconds,
-        "cpu_seconds": result.cpu_seconds,
     }
     if checked:
-        fit_info.update(validate_data=str(validate), validate_rms_n=val[0], validate_rms_rel=val[1])
+        fit_info.update(
+            validate_data=_beside(validate, out), validate_rms_n=val[0], validate_rms_rel=val[1]
+        )
     from sim.outputs import write_text
 
     write_text(out, device_toml(result.params, input_name=level_name, fit=fit_info))
@@ -297,6 +300,11 @@ def fit_damper(
         )  # fmt: skip
     summary.update(out=str(out), plots=[str(p) for p in plots])
     return summary
+
+
+def _beside(data: str | Path, out: Path) -> str:
+    """``data``'s path as seen from the folder of the device file ``out`` (POSIX)."""
+    return Path(os.path.relpath(Path(data).absolute(), out.absolute().parent)).as_posix()
 
 
 __all__ = ["KNOWN", "fit_damper", "loops_figure", "read_records"]

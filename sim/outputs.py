@@ -230,7 +230,11 @@ def check_output_folder(
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UserError(f"{what} {text!r} exists and is not a folder")
-    _check_parents(path, what=what)
+    if path.is_dir():
+        if not os.access(path, os.W_OK | os.X_OK):  # read-only too (EROFS)
+            raise UserError(f"{what} {text!r}: cannot write in it")
+    else:
+        _check_parents(path, what=what)
     for name in files:
         if (path / name).is_dir():
             raise UserError(f"{what} {text!r}: {name!r} in it is a folder, not a file")
@@ -238,10 +242,12 @@ def check_output_folder(
 
 
 def _check_parents(path: Path, *, what: str) -> None:
+    """The nearest existing folder above ``path`` must be a folder this process can
+    write in (also where ``path`` exists: an atomic write renames a new file over it)."""
     for parent in path.absolute().parents:
         if parent.exists():
             if not parent.is_dir():
                 raise UserError(f"{what} {str(path)!r}: {str(parent)!r} is a file, not a folder")
-            if not os.access(parent, os.W_OK | os.X_OK) and not path.exists():
+            if not os.access(parent, os.W_OK | os.X_OK):  # read-only too (EROFS)
                 raise UserError(f"{what} {str(path)!r}: cannot write in {str(parent)!r}")
             return

@@ -89,8 +89,10 @@ def paper_figures(
     return paths
 
 
-def overview_figure(traj: Trajectory, path: str | Path) -> Path:
-    """One run at a glance: body acceleration, extensions, tyre deflections, forces."""
+def overview_figure(traj: Trajectory, path: str | Path, *, note: str = "") -> Path:
+    """One run at a glance: body acceleration, extensions, tyre deflections, forces;
+    ``note`` (a run outside its model's validity) is the title's second line, and the
+    title is then red."""
     fig = Figure(figsize=(9, 10))
     axes = fig.subplots(4, 1, sharex=True)
     axes[0].plot(traj.t, traj.body_acc, lw=1.0)
@@ -107,9 +109,11 @@ def overview_figure(traj: Trajectory, path: str | Path) -> Path:
     meta = traj.meta
     axes[0].set_title(
         f"{meta.get('name', '')}: {meta.get('controller', '?')} / {meta.get('damper', '?')} "
-        f"on {meta.get('engine', '?')}",
+        f"on {meta.get('engine', '?')}" + (f"\n{note}" if note else ""),
         fontsize=10,
     )
+    if note:  # the whole title in red: the run is flagged
+        axes[0].title.set_color("#b00000")
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -35,6 +35,10 @@ DEFAULT_AMPLITUDES = (0.005, 0.01)
 """m; peak rates 0.06-0.31 m/s."""
 
 
+MAX_SAMPLES = 20_000_000
+"""Most samples one ``rig`` call makes (about 1.5 GB of CSV, several GB while made)."""
+
+
 def rig_records(
     params: MRDamperParams | SpencerParams,
     *,
@@ -65,8 +69,9 @@ def rig_records(
         displacement, exact velocity) and the noise-free forces, N, per record.
 
     Raises:
-        UserError: a non-positive frequency, amplitude, rate or cycle count, or
-            negative noise.
+        UserError: a non-positive frequency, amplitude, rate or cycle count,
+            negative noise, a rate not above twice the highest frequency, or more
+            than :data:`MAX_SAMPLES` samples.
     """
     bouc_wen = isinstance(params, SpencerParams)
     model = "bouc-wen" if bouc_wen else "algebraic"
@@ -81,6 +86,21 @@ def rig_records(
             raise UserError(f"rig: every {what} must be a positive number, got {list(values)}")
     if not (noise >= 0 and displacement_noise >= 0) or not levels:
         raise UserError("rig: noise must be >= 0 and at least one level given")
+    if sample_rate <= 2.0 * max(frequencies):
+        raise UserError(
+            f"rig: a sample rate of {sample_rate:g}/s cannot record a {max(frequencies):g} Hz "
+            "test (it must be more than twice the highest frequency)"
+        )
+    samples = (
+        len(levels)
+        * len(amplitudes)
+        * sum(round(cycles * sample_rate / f) + 1 for f in frequencies)
+    )
+    if samples > MAX_SAMPLES:
+        raise UserError(
+            f"rig: the tests would take {samples:,} samples, more than {MAX_SAMPLES:,}: "
+            "lower the sample rate, the cycles or the number of tests"
+        )
     rng = np.random.default_rng(seed)
     records, clean = [], []
     t_start = 0.0

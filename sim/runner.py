@@ -198,9 +198,23 @@ class Trajectory:
             raise UserError(f"trajectory file {str(path)!r} not found") from None
         except (KeyError, OSError, EOFError, ValueError, TypeError, zipfile.BadZipFile) as exc:
             raise UserError(f"{str(path)!r} is not a saved trajectory ({exc})") from None
+        missing = [name for name in _REQUIRED_ARRAYS if name not in arrays]
+        if missing:
+            raise UserError(
+                f"{str(path)!r} is not a saved trajectory (no array {', '.join(missing)})"
+            )
         return cls(
             **arrays, params=params, meta=meta, road_speed=None if math.isnan(speed) else speed
         )
+
+
+_REQUIRED_ARRAYS = tuple(
+    f.name
+    for f in dataclasses.fields(Trajectory)
+    if f.name in _ARRAYS and f.default is dataclasses.MISSING
+)
+"""The arrays every saved trajectory holds (files written before ``tyre_force`` and
+``stop_force`` were recorded lack those two)."""
 
 
 def _meta_speed(meta: Any) -> float:

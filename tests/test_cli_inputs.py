@@ -255,3 +255,129 @@ def test_simulate_draws_progress_on_a_terminal_only(run_cli, tmp_path, scenario)
     assert b"simulate [" in drawn and b"600/600" in drawn
     piped = run_cli("simulate", str(scenario), "--out", str(tmp_path / "pipe"))
     assert piped.returncode == 0 and "simulate [" not in piped.stderr  # capsys: not a tty
+
+
+# ------------------------------------------------- output paths and the commands' own checks
+
+
+def test_a_file_system_error_is_one_line_naming_the_path(monkeypatch, capsys) -> None:
+    """An OSError no check could foresee (a read-only or full disk mid-run) is the
+    system's words and the path in one line, exit 1, not a traceback."""
+    import errno
+
+    import sim.cli
+
+    def refuse(args):
+        raise OSError(errno.EROFS, "Read-only file system", "out/trajectory.npz.tmp")
+
+    args = sim.cli.build_parser().parse_args(["modes"])
+    args.func = refuse
+    assert sim.cli._run(args) == 1
+    err = capsys.readouterr().err
+    assert err == "suspension: error: 'out/trajectory.npz.tmp': Read-only file system\n"
+
+
+def test_an_output_folder_this_process_cannot_write_in_is_refused(
+    run_cli, tmp_path, scenario, monkeypatch
+) -> None:
+    """os.access is what the check asks (root passes every mode bit, so the read-only
+    folder is simulated): a folder that exists but refuses writes, as a read-only mount."""
+    out = tmp_path / "ro"
+    out.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: Path(p) != out and real(p, mode))
+    line = one_line(run_cli("simulate", str(scenario), "--out", str(out)))
+    assert "'" + str(out) + "': cannot write in it" in line
+    line = one_line(run_cli("rig", "--out", str(out / "r.csv")))
+    assert "rig CSV file" in line and f"cannot write in '{out}'" in line
+    assert list(out.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (("rig", "--out", "{d}"), "rig CSV file '{d}' is a folder"),
+        (("rig", "--out", "{f}/x.csv"), "is a file, not a folder"),
+        (("rig", "--out", "{d}/x.csv", "--rate", "1e9"), "more than 20,000,000"),
+        (("rig", "--out", "{d}/x.csv", "--rate", "8"), "cannot record a 5 Hz test"),
+        (("fit-damper", "{f}", "--model", "algebraic", "--out", "{f}/d.toml"),
+         "device file '{f}/d.toml'"),
+        (("tune", "{tune}", "--out", "{f}"), "study folder '{f}' exists and is not a folder"),
+        (("tune", "{tune}", "--out", "{d}/t", "--tuning-md", "{d}"), "--tuning-md file"),
+        (("tune", "{tune}", "--out", "{d}/t", "--scheduler", "nohost"), "not a Dask scheduler"),
+        (("sweep", "{sweep}", "--out", "{d}/s", "--scheduler", "tcp://h:99999"),
+         "[PROTOCOL://]HOST:PORT"),
+    ],
+    ids=["rig_folder", "rig_under_file", "rig_too_many", "rig_aliased", "fit_under_file",
+         "tune_out_file", "tune_md_folder", "tune_scheduler", "sweep_scheduler"],
+)  # fmt: skip
+def test_outputs_and_addresses_are_checked_before_any_work(run_cli, tmp_path, args, fragment):
+    d, f = tmp_path / "d", tmp_path / "afile"
+    d.mkdir()
+    f.write_text("x")
+    (tmp_path / "t.toml").write_text(
+        '[tune]\ncontrollers = ["skyhook"]\nengine = "linear"\n[train]\nroad_class = ["B"]\n'
+        '[holdout]\nroad_class = ["C"]\n'
+    )
+    (tmp_path / "w.toml").write_text('[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\n')
+    names = {"d": d, "f": f, "tune": tmp_path / "t.toml", "sweep": tmp_path / "w.toml"}
+    line = one_line(run_cli(*(a.format(**names) for a in args)))
+    assert fragment.format(**names) in line
+    assert list(d.iterdir()) == [] and f.read_text() == "x"  # nothing written
+
+
+def test_a_tune_file_whose_device_is_missing_writes_nothing(run_cli, tmp_path) -> None:
+    tune = tmp_path / "t.toml"
+    tune.write_text(
+        '[tune]\ncontrollers = ["skyhook"]\nengine = "linear"\ndevice = "nope.toml"\n'
+        '[train]\nroad_class = ["B"]\n[holdout]\nroad_class = ["C"]\n'
+    )
+    line = one_line(run_cli("tune", str(tune), "--out", str(tmp_path / "study")))
+    assert f"tune file '{tune}': [tune] device: device file" in line and "not found" in line
+    assert not (tmp_path / "study").exists()
+
+
+def test_render_with_panels_below_their_minimum_is_bad_input(run_cli, tmp_path) -> None:
+    path = _npz(tmp_path / "run.npz")
+    line = one_line(run_cli("render", str(path), "--out", str(tmp_path / "v.mp4"),
+                            "--width", "160", "--height", "90"))  # fmt: skip
+    assert "too small for 1 panel" in line and "--width or --height" in line
+    assert not (tmp_path / "v.mp4").exists()
+
+
+def test_a_trajectory_without_a_required_array_is_bad_input(run_cli, tmp_path) -> None:
+    path = _npz(tmp_path / "run.npz")
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files if k != "x"}
+    np.savez(path, **arrays)
+    line = one_line(run_cli("render", str(path), "--out", str(tmp_path / "v.mp4")))
+    assert "run.npz" in line and "no array x" in line
+
+
+@pytest.mark.filterwarnings("error")  # pytest keeps warnings off stderr: make them fail
+def test_a_sweep_whose_every_case_fails_says_so_in_one_line(run_cli, tmp_path) -> None:
+    """No case completed: the league figure says so (its empty heatmaps had printed
+    matplotlib's warnings on stderr, 12 lines, before the one error line)."""
+    sweep = tmp_path / "w.toml"
+    sweep.write_text(
+        '[sweep]\nengine = "linear"\nduration = 1.0\nsettle = 0.2\n[grid]\n'
+        'controller = ["passive"]\nroad_class = ["H"]\nspeed = [40.0]\n'
+    )
+    out = tmp_path / "o"
+    line = one_line(run_cli("sweep", str(sweep), "--out", str(out), "--workers", "0",
+                            "--quiet"), code=1)  # fmt: skip
+    assert "1 of 1 cases failed" in line
+    assert (out / "league.png").stat().st_size > 1000
+
+
+def test_a_linear_run_outside_its_validity_is_flagged_beside_its_numbers(
+    run_cli, tmp_path, capsys
+) -> None:
+    rough = tmp_path / "c.toml"
+    rough.write_text(SHORT.replace("0.6", "2.0") + '[road]\ntype = "iso8608"\nroad_class = "D"\n')
+    from sim.cli import main
+
+    assert main(["simulate", str(rough), "--out", str(tmp_path / "o")]) == 0
+    out, err = capsys.readouterr()
+    assert "[outside the linear model's validity]; wrote" in out
+    assert "warning: outside the linear model's validity" in err

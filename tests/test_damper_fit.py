@@ -185,6 +185,13 @@ def test_cli_round_trip_with_differentiated_velocity(tmp_path, capsys) -> None:
     assert device.fit["validate_rms_rel"] == pytest.approx(summary["validate_rms_rel"])
     assert (out.parent / "d_fit.png").stat().st_size > 10_000
     assert (out.parent / "d_validate.png").stat().st_size > 10_000
+    # The data as seen from the device file's folder; no times in the file, so a
+    # refit of the same data writes the same bytes.
+    assert (device.fit["data"], device.fit["validate_data"]) == ("../rig.csv", "../val.csv")
+    first = out.read_bytes()
+    assert main(["fit-damper", str(data), "--model", "algebraic", "--out", str(out),
+                 "--validate", str(other), "--lag", "0.02"]) == 0  # fmt: skip
+    assert out.read_bytes() == first
 
 
 def _csv(tmp_path, header: str, rows: list[str]):

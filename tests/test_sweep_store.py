@@ -109,3 +109,20 @@ def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path, tiny) -> None:
     assert report.ok == 2
     with folder_lock(tmp_path) as path:  # released after the sweep, and ours now
         assert path.read_text().strip() == str(os.getpid())
+
+
+def test_a_folder_the_lock_made_and_nothing_filled_is_removed(tmp_path) -> None:
+    """A sweep that wrote nothing (its scheduler unreachable) leaves no empty folder;
+    one that existed before, or that holds a file, stays."""
+    new = tmp_path / "new" / "out"
+    with pytest.raises(OSError), folder_lock(new):
+        raise OSError("cannot connect to the Dask scheduler")
+    assert not new.exists() and (tmp_path / "new").is_dir()
+    with folder_lock(new):
+        (new / "results.parquet").write_text("x")
+    assert (new / "results.parquet").exists()
+    old = tmp_path / "old"
+    old.mkdir()
+    with folder_lock(old):
+        pass
+    assert [p.name for p in old.iterdir()] == [LOCK_NAME]

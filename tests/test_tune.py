@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from models.conventions import CORNERS
 from models.errors import UserError
 from sim.scenario import Scenario
 from sim.sweep import dask_client, scored_cases
@@ -236,6 +237,8 @@ def test_a_tiny_study_writes_every_output(reference) -> None:
     assert (out / "pareto.png").stat().st_size > 10_000
     text = (out / "tuning.md").read_text()
     assert "| skyhook |" in text and "holdout" in text
+    # Class C and D roads on the linear engine: its tyres pull (the league shows how often).
+    assert "**Outside the linear model's validity.**" in text
     league = (out / "league.md").read_text()
     assert "skyhook tuned (mr)" in league and "| passive |" in league
     for name, number in report.picks.items():
@@ -244,6 +247,22 @@ def test_a_tiny_study_writes_every_output(reference) -> None:
             continue
         row = frame[(frame["controller"] == name) & (frame["number"] == number)].iloc[0]
         assert row["road_holding"] <= 1.0 and row["constraint"] <= 0.0
+
+
+def test_the_validity_note_names_the_worst_shares_of_a_linear_study() -> None:
+    from sim.tune.report import validity_note
+
+    def evaluations(off: float, stop: float, state: str = "complete") -> dict:
+        road = {f"tyre_off_road_{c}": 0.0 for c in CORNERS} | {"tyre_off_road_RL": off}
+        road |= {f"stop_contact_{c}": 0.0 for c in CORNERS} | {"stop_contact_FR": stop}
+        return {("default", "passive", "train"): {"state": state, "metrics": [road]}}
+
+    linear, mujoco = _skyhook_only(), _skyhook_only(engine="mujoco")
+    note = validity_note(linear, evaluations(0.165, 0.02))
+    assert "16.5 % of the time" in note and "up to 2.0 %" in note
+    assert validity_note(linear, evaluations(0.0, 0.0)) == ""
+    assert validity_note(linear, evaluations(0.3, 0.3, state="failed")) == ""
+    assert validity_note(mujoco, evaluations(0.165, 0.02)) == ""  # lifts off: a real car
 
 
 def test_tuned_toml_round_trips_into_a_scenario_and_reproduces_its_trial(reference) -> None:

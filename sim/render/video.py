@@ -120,15 +120,17 @@ def layout(width: int, height: int, n_panels: int) -> Layout:
     """Split a frame into ``n_panels`` equal panels over a strip chart a third as tall.
 
     Raises:
-        ValueError: the panels would be smaller than 96 x 64 pixels.
+        UserError: the panels would be smaller than 96 x 64 pixels.
     """
     chart = height // 3
     panel_h = height - chart
     panel_w = (width - _SEPARATOR * (n_panels - 1)) // n_panels
     if panel_w < _MIN_PANEL[0] or panel_h < _MIN_PANEL[1]:
-        raise ValueError(
-            f"a {width}x{height} frame is too small for {n_panels} panels "
-            f"(each would be {panel_w}x{panel_h}; at least {_MIN_PANEL[0]}x{_MIN_PANEL[1]})"
+        panels = "1 panel" if n_panels == 1 else f"{n_panels} panels"
+        raise UserError(
+            f"a {width}x{height} frame is too small for {panels} (each would be "
+            f"{panel_w}x{panel_h}; at least {_MIN_PANEL[0]}x{_MIN_PANEL[1]}): give a larger "
+            "--width or --height"
         )
     xs = tuple(k * (panel_w + _SEPARATOR) for k in range(n_panels))
     return Layout(width, height, panel_w, panel_h, xs, chart)

@@ -59,6 +59,7 @@ Modules: ``grid`` (the file and its cases), ``case`` (one case's row),
 from sim.sweep.case import failed_row, flatten_metrics, is_row, run_case
 from sim.sweep.cluster import (
     SchedulerLost,
+    check_scheduler,
     check_workers,
     dask_client,
     dask_setup,
@@ -101,6 +102,7 @@ __all__ = [
     "actuators",
     "case_id",
     "case_label",
+    "check_scheduler",
     "check_workers",
     "dask_client",
     "dask_setup",

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import re
 import signal
 import time
 import uuid
@@ -62,6 +63,26 @@ def check_workers(workers: int | None) -> None:
         raise UserError(
             f"--workers {workers} is more than this machine can run: at most {limit} "
             f"({default_workers()} cores x {WORKERS_PER_CORE}, ~{WORKER_MIB} MiB each{held})"
+        )
+
+
+_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):(\d+)")
+
+
+def check_scheduler(address: str | None) -> None:
+    """Refuse a scheduler address that is not ``[PROTOCOL://]HOST:PORT`` before
+    anything connects or is written (``None``: no scheduler, nothing to check).
+
+    Raises:
+        UserError: one line naming the address and the form expected.
+    """
+    if address is None:
+        return
+    match = _ADDRESS.fullmatch(address.strip())
+    if match is None or not 0 < int(match.group(1)) < 65536:
+        raise UserError(
+            f"--scheduler {address!r} is not a Dask scheduler address: give "
+            "[PROTOCOL://]HOST:PORT, e.g. tcp://10.0.0.5:8786"
         )
 
 
@@ -154,6 +175,7 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None) -> 
 
     if workers is not None:
         raise UserError("give either workers or a scheduler, not both")
+    check_scheduler(scheduler)
     _quiet_distributed()
     try:
         client = Client(scheduler, timeout="10s")
@@ -271,6 +293,7 @@ def _rows_of(future: Any, task: Case | list[Case]) -> list[dict[str, Any]]:
 
 __all__ = [
     "SchedulerLost",
+    "check_scheduler",
     "check_workers",
     "dask_client",
     "dask_rows",

@@ -231,6 +231,10 @@ def _plot(table: Any, *, title: str) -> Any:
     # quarter of its time).
     cell = {"ha": "center", "va": "center", "fontsize": 7, "in_layout": False}
     fig = Figure(figsize=(12, 1.2 + 0.38 * max(len(variants), 1)))
+    if not variants:  # no case completed: say so (empty heatmaps would only warn)
+        fig.text(0.5, 0.5, f"Controller league: {title}: no completed case", ha="center",
+                 va="center", fontsize=11)  # fmt: skip
+        return fig
     axes = fig.subplots(1, 3, sharey=True, squeeze=False)
     for ax, (column, label, cmap, spec) in zip(axes[0], panels, strict=True):
         grid = np.full((len(variants), len(classes)), np.nan)

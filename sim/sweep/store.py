@@ -99,12 +99,14 @@ def folder_lock(out_dir: str | Path) -> Iterator[Path]:
 
     The lock is an ``flock`` on ``DIR/.sweep.lock``, which holds the owner's
     PID. The kernel drops the lock when its process dies, so a lock left by a
-    dead process (a ``kill -9``) is simply taken over.
+    dead process (a ``kill -9``) is simply taken over. A folder this call
+    created is removed again if nothing but the lock was written in it.
 
     Raises:
         UserError: another live process holds the folder (its PID is named).
     """
     out_dir = Path(out_dir)
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / LOCK_NAME
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
@@ -123,6 +125,10 @@ def folder_lock(out_dir: str | Path) -> Iterator[Path]:
             yield path
         finally:
             os.ftruncate(fd, 0)
+            if created and [p.name for p in out_dir.iterdir()] == [LOCK_NAME]:
+                # Nothing was written (an unreachable scheduler): leave no folder behind.
+                path.unlink()
+                out_dir.rmdir()
     finally:
         os.close(fd)  # releases the flock
 

@@ -23,6 +23,7 @@ from typing import Any
 import pydantic
 
 from controllers.registry import CONTROLLER_NAMES
+from models.conventions import CORNERS
 from models.schema import Schema, read_toml, validate
 from sim.tune.objective import EvalTask, Scores, damper_of, make_task, score
 from sim.tune.schema import Tune
@@ -243,7 +244,10 @@ def write_outputs(
             tasks.append(make_task(("tuned", name, split), tune.settings, table, roads))
     evaluations = dict(references) | evaluate_cached(runner, cache, tasks, interrupt=interrupt)
     summary = summarise(tune, evaluations, picks)
-    write_text(out_dir / "tuning.md", tuning_markdown(tune, summary, picks, tables, frame))
+    markdown = tuning_markdown(
+        tune, summary, picks, tables, frame, note=validity_note(tune, evaluations)
+    )
+    write_text(out_dir / "tuning.md", markdown)
     pareto_figure(frame, summary, out_dir / "pareto.png", title=tune.source)
     league_rows = holdout_rows(tune, evaluations)
     from sim.sweep import write_league
@@ -315,14 +319,44 @@ def _device_note(settings: Any) -> str:
     return "" if settings.device is None else f" (device `{settings.device}`)"
 
 
+def validity_note(tune: Tune, evaluations: Mapping[tuple[Any, ...], Mapping[str, Any]]) -> str:
+    """A paragraph for ``tuning.md`` where a ``linear`` study left the analytic model's
+    validity (a tyre that would pull, travel through a stop) on any road of any
+    completed evaluation, naming the worst shares; ``""`` otherwise."""
+    if tune.settings.engine != "linear":
+        return ""
+    worst = {"tyre_off_road": 0.0, "stop_contact": 0.0}
+    for result in evaluations.values():
+        if result.get("state") != "complete":
+            continue
+        for metrics in result["metrics"]:
+            for metric in worst:
+                for corner in CORNERS:
+                    value = metrics.get(f"{metric}_{corner}")
+                    if value is not None and math.isfinite(value):
+                        worst[metric] = max(worst[metric], float(value))
+    if not any(worst.values()):
+        return ""
+    return (
+        "**Outside the linear model's validity.** On these roads a tyre pulls its wheel "
+        f"down up to {100 * worst['tyre_off_road']:.1f} % of the time and the suspension "
+        f"is beyond a stop's free travel up to {100 * worst['stop_contact']:.1f} % (worst "
+        "evaluation and corner): the analytic model's numbers there describe no real car. "
+        "Tune on engine `mujoco` or `lumped`, which lift off and hit their stops."
+    )
+
+
 def tuning_markdown(
     tune: Tune,
     summary: Mapping[tuple[str, str, str], Scores | None],
     picks: Mapping[str, int | None],
     tables: Mapping[str, Mapping[str, Any]],
     frame: Any,
+    *,
+    note: str = "",
 ) -> str:
-    """``tuning.md``: default against tuned, training against holdout roads, against passive."""
+    """``tuning.md``: default against tuned, training against holdout roads, against
+    passive; ``note`` (:func:`validity_note`) after the opening paragraph."""
     s = tune.settings
     train = ", ".join(r.label for r in tune.train)
     holdout = ", ".join(r.label for r in tune.holdout)
@@ -343,6 +377,7 @@ def tuning_markdown(
         "road holding than passive on the training roads. The generalisation gap is the tuned "
         "comfort gain on the training roads minus that on the holdout roads (points).",
         "",
+        *([note, ""] if note else []),
         "## Comfort gain over passive [%]",
         "",
         "| controller | default, train | tuned, train | default, holdout | tuned, holdout "

@@ -265,10 +265,13 @@ def tune_from_mapping(
         model.holdout.roads(),
         spaces,
     )
-    try:  # the settings every run shares, as a scenario checks them
-        road_scenario(tune.settings, {"name": "passive"}, tune.train[0])
+    try:  # the settings every run shares, and each controller's damper, as a scenario checks them
+        for name in ("passive", *controllers):
+            road_scenario(tune.settings, {"name": name}, tune.train[0])
     except ValueError as exc:
         text = " ".join(str(exc).split()).removeprefix("scenario: ")
+        # The scenario's [damper] device is this file's [tune] device.
+        text = text.removeprefix("[damper] ")
         raise UserError(f"{source}: [tune] {text}") from None
     return tune
 
