@@ -10,6 +10,7 @@ path and the problem (:func:`validate`).
 from __future__ import annotations
 
 import contextvars
+import difflib
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -148,6 +149,17 @@ def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, .
     # kind (a table's errors, not "input should be a string").
     tabular = [e for e in errors if not any(p in _SCALAR_BRANCHES for p in e["loc"])]
     errors = tabular or errors
+    # A misspelt required key is both a missing key and an unknown one: name the
+    # unknown one (what the user typed), with the missing key it resembles.
+    unknown = [e for e in errors if e["type"] == "extra_forbidden"]
+    missing = [e for e in errors if e["type"] == "missing"]
+    suggestion = ""
+    if unknown and missing:
+        errors = unknown + [e for e in errors if e["type"] != "extra_forbidden"]
+        typed, parent = str(unknown[0]["loc"][-1]), unknown[0]["loc"][:-1]
+        names = [str(e["loc"][-1]) for e in missing if e["loc"][:-1] == parent]
+        close = difflib.get_close_matches(typed, names, n=1, cutoff=0.7)
+        suggestion = f" (did you mean {close[0]!r}?)" if close else ""
     first = errors[0]
     loc = (*prefix, *first["loc"])
     where = key_path(loc)
@@ -157,7 +169,7 @@ def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, .
         parts = [str(p) for p in loc]
         where, problem = f"[{'.'.join(parts)}]", "unknown table"
     elif kind == "extra_forbidden":
-        problem = "unknown key"
+        problem = "unknown key" + suggestion
     elif kind == "missing":
         problem = "missing (required)"
     else:

@@ -19,6 +19,7 @@ import os
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import NoReturn
 
 from models.errors import UserError
 from models.linear import FullCarLinear
@@ -415,9 +416,17 @@ def _add_cluster_options(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--scheduler", metavar="tcp://HOST:8786", help="an existing Dask cluster")
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """``argparse`` whose errors are one line naming the command (no usage block), exit 2;
+    its sub-command parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``suspension`` and its sub-commands."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="suspension",
         description="Semi-active full-car suspension: MuJoCo, the linear model, fuzzy control.",
     )

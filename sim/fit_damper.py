@@ -239,7 +239,11 @@ def fit_damper(
     if lag is not None and not (
         math.isfinite(lag) and lag >= 0 and (model == "algebraic" or lag > 0)
     ):
-        raise UserError(f"--lag must be a finite number (> 0 for bouc-wen), got {lag}")
+        bound = {
+            "algebraic": "0 or more (the coil lag tau, s)",
+            "bouc-wen": "more than 0 (the voltage filter eta, 1/s)",
+        }[model]
+        raise UserError(f"--lag for model {model} must be a finite number, {bound}, got {lag}")
     records, level_name = read_records(data)
     if model == "algebraic" and level_name != "current":
         raise UserError(

@@ -381,3 +381,32 @@ def test_a_linear_run_outside_its_validity_is_flagged_beside_its_numbers(
     out, err = capsys.readouterr()
     assert "[outside the linear model's validity]; wrote" in out
     assert "warning: outside the linear model's validity" in err
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (("render", "x.npz", "--out", "v.mp4", "--fps", "0"), "suspension render: error: argument"),
+        (("rig", "--out", "r.csv", "--frequencies", "2,abc"), "'2,abc'"),
+        (("reproduce", "--duration", "nan"), "got nan"),
+        (("rig", "--model", "bouc-wen", "--device", "d.toml", "--out", "r.csv"), "not allowed"),
+        (("bogus",), "invalid choice: 'bogus'"),
+    ],
+    ids=["fps", "frequencies", "duration", "model_and_device", "command"],
+)
+def test_a_bad_argument_is_one_line_naming_the_command(args, fragment, capsys) -> None:
+    """argparse's own errors too: one line with where to look (no usage block), exit 2."""
+    from sim.cli import main
+
+    with pytest.raises(SystemExit) as info:
+        main(list(args))
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and fragment in err and "--help)" in err, err
+
+
+def test_a_misspelt_required_key_is_named_as_typed(run_cli, tmp_path) -> None:
+    sweep = tmp_path / "w.toml"
+    sweep.write_text('[grid]\ncontroler = ["passive"]\nroad_class = ["B"]\n')
+    line = one_line(run_cli("sweep", str(sweep), "--out", str(tmp_path / "o")))
+    assert "[grid] controler: unknown key (did you mean 'controller'?)" in line
