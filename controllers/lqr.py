@@ -205,6 +205,10 @@ class LQRController:
 
     name = "lqr"
     ignores_damper: ClassVar[bool] = True
+    # Its gains are designed on the model with the passive damper c_s, so its force
+    # is the force B U on top of it: in topology replace the damper adds the c_s d'
+    # it removes (without it the designed loop has a pole at +2.0 1/s).
+    adds_to_passive: ClassVar[bool] = True
     Options: ClassVar[type[Schema]] = LQROptions
 
     def __init__(self, params: VehicleParams, *, weights: LQRWeights | None = None) -> None:

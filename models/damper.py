@@ -21,10 +21,11 @@ Topology (docs/paper.md, "Damper topology"):
   damper here is the only one, so its minimum (zero for ``clipped``, the
   device's off-state for ``mr``) is the car's minimum damping. A controller
   whose output is a force *added to* the passive damper (the paper's fuzzy
-  controller, and ``passive`` itself, whose zero means "the passive damper
-  alone") has the passive force it replaces, ``-c_s d'``, added to its demand
-  (:class:`ReplacingDamper`); the other laws (skyhook, groundhook, hybrid,
-  ADD, LQR) already ask for a whole damper force and are realised as asked.
+  controller, ``passive`` itself, whose zero means "the passive damper
+  alone", and LQR, designed on the model with ``c_s``) has the passive force
+  it replaces, ``-c_s d'``, added to its demand (:class:`ReplacingDamper`);
+  the other laws (skyhook, groundhook, hybrid, ADD, SH-ADD) already ask for a
+  whole damper force and are realised as asked.
   Controllers say which they are with the attribute ``adds_to_passive``.
 
 Signs: :mod:`models.conventions` (``u`` > 0 pushes the body up and the wheel

@@ -6,7 +6,9 @@ period. The agent takes the controller's place in :func:`sim.runner.run`, and
 nothing else changes: the environment steps the same plant objects (the
 :class:`sim.runner.Plant` protocol) in the same order, so a project controller
 acting through :meth:`MRSuspensionEnv.policy` reproduces :func:`sim.simulate`
-(tested to 1e-9 on the body acceleration).
+(tested to 1e-9 on the body acceleration) while its demands stay within
+``force_scale`` (the actions are clipped to [-1, 1]; groundhook asks for up
+to about 1160 N on the paper's road: give a larger ``force_scale`` for it).
 
 Observation
     What a controller sees (:class:`controllers.base.Observation`), its fields
@@ -26,6 +28,9 @@ Action
     paper's fuzzy controller (at most 400 N). The demand is held over the
     control period and realised every physics step by the scenario's damper
     mode (``ideal``, ``clipped``, ``mr``) exactly as in :func:`sim.simulate`.
+    In topology ``replace`` an action is the whole damper force; with
+    ``adds_to_passive=True`` it is a force added to the passive damper that the
+    damper replaces, as the paper's fuzzy controller's is.
 
 Reward
     Minus a weighted sum of three dimensionless costs, averaged over the
@@ -355,6 +360,11 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             The scenario's controller is not used to act, only by
             :meth:`policy` when none is given.
         engine: ``"mujoco"`` or ``"linear"`` (default the scenario's).
+        adds_to_passive: in topology ``replace`` only: whether an action is a
+            force added to the passive damper the damper replaces (the damper then
+            adds its ``-c_s d'``, as for the paper's fuzzy controller) or, by
+            default, the whole damper force. :meth:`policy` refuses a controller
+            of the other kind.
         force_scale: force of action 1 per corner, N (a number or four).
         reward: a :class:`Reward` or a mapping of its fields.
         divergence_penalty: minus the reward of a step on which the run diverged.
@@ -370,6 +380,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         scenario: str | Path | Scenario | Mapping[str, Any] | None = None,
         *,
         engine: str | None = None,
+        adds_to_passive: bool = False,
         force_scale: float | np.ndarray | None = None,
         reward: Reward | Mapping[str, Any] | None = None,
         divergence_penalty: float = DEFAULT_DIVERGENCE_PENALTY,
@@ -384,7 +395,10 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             self.plant: Plant = make_plant(s, self.engine)
         except ValueError as exc:
             raise UserError(f"{ENV_ID}: {exc}") from None
-        self.damper: Damper = s.make_damper()
+        # What an action is does not depend on the scenario's controller (which does
+        # not act): the whole damper force unless asked otherwise.
+        self.adds_to_passive = bool(adds_to_passive)
+        self.damper: Damper = s.make_damper(adds_to_passive=self.adds_to_passive)
         self.dt = self.plant.timestep
         self.n_steps = step_count(s.duration, self.dt)
         self.every = control_steps(self.dt, 1.0 / s.control_rate)
@@ -553,8 +567,22 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
 
         Args:
             controller: default the scenario's (``scenario.make_controller()``).
+
+        Raises:
+            UserError: in topology ``replace``, a controller whose force adds to the
+                passive damper (fuzzy, passive, LQR) on an environment whose actions
+                are whole damper forces, or the other way round: its runs would not
+                be :func:`sim.simulate`'s.
         """
         controller = self.scenario.make_controller() if controller is None else controller
+        adds = bool(getattr(controller, "adds_to_passive", False))
+        if self.scenario.topology == "replace" and adds != self.adds_to_passive:
+            kind = "adds to the passive damper" if adds else "is the whole damper force"
+            raise UserError(
+                f"{ENV_ID}: {getattr(controller, 'name', type(controller).__name__)}'s force "
+                f"{kind}: in topology replace make the environment with "
+                f"adds_to_passive={adds} to act for it"
+            )
         return ControllerPolicy(controller, self.layout, self.scale)
 
 

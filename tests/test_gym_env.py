@@ -101,6 +101,33 @@ def test_fuzzy_policy_through_the_env_is_simulate(engine, changes):
     assert metrics["tyre_load_rms"]["FL"] == pytest.approx(expected["tyre_load_rms"]["FL"], 1e-9)
 
 
+@pytest.mark.parametrize(
+    ("controller", "adds"), [("skyhook", False), ("fuzzy", True), ("lqr", True)]
+)
+def test_in_replace_an_action_means_what_the_env_says_whatever_the_scenario(controller, adds):
+    """Topology ``replace``: an action is the whole damper force, or with
+    ``adds_to_passive=True`` a force on top of the passive damper it replaces; the
+    scenario's own controller (which does not act) changes nothing. A controller of
+    the kind the env takes, through :meth:`policy`, is ``simulate``'s run (the same
+    1e-9 as above); one of the other kind is refused in one line."""
+    base = {"engine": "linear", "duration": 1.0, "settle": 0.2,
+            "damper": {"mode": "ideal", "topology": "replace"}}  # fmt: skip
+    zero = []
+    for acting_for in ("passive", "skyhook"):  # the scenario's controller: not the agent
+        env = MRSuspensionEnv(base | {"controller": acting_for})
+        _rollout(env, lambda obs: np.zeros(4))
+        zero.append(env.trajectory().force)
+    np.testing.assert_array_equal(zero[0], 0.0)  # the whole force: zero
+    np.testing.assert_array_equal(zero[1], 0.0)
+    scenario = Scenario.from_mapping(base | {"controller": controller})
+    env = MRSuspensionEnv(scenario, adds_to_passive=adds)
+    _rollout(env, env.policy())
+    np.testing.assert_allclose(env.trajectory().body_acc, simulate(scenario).body_acc,
+                               rtol=0, atol=1e-9)  # fmt: skip
+    with pytest.raises(UserError, match=f"{controller}'s force .* adds_to_passive={adds}"):
+        MRSuspensionEnv(scenario, adds_to_passive=not adds).policy()
+
+
 def test_action_is_scaled_and_clipped_and_info_has_forces():
     scale = np.array([100.0, 200.0, 300.0, 400.0])
     env = MRSuspensionEnv(engine="linear", force_scale=scale, **SHORT)

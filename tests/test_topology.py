@@ -50,6 +50,43 @@ def test_passive_in_replace_is_the_passive_car(params: VehicleParams) -> None:
     assert worst[0] / worst[1] > 5.0
 
 
+def test_lqr_in_replace_is_the_loop_it_was_designed_as(params: VehicleParams) -> None:
+    """LQR's gains are designed on the model with ``c_s``: its force is the one on top of
+    the passive damper, so ``replace`` adds the ``-c_s d'`` it removes. The designed
+    closed loop on the plant without ``c_s`` (its own state-space matrices) is stable
+    only so (largest real part of its poles -2.6 1/s; the force realised as asked:
+    +2.0 1/s, a car that ran into its stops). Through an ideal damper the run is the
+    parallel LQR car but for the hold of ``c_s d'`` over each step, first order in the
+    timestep as for passive: ISO C, linear engine, worst NRMSE 4.6e-2 at 1 ms and
+    4.6e-3 at 0.1 ms (measured); asked: <= 6 %, <= 0.6 %, a ratio above 5."""
+    from controllers.lqr import LQRController
+
+    lqr = LQRController(params)
+    assert lqr.adds_to_passive
+    plant = LinearCar(params, passive_damping=False).linear
+    a, b, _ = plant.state_space
+    k = np.hstack((lqr._kx, lqr._kv))  # u = -K [x; x'] (+ the road's feedforward)
+    c_s = np.hstack((np.zeros((4, 7)), np.diag(params.c_susp) @ plant.T))  # c_s d' of the state
+    as_designed = np.linalg.eigvals(a - b @ (k + c_s)).real.max()
+    as_asked = np.linalg.eigvals(a - b @ k).real.max()
+    assert as_designed < -1.0 and as_asked > 1.0, (as_designed, as_asked)
+    worst = []
+    for dt in (1e-3, 1e-4):
+        base = {"road": {"type": "iso8608", "road_class": "C"}, "duration": 3.0, "settle": 1.0,
+                "timestep": dt, "control_rate": 1.0 / dt, "controller": "lqr"}  # fmt: skip
+        parallel = simulate(Scenario.from_mapping(base), "linear")
+        replace = simulate(
+            Scenario.from_mapping(base | {"damper": {"topology": "replace"}}), "linear"
+        )
+        errors = [nrmse(replace.body_acc, parallel.body_acc)]
+        for name in ("ext", "tyre_force"):
+            errors += [nrmse(getattr(replace, name)[:, i], getattr(parallel, name)[:, i])
+                       for i in range(4)]  # fmt: skip
+        worst.append(max(errors))
+    assert worst[0] <= 6e-2 and worst[1] <= 6e-3
+    assert worst[0] / worst[1] > 5.0
+
+
 def test_added_demands_get_the_passive_force_whole_ones_do_not(params: VehicleParams) -> None:
     v = np.array([0.3, -0.2, 0.1, -0.4])
     u = np.array([100.0, 50.0, -30.0, 0.0])
