@@ -130,7 +130,9 @@ class Study:
 
 
 def _tail_behaviour(traj: Any, *, after: float) -> dict[str, float]:
-    """What is left once the bump has passed: residual motion, its trend, and sag."""
+    """What is left once the bump has passed (``t >= after``): residual motion, its
+    trend, sag and the largest damper force; and the share of the whole run that the
+    worst wheel spent off the road (the bump's own lift-off)."""
     t = traj.t
     late = t >= after
     mid = t[late][0] + 0.5 * (t[-1] - t[late][0])
@@ -143,8 +145,8 @@ def _tail_behaviour(traj: Any, *, after: float) -> dict[str, float]:
         "ext_p2p_last": float(np.ptp(traj.ext[second], axis=0).max()),
         "sag_mm": float(1e3 * traj.ext[second].mean(axis=0).min()),
         "heave_mm_last": float(1e3 * traj.x[second, 0].mean()),
-        "peak_force": float(np.abs(traj.force).max()),
-        "off_road_pct": float(100 * (traj.tyre_force <= 0.0).mean(axis=0).max()),
+        "peak_force": float(np.abs(traj.force[late]).max()),  # what holds the car after
+        "off_road_pct": float(100 * (traj.tyre_force <= 0.0).mean(axis=0).max()),  # the run
     }
 
 

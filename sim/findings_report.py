@@ -282,10 +282,12 @@ def _bump_section(study: Study) -> list[str]:
         "## 3. After a bump on a flat road",
         "",
         "A 5 cm, 0.5 m cosine bump at 10 m/s, 8 s; the columns describe t > 3 s, well after",
-        "both axles have crossed it.",
+        "both axles have crossed it, but for the last: the share of the whole run that the",
+        "worst wheel spent off the road (on the bump itself).",
         "",
         "| | body acc. RMS 3-5.5 s [m/s²] | 5.5-8 s [m/s²] | extension p-p 5.5-8 s [mm] | "
-        "lowest mean extension 5.5-8 s [mm] | peak force [N] | wheel off road [% of run] |",
+        "lowest mean extension 5.5-8 s [mm] | peak force 3-8 s [N] | wheel off road "
+        "[% of run] |",
         "|---|---|---|---|---|---|---|",
     ]
     for name in VARIANTS:

@@ -371,7 +371,8 @@ def tuning_markdown(
         f"Holdout roads ({len(tune.holdout)}), never seen by the optimiser: {holdout}.",
         "",
         "Every number is against passive on the same roads, positive is better: comfort is "
-        "`100 (1 - mean of Wk RMS / passive's)`, road holding the same of the worst corner's "
+        "`100 (1 - mean over the roads of Wk RMS / passive's on that road)`, road holding the "
+        "same of the worst corner's "
         "dynamic tyre load RMS over static. The pick is the feasible trial (peak travel <= "
         f"{1e3 * s.max_travel:g} mm on every training road) of best comfort at equal or better "
         "road holding than passive on the training roads. The generalisation gap is the tuned "
