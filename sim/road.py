@@ -302,8 +302,10 @@ def iso8608_profile(
 
     Each spatial-frequency bin ``n_k = k / L`` inside ``band`` gets a cosine
     of amplitude ``sqrt(2 Gd(n_k) / L)`` and a uniformly random phase, summed
-    exactly with an inverse FFT; the one-sided PSD of the result equals
-    ``Gd`` on the band.
+    exactly with an inverse FFT; the one-sided PSD of the samples equals
+    ``Gd`` on the band. (:class:`ProfileRoad` interpolates them linearly,
+    which passes ``sinc^4(n dx)`` of it: 0.90 at 2.5 cycles/m with the default
+    ``dx`` of 0.05 m, 40-56 Hz at 20 m/s, far above wheel hop.)
 
     Args:
         road_class: ``"A"`` .. ``"H"``.
@@ -338,6 +340,16 @@ def iso8608_profile(
     return np.fft.irfft(spectrum, n=n_samples)
 
 
+ISO8608_LENGTH = 2000.0
+"""Length every ISO 8608 road is drawn at (at least), m; a run keeps what it drives.
+
+So a seed is one road, bit for bit, whatever the run's speed and duration (up
+to 100 s at 20 m/s: a run that needs more draws a longer road of its own), and
+a short run keeps the band's longest waves (90 m): drawn at its own length, a
+2 s run at 10 m/s had 0.77 of the class's RMS and seed 0's first 200 m at 10
+and 20 s correlated at -0.17."""
+
+
 def iso8608_road(
     params: VehicleParams,
     road_class: str,
@@ -355,7 +367,8 @@ def iso8608_road(
         road_class: ``"A"`` .. ``"H"``.
         speed: m/s.
         duration: s.
-        seed: seeds both tracks (the same seed gives the same road, bit for bit).
+        seed: seeds both tracks: the same seed gives the same road, bit for bit, at
+            any speed and duration that fit in :data:`ISO8608_LENGTH`.
         dx: sample spacing, m.
         correlation: left/right correlation in [0, 1]: 0 independent tracks,
             1 identical (frequency-independent coherence).
@@ -366,9 +379,11 @@ def iso8608_road(
     if not 0.0 <= correlation <= 1.0:
         raise UserError(f"road correlation must be in [0, 1], got {correlation}")
     rng = np.random.default_rng(seed)
-    length = speed * duration + params.wheelbase + 10.0
-    left = iso8608_profile(road_class, length, dx, rng)
-    other = iso8608_profile(road_class, length, dx, rng)
+    needed = speed * duration + params.wheelbase + 10.0
+    drawn = max(ISO8608_LENGTH, needed)  # the same road for every run that fits in it
+    keep = round(needed / dx)
+    left = iso8608_profile(road_class, drawn, dx, rng)[:keep]
+    other = iso8608_profile(road_class, drawn, dx, rng)[:keep]
     right = correlation * left + np.sqrt(1.0 - correlation**2) * other
     # Fade in over the first 5 m so the car starts on level ground at rest.
     ramp = np.clip(np.arange(left.size) * dx / 5.0, 0.0, 1.0)

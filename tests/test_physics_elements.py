@@ -235,9 +235,9 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
     The two share the elements' laws, the integrator, timestep and road
     sampling; what differs is MuJoCo's exact 3-D geometry (sin against the
     angle, the free body's rotation). Measured worst over 2 s: pothole 3.8e-6
-    (pitch), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.0e-3 (roll
+    (pitch), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.7e-3 (roll
     acceleration; the body rolls +-5 deg there, where sin differs from the
-    angle by 0.4 %), and its sparse stop force 2.5e-2 (see below). Signals
+    angle by 0.4 %), and its sparse stop force 9.1e-3 (see below). Signals
     that are zero or rounding noise in both (roll on a left-right symmetric
     road, an untouched stop) are skipped. Over 10 s of ISO D the two drift
     apart (worst 14 %): a wheel bouncing on a rough road is the
@@ -264,16 +264,20 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
     dense = {k: v for k, v in worst.items() if k not in sparse}
     assert max(dense.values()) <= 1e-2, max(dense.items(), key=lambda kv: kv[1])
     # A stop touched for a few ms: its RMS is tiny, so its NRMSE measures when
-    # contact starts to the sample; 3 % on ISO D (measured 2.5e-2).
+    # contact starts to the sample; 3 % on ISO D (measured 9.1e-3 on seed 0; 2.5e-2
+    # on the seed-0 road drawn at the run's own length, before ISO8608_LENGTH).
     assert max(sparse.values(), default=0.0) <= (3e-2 if case == "iso_d_30" else 1e-2), sparse
 
 
 # (controller, damper): the worst NRMSE allowed on the states and tyre forces, and on
-# the damper force (measured worst over the three cases: 7.7e-4 and 1.9e-3 for
-# skyhook through an ideal damper; 9.3e-3 and 4.3e-2 for fuzzy through the MR
-# damper, on ISO D at 30 m/s, whose rule table turns the engines' 0.4 % difference
-# in roll (sin against the angle) into a larger one in its command).
-CONTROLLED = {("skyhook", "ideal"): (1e-2, 1e-2), ("fuzzy", "mr"): (2e-2, 8e-2)}
+# the damper force. Measured worst over the three cases, each on ISO D at 30 m/s,
+# where the body rolls +-5 deg and MuJoCo's exact geometry (sin against the angle)
+# differs from the lumped car's by 0.4 %: 5.3e-3 and 2.0e-2 for skyhook through an
+# ideal damper (its force feeds back the body's corner velocities, which carry that
+# difference most), 1.2e-2 and 5.5e-2 for fuzzy through the MR damper (its rule
+# table amplifies it in the command). A plant that showed its controller a stale
+# or zero state is off by ~0.9.
+CONTROLLED = {("skyhook", "ideal"): (1e-2, 4e-2), ("fuzzy", "mr"): (2e-2, 8e-2)}
 
 
 @pytest.mark.parametrize("law", list(CONTROLLED), ids="-".join)
@@ -339,17 +343,29 @@ def test_a_bump_beyond_the_model_stops_both_engines_alike() -> None:
 
 
 def test_iso_d_statistics_agree_over_ten_seconds() -> None:
-    """10 s of ISO D at 30 m/s: the share of time each tyre is off the road and each stop
-    touched, within 0.01 (absolute; measured 0.006), and the RMS of every tyre
-    force and extension within 1 % (measured 0.8 %)."""
-    sc = Scenario.from_mapping(
-        {"road": CASES["iso_d_30"], "duration": 10.0, "settle": 2.0, "controller": "passive"}
+    """ISO D at 30 m/s, 8 s after a 2 s settle on each of four seeds, pooled: the wheels
+    are off the road 37-38 % of the time and the stops touched 5-19 %. The share of
+    time each tyre is off the road and each stop is touched agree within 0.03
+    (absolute; measured 0.019 and 0.018), the RMS of every tyre force and extension
+    within 5 % (measured 3.3 %). The trajectories themselves part (the bouncing
+    ball); one seed's statistics scatter more (0.013-0.021 and 5-7 % on seeds 0-2:
+    the 1 % this test once asked held on its one seed only, 12 % on another)."""
+    pooled: dict[str, list[list[np.ndarray]]] = {"tyre_force": [[], []], "ext": [[], []],
+                                                 "stop_force": [[], []]}  # fmt: skip
+    for seed in range(4):
+        sc = Scenario.from_mapping({"road": CASES["iso_d_30"] | {"seed": seed}, "duration": 10.0,
+                                    "settle": 2.0, "controller": "passive"})  # fmt: skip
+        for k, traj in enumerate((simulate(sc, "mujoco"), simulate(sc, "lumped"))):
+            late = traj.t >= sc.settle
+            for name, runs in pooled.items():
+                runs[k].append(getattr(traj, name)[late])
+    (a_tyre, b_tyre), (a_ext, b_ext), (a_stop, b_stop) = (
+        [np.concatenate(r) for r in runs] for runs in pooled.values()
     )
-    a, b = simulate(sc, "mujoco"), simulate(sc, "lumped")
-    np.testing.assert_allclose((a.tyre_force == 0).mean(0), (b.tyre_force == 0).mean(0), atol=1e-2)
-    np.testing.assert_allclose((a.stop_force != 0).mean(0), (b.stop_force != 0).mean(0), atol=1e-2)
-    for name in ("tyre_force", "ext"):
-        np.testing.assert_allclose(getattr(a, name).std(0), getattr(b, name).std(0), rtol=1e-2)
+    np.testing.assert_allclose((a_tyre == 0).mean(0), (b_tyre == 0).mean(0), atol=3e-2)
+    np.testing.assert_allclose((a_stop != 0).mean(0), (b_stop != 0).mean(0), atol=3e-2)
+    np.testing.assert_allclose(a_tyre.std(0), b_tyre.std(0), rtol=5e-2)
+    np.testing.assert_allclose(a_ext.std(0), b_ext.std(0), rtol=5e-2)
 
 
 def test_lumped_engine_is_the_linear_model_in_small_signal(params, linear) -> None:

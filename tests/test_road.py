@@ -9,6 +9,7 @@ import scipy.signal
 from sim.road import (
     ISO8608_BAND,
     ISO8608_CLASSES,
+    ISO8608_LENGTH,
     BumpRoad,
     SineRoad,
     iso8608_profile,
@@ -81,6 +82,36 @@ def test_profile_is_seeded_and_reproducible() -> None:
     c = iso8608_profile("C", 500.0, 0.05, seed=4)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_a_seed_is_one_road_at_any_speed_and_duration(params) -> None:
+    """The same seed drives the same road, bit for bit, at 10 m/s for 10 s and at 20 m/s
+    for 20 s (both fit in ISO8608_LENGTH); once drawn at each run's own length, their
+    first 200 m correlated at -0.17."""
+    short = iso8608_road(params, "C", speed=10.0, duration=10.0, seed=0)
+    long = iso8608_road(params, "C", speed=20.0, duration=20.0, seed=0)
+    n = short.left.size
+    assert n * short.dx >= 100.0 + params.wheelbase
+    np.testing.assert_array_equal(short.left, long.left[:n])
+    np.testing.assert_array_equal(short.right, long.right[:n])
+    beyond = iso8608_road(params, "C", speed=20.0, duration=ISO8608_LENGTH / 20.0, seed=0)
+    assert beyond.left.size * beyond.dx > ISO8608_LENGTH  # longer: a road of its own
+
+
+def test_a_short_run_keeps_the_class_rms(params) -> None:
+    """2 s at 10 m/s (27 m after the 5 m fade-in) over 200 seeds, both tracks: the mean
+    square is the band's integral of Gd, RMS ratio 1.011 measured (the sampling spread
+    of 400 short windows is ~3 %; asked: within 8 %). Drawn at the run's own 33 m, the
+    band's longest waves were missing: 0.77."""
+    from scipy.integrate import quad
+
+    variance = quad(lambda n: float(iso8608_psd(np.array(n), "C")), *ISO8608_BAND, limit=200)[0]
+    squares = []
+    for seed in range(200):
+        road = iso8608_road(params, "C", speed=10.0, duration=2.0, seed=seed)
+        start = round(5.0 / road.dx)
+        squares += [np.mean(road.left[start:] ** 2), np.mean(road.right[start:] ** 2)]
+    assert np.sqrt(np.mean(squares) / variance) == pytest.approx(1.0, abs=0.08)
 
 
 def test_track_correlation(params) -> None:
