@@ -26,26 +26,36 @@ def test_replace_removes_the_passive_damper_from_every_engine(params: VehiclePar
     )
 
 
-def test_passive_in_replace_is_the_passive_car(params: VehicleParams) -> None:
-    """``passive`` through an ideal damper in ``replace`` is the passive damper moved into
-    the damper: the same car but for the force being held over each step (zero-order
-    hold), an error of first order in the timestep. ISO C at 20 m/s, linear engine:
-    worst NRMSE 1.2e-2 at 1 ms and 1.2e-3 at 0.1 ms (measured); the test asks for
-    <= 2 % and <= 0.3 % and a ratio above 5 (first order: 10)."""
-    worst = []
+def _replace_against_parallel(controller: str) -> tuple[list[float], list]:
+    """``controller`` through an ideal damper in ``replace`` against ``parallel`` on ISO C,
+    linear engine, at 1 ms and 0.1 ms: the worst NRMSE of each timestep over body
+    acceleration, extensions and tyre forces, and the ``replace`` runs."""
+    worst, runs = [], []
     for dt in (1e-3, 1e-4):
         base = {"road": {"type": "iso8608", "road_class": "C"}, "duration": 3.0, "settle": 1.0,
-                "timestep": dt, "control_rate": 1.0 / dt}  # fmt: skip
+                "timestep": dt, "control_rate": 1.0 / dt, "controller": controller}  # fmt: skip
         parallel = simulate(Scenario.from_mapping(base), "linear")
         replace = simulate(
             Scenario.from_mapping(base | {"damper": {"topology": "replace"}}), "linear"
         )
-        np.testing.assert_allclose(replace.force, -params.c_susp * replace.ext_rate, atol=1e-9)
         errors = [nrmse(replace.body_acc, parallel.body_acc)]
         for name in ("ext", "tyre_force"):
             errors += [nrmse(getattr(replace, name)[:, i], getattr(parallel, name)[:, i])
                        for i in range(4)]  # fmt: skip
         worst.append(max(errors))
+        runs.append(replace)
+    return worst, runs
+
+
+def test_passive_in_replace_is_the_passive_car(params: VehicleParams) -> None:
+    """``passive`` through an ideal damper in ``replace`` is the passive damper moved into
+    the damper: the same car but for the force being held over each step (zero-order
+    hold), an error of first order in the timestep. ISO C at 20 m/s, linear engine:
+    worst NRMSE 1.6e-2 at 1 ms and 1.6e-3 at 0.1 ms (measured); the test asks for
+    <= 2 % and <= 0.3 % and a ratio above 5 (first order: 10)."""
+    worst, runs = _replace_against_parallel("passive")
+    for replace in runs:
+        np.testing.assert_allclose(replace.force, -params.c_susp * replace.ext_rate, atol=1e-9)
     assert worst[0] <= 2e-2 and worst[1] <= 3e-3
     assert worst[0] / worst[1] > 5.0
 
@@ -57,8 +67,8 @@ def test_lqr_in_replace_is_the_loop_it_was_designed_as(params: VehicleParams) ->
     only so (largest real part of its poles -2.6 1/s; the force realised as asked:
     +2.0 1/s, a car that ran into its stops). Through an ideal damper the run is the
     parallel LQR car but for the hold of ``c_s d'`` over each step, first order in the
-    timestep as for passive: ISO C, linear engine, worst NRMSE 4.6e-2 at 1 ms and
-    4.6e-3 at 0.1 ms (measured); asked: <= 6 %, <= 0.6 %, a ratio above 5."""
+    timestep as for passive: ISO C, linear engine, worst NRMSE 4.0e-2 at 1 ms and
+    4.0e-3 at 0.1 ms (measured); asked: <= 6 %, <= 0.6 %, a ratio above 5."""
     from controllers.lqr import LQRController
 
     lqr = LQRController(params)
@@ -70,19 +80,7 @@ def test_lqr_in_replace_is_the_loop_it_was_designed_as(params: VehicleParams) ->
     as_designed = np.linalg.eigvals(a - b @ (k + c_s)).real.max()
     as_asked = np.linalg.eigvals(a - b @ k).real.max()
     assert as_designed < -1.0 and as_asked > 1.0, (as_designed, as_asked)
-    worst = []
-    for dt in (1e-3, 1e-4):
-        base = {"road": {"type": "iso8608", "road_class": "C"}, "duration": 3.0, "settle": 1.0,
-                "timestep": dt, "control_rate": 1.0 / dt, "controller": "lqr"}  # fmt: skip
-        parallel = simulate(Scenario.from_mapping(base), "linear")
-        replace = simulate(
-            Scenario.from_mapping(base | {"damper": {"topology": "replace"}}), "linear"
-        )
-        errors = [nrmse(replace.body_acc, parallel.body_acc)]
-        for name in ("ext", "tyre_force"):
-            errors += [nrmse(getattr(replace, name)[:, i], getattr(parallel, name)[:, i])
-                       for i in range(4)]  # fmt: skip
-        worst.append(max(errors))
+    worst, _ = _replace_against_parallel("lqr")
     assert worst[0] <= 6e-2 and worst[1] <= 6e-3
     assert worst[0] / worst[1] > 5.0
 
