@@ -230,12 +230,13 @@ CASES = {
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None:
-    """MuJoCo against the lumped engine, NRMSE <= 1 % on every recorded signal.
+    """MuJoCo against the lumped engine, NRMSE <= 1 % on every recorded signal (0.01 %
+    on the pothole).
 
     The two share the elements' laws, the integrator, timestep and road
     sampling; what differs is MuJoCo's exact 3-D geometry (sin against the
     angle, the free body's rotation). Measured worst over 2 s: pothole 3.8e-6
-    (pitch), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.7e-3 (roll
+    (pitch; asked 1e-4), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.7e-3 (roll
     acceleration; the body rolls +-5 deg there, where sin differs from the
     angle by 0.4 %), and its sparse stop force 9.1e-3 (see below). Signals
     that are zero or rounding noise in both (roll on a left-right symmetric
@@ -253,34 +254,49 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
         assert (a.tyre_force == 0.0).any()
     else:
         assert (a.stop_force != 0.0).any()
-    worst = {}
-    for name in SIGNALS:
-        ours, ref = getattr(a, name), getattr(b, name)
-        for i in range(ours.shape[1]):
-            if np.ptp(ref[:, i]) < 1e-9 * max(1.0, np.abs(ref).max()):
-                continue
-            worst[f"{name}[{i}]"] = nrmse(ours[:, i], ref[:, i])
+    worst = _nrmse_by_signal(a, b, SIGNALS)
     sparse = {k: v for k, v in worst.items() if k.startswith("stop_force")}
     dense = {k: v for k, v in worst.items() if k not in sparse}
-    assert max(dense.values()) <= 1e-2, max(dense.items(), key=lambda kv: kv[1])
+    # The pothole barely turns the body, so the geometry's difference is tiny there.
+    bound = 1e-4 if case.startswith("pothole") else 1e-2
+    assert max(dense.values()) <= bound, max(dense.items(), key=lambda kv: kv[1])
     # A stop touched for a few ms: its RMS is tiny, so its NRMSE measures when
     # contact starts to the sample; 3 % on ISO D (measured 9.1e-3 on seed 0; 2.5e-2
     # on the seed-0 road drawn at the run's own length, before ISO8608_LENGTH).
     assert max(sparse.values(), default=0.0) <= (3e-2 if case == "iso_d_30" else 1e-2), sparse
 
 
-# (controller, damper): the worst NRMSE allowed on the states and tyre forces, and on
-# the damper force. Measured worst over the three cases, each on ISO D at 30 m/s,
-# where the body rolls +-5 deg and MuJoCo's exact geometry (sin against the angle)
-# differs from the lumped car's by 0.4 %: 5.3e-3 and 2.0e-2 for skyhook through an
-# ideal damper (its force feeds back the body's corner velocities, which carry that
-# difference most), 1.2e-2 and 5.5e-2 for fuzzy through the MR damper (its rule
-# table amplifies it in the command). A plant that showed its controller a stale
-# or zero state is off by ~0.9.
-CONTROLLED = {("skyhook", "ideal"): (1e-2, 4e-2), ("fuzzy", "mr"): (2e-2, 8e-2)}
+def _nrmse_by_signal(a, b, names) -> dict[str, float]:
+    """NRMSE of run ``a`` against ``b`` per column of each signal in ``names``,
+    ``"name[i]"``: those zero or rounding noise in ``b`` (roll on a left-right
+    symmetric road, an untouched stop) left out."""
+    out = {}
+    for name in names:
+        ours, ref = getattr(a, name), getattr(b, name)
+        for i in range(ours.shape[1]):
+            if np.ptp(ref[:, i]) >= 1e-9 * max(1.0, np.abs(ref).max()):
+                out[f"{name}[{i}]"] = nrmse(ours[:, i], ref[:, i])
+    return out
 
 
-@pytest.mark.parametrize("law", list(CONTROLLED), ids="-".join)
+# case -> (controller, damper) -> the worst NRMSE allowed on the states and tyre
+# forces, and on the damper force, against the worst measured (states / force): the
+# pothole barely turns the body (skyhook 5.0e-6 / 1.1e-6, fuzzy-MR 1.2e-5 / 2.6e-5)
+# and the bump little (7.7e-4 / 1.9e-3, 3.3e-3 / 1.35e-2): about 3x. ISO D at 30 m/s
+# rolls the body +-5 deg, where MuJoCo's exact geometry (sin against the angle)
+# differs from the lumped car's by 0.4 % (skyhook 1.3e-3 / 2.0e-2: its force feeds
+# back the body's corner velocities, which carry that difference most; fuzzy-MR
+# 1.2e-2 / 5.5e-2: its rule table amplifies it in its command): about 2x, the
+# trajectories there being the bouncing ball's. A plant that showed its controller
+# a stale or zero state is off by ~0.9.
+CONTROLLED = {
+    "pothole_lifts_a_wheel": {("skyhook", "ideal"): (2e-5, 5e-6), ("fuzzy", "mr"): (5e-5, 1e-4)},
+    "bump_reaches_the_stop": {("skyhook", "ideal"): (3e-3, 6e-3), ("fuzzy", "mr"): (1e-2, 4e-2)},
+    "iso_d_30": {("skyhook", "ideal"): (4e-3, 4e-2), ("fuzzy", "mr"): (2e-2, 1e-1)},
+}
+
+
+@pytest.mark.parametrize("law", [("skyhook", "ideal"), ("fuzzy", "mr")], ids="-".join)
 @pytest.mark.parametrize("case", list(CASES))
 def test_mujoco_agrees_with_the_lumped_engine_under_control(case: str, law) -> None:
     """The large-signal cases under a controller: the two engines' controllers see
@@ -288,18 +304,14 @@ def test_mujoco_agrees_with_the_lumped_engine_under_control(case: str, law) -> N
     state (the lumped car once kept the extensions of its reset) is off by the
     whole control force (a 0.93 NRMSE on the bump's extensions)."""
     controller, damper = law
-    states_tol, force_tol = CONTROLLED[law]
+    states_tol, force_tol = CONTROLLED[case][law]
     sc = Scenario.from_mapping({"road": CASES[case], "duration": 2.0, "settle": 0.2,
                                 "controller": controller, "damper": damper})  # fmt: skip
     a, b = simulate(sc, "mujoco"), simulate(sc, "lumped")
     assert np.sqrt(np.mean(b.force**2)) > 10.0  # the controller acts on the lumped car
-    for name in ("x", "xdot", "ext", "ext_rate", "tyre_force", "force"):
-        ours, ref = getattr(a, name), getattr(b, name)
-        tol = force_tol if name == "force" else states_tol
-        for i in range(ours.shape[1]):
-            if np.ptp(ref[:, i]) < 1e-9 * max(1.0, np.abs(ref).max()):
-                continue  # zero or rounding noise in both (roll on a symmetric road)
-            assert nrmse(ours[:, i], ref[:, i]) <= tol, (name, i, nrmse(ours[:, i], ref[:, i]))
+    worst = _nrmse_by_signal(a, b, ("x", "xdot", "ext", "ext_rate", "tyre_force", "force"))
+    for key, value in worst.items():
+        assert value <= (force_tol if key.startswith("force") else states_tol), (key, value)
 
 
 @pytest.mark.parametrize("plant", [LinearCar, LumpedCar])
