@@ -275,6 +275,8 @@ _ROW = 3 * N_COORDS
 """A linear record row ``[s, x'']`` (``sim.linear_engine.LinearCar.row_width``)."""
 _STEP_IN = 2 * N_COORDS + 3 * N_CORNERS
 """The linear step's input ``[s, U, Q_k, Q_k+1]`` (``LinearCar._step_ext_map``'s columns)."""
+_U, _Q_K, _Q_K1 = 2 * N_COORDS, 2 * N_COORDS + N_CORNERS, 2 * N_COORDS + 2 * N_CORNERS
+"""Where ``U``, ``Q_k`` and ``Q_k+1`` start in the step's input."""
 
 
 class _LinearBatch:
@@ -379,11 +381,10 @@ class _LinearBatch:
     def _advance_numpy(self, j: int, force: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
         """:meth:`advance` as one stacked product per vehicle (equal to rounding)."""
         z = self.z
-        s, u, q0 = 2 * N_COORDS, 2 * N_COORDS + N_CORNERS, 2 * N_COORDS + 2 * N_CORNERS
-        z[:, :s] = self.rows[j, :, :s]
-        z[:, s:u] = force
-        z[:, u:q0] = start
-        z[:, q0:] = end
+        z[:, :_U] = self.rows[j, :, :_U]
+        z[:, _U:_Q_K] = force
+        z[:, _Q_K:_Q_K1] = start
+        z[:, _Q_K1:] = end
         out, obs = self.rows[j + 1], self.obs
         for idx, _, step_t, obs_t in self.groups:
             y = z[idx] @ step_t  # [s', x'', T x', T xdot'], (n, 29)
