@@ -1,4 +1,5 @@
-"""The batch engine against single runs: bit for bit on MuJoCo, 1e-12 on the linear plant."""
+"""The batch engine against single runs: bit for bit on MuJoCo, and on the linear plant
+where numpy's BLAS dgemv is found (else to rounding, 1e-12)."""
 
 from __future__ import annotations
 
@@ -112,16 +113,17 @@ needs_dgemv = pytest.mark.skipif(
 )
 
 
-def _assert_rounding(a: np.ndarray, b: np.ndarray, name: str) -> None:
+def _assert_rounding(a: np.ndarray, b: np.ndarray, name: str, *, current: float) -> None:
     """``a`` equals ``b`` to rounding: the same NaNs (the coil current of a car without
-    one), elsewhere within 1e-12 of ``b``'s largest magnitude, 1e-9 for the MR current
-    (see the tests below)."""
+    one), elsewhere within 1e-12 of ``b``'s largest magnitude, ``current`` for the MR
+    current (its (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's rounding near
+    d' = 0, by how much depends on how near a run's rate comes: see the tests)."""
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=name)
     if np.isnan(b).all():
         return
     scale = np.nanmax(np.abs(b))
     diff = 0.0 if scale == 0 else float(np.nanmax(np.abs(a - b)) / scale)
-    assert diff <= (1e-9 if name == "current" else 1e-12), (name, diff)
+    assert diff <= (current if name == "current" else 1e-12), (name, diff)
 
 
 def _count_calls(monkeypatch: pytest.MonkeyPatch, cls: type, name: str, calls: list) -> None:
@@ -141,7 +143,7 @@ def test_linear_batch_equals_single_runs_bit_for_bit():
     # scalar paths' arithmetic: bit for bit. Where that dgemv is not found the
     # batch takes stacked products: rounding (measured 2e-13 of a field, 4.6e-11 of
     # the MR current, whose (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's
-    # rounding near d' = 0), held to 1e-12 and 1e-9.
+    # rounding near d' = 0), held to 1e-12 and 2e-10.
     native = kernels.natives() is not None
     scenarios = _mixed("linear", duration=2.0)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
@@ -151,14 +153,15 @@ def test_linear_batch_equals_single_runs_bit_for_bit():
             if native:
                 np.testing.assert_array_equal(got, want, err_msg=f"{s.name}: {name}")
             else:
-                _assert_rounding(got, want, name)
+                _assert_rounding(got, want, name, current=2e-10)
 
 
 def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
     # Without the native calls (another BLAS): MuJoCo steps car by car in
     # Python (bit for bit still), the linear plant as one stacked product per
-    # vehicle: rounding, 1e-12 of each field, 1e-9 of the MR current, whose
-    # (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's rounding near d' = 0.
+    # vehicle: rounding, 1e-12 of each field (measured 7.2e-14), 5e-12 of the MR
+    # current (measured 4.9e-13 over these 1 s runs; 4.6e-11 over 2 s above, whose
+    # rates come nearer zero).
     scenarios = _mixed("mujoco", duration=0.3)[:6]
     compiled = simulate_batch(scenarios)
     linear = _mixed("linear", duration=1.0)
@@ -172,7 +175,7 @@ def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     for a, b in zip(simulate_batch(linear), compiled_linear, strict=True):
         for name in FIELDS:
-            _assert_rounding(getattr(a, name), getattr(b, name), name)
+            _assert_rounding(getattr(a, name), getattr(b, name), name, current=5e-12)
     assert {"_advance_python", "_advance_numpy"} <= set(fallbacks)
 
 

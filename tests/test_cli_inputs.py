@@ -293,6 +293,12 @@ def test_an_output_folder_this_process_cannot_write_in_is_refused(
     assert list(out.iterdir()) == []
 
 
+TINY_TUNE = (
+    '[tune]\ncontrollers = ["skyhook"]\nengine = "linear"\n[train]\nroad_class = ["B"]\n'
+    '[holdout]\nroad_class = ["C"]\n'
+)
+
+
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
@@ -315,10 +321,7 @@ def test_outputs_and_addresses_are_checked_before_any_work(run_cli, tmp_path, ar
     d, f = tmp_path / "d", tmp_path / "afile"
     d.mkdir()
     f.write_text("x")
-    (tmp_path / "t.toml").write_text(
-        '[tune]\ncontrollers = ["skyhook"]\nengine = "linear"\n[train]\nroad_class = ["B"]\n'
-        '[holdout]\nroad_class = ["C"]\n'
-    )
+    (tmp_path / "t.toml").write_text(TINY_TUNE)
     (tmp_path / "w.toml").write_text('[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\n')
     names = {"d": d, "f": f, "tune": tmp_path / "t.toml", "sweep": tmp_path / "w.toml"}
     line = one_line(run_cli(*(a.format(**names) for a in args)))
@@ -328,10 +331,7 @@ def test_outputs_and_addresses_are_checked_before_any_work(run_cli, tmp_path, ar
 
 def test_a_tune_file_whose_device_is_missing_writes_nothing(run_cli, tmp_path) -> None:
     tune = tmp_path / "t.toml"
-    tune.write_text(
-        '[tune]\ncontrollers = ["skyhook"]\nengine = "linear"\ndevice = "nope.toml"\n'
-        '[train]\nroad_class = ["B"]\n[holdout]\nroad_class = ["C"]\n'
-    )
+    tune.write_text(TINY_TUNE.replace("[train]", 'device = "nope.toml"\n[train]'))
     line = one_line(run_cli("tune", str(tune), "--out", str(tmp_path / "study")))
     assert f"tune file '{tune}': [tune] device: device file" in line and "not found" in line
     assert not (tmp_path / "study").exists()

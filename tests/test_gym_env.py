@@ -108,8 +108,10 @@ def test_in_replace_an_action_means_what_the_env_says_whatever_the_scenario(cont
     """Topology ``replace``: an action is the whole damper force, or with
     ``adds_to_passive=True`` a force on top of the passive damper it replaces; the
     scenario's own controller (which does not act) changes nothing. A controller of
-    the kind the env takes, through :meth:`policy`, is ``simulate``'s run (the same
-    1e-9 as above); one of the other kind is refused in one line."""
+    the kind the env takes, through :meth:`policy`, is ``simulate``'s run but for
+    the action's round trip ``(u / scale) * scale``, a rounding of the force: body
+    acceleration to 1e-14 m/s^2 (measured 8.9e-16), force to 2e-12 N (measured
+    4.0e-13 of a few hundred N); one of the other kind is refused in one line."""
     base = {"engine": "linear", "duration": 1.0, "settle": 0.2,
             "damper": {"mode": "ideal", "topology": "replace"}}  # fmt: skip
     zero = []
@@ -122,8 +124,9 @@ def test_in_replace_an_action_means_what_the_env_says_whatever_the_scenario(cont
     scenario = Scenario.from_mapping(base | {"controller": controller})
     env = MRSuspensionEnv(scenario, adds_to_passive=adds)
     _rollout(env, env.policy())
-    np.testing.assert_allclose(env.trajectory().body_acc, simulate(scenario).body_acc,
-                               rtol=0, atol=1e-9)  # fmt: skip
+    got, ref = env.trajectory(), simulate(scenario)
+    np.testing.assert_allclose(got.body_acc, ref.body_acc, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got.force, ref.force, rtol=0, atol=2e-12)
     with pytest.raises(UserError, match=f"{controller}'s force .* adds_to_passive={adds}"):
         MRSuspensionEnv(scenario, adds_to_passive=not adds).policy()
 

@@ -261,9 +261,9 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
     bound = 1e-4 if case.startswith("pothole") else 1e-2
     assert max(dense.values()) <= bound, max(dense.items(), key=lambda kv: kv[1])
     # A stop touched for a few ms: its RMS is tiny, so its NRMSE measures when
-    # contact starts to the sample; 3 % on ISO D (measured 9.1e-3 on seed 0; 2.5e-2
-    # on the seed-0 road drawn at the run's own length, before ISO8608_LENGTH).
-    assert max(sparse.values(), default=0.0) <= (3e-2 if case == "iso_d_30" else 1e-2), sparse
+    # contact starts to the sample: 2 % on ISO D (measured 9.1e-3), 1 % on the bump
+    # (2.3e-3).
+    assert max(sparse.values(), default=0.0) <= (2e-2 if case == "iso_d_30" else 1e-2), sparse
 
 
 def _nrmse_by_signal(a, b, names) -> dict[str, float]:
@@ -358,8 +358,8 @@ def test_iso_d_statistics_agree_over_ten_seconds() -> None:
     """ISO D at 30 m/s, 8 s after a 2 s settle on each of four seeds, pooled: the wheels
     are off the road 37-38 % of the time and the stops touched 5-19 %. The share of
     time each tyre is off the road and each stop is touched agree within 0.03
-    (absolute; measured 0.019 and 0.018), the RMS of every tyre force and extension
-    within 5 % (measured 3.3 %). The trajectories themselves part (the bouncing
+    (absolute; measured 0.019 and 0.018), the standard deviation of every tyre force
+    and extension within 5 % (measured 3.3 %). The trajectories themselves part (the bouncing
     ball); one seed's statistics scatter more (0.013-0.021 and 5-7 % on seeds 0-2:
     the 1 % this test once asked held on its one seed only, 12 % on another)."""
     pooled: dict[str, list[list[np.ndarray]]] = {"tyre_force": [[], []], "ext": [[], []],

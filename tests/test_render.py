@@ -157,12 +157,7 @@ for camera in ("chase", "side", "rear"):
 def test_ground_repeats_over_its_period_so_wrapping_shows_no_seam() -> None:
     # The ground slides back modulo GROUND_PERIOD; every texture, mark and post on
     # it must repeat over that length or the video jumps at each wrap.
-    env = {**os.environ, "MUJOCO_GL": "egl"}
-    result = subprocess.run(
-        [sys.executable, "-c", _SEAM_CHECK], capture_output=True, text=True, timeout=60, env=env
-    )
-    assert result.returncode == 0, result.stderr
-    for line in result.stdout.splitlines():
+    for line in fresh_python(_SEAM_CHECK, MUJOCO_GL="egl").splitlines():
         full, half = map(float, line.split())
         # A full period: the same image but for the planes' far edges in the fog
         # (measured 0.01-0.15 grey levels); half a period moves the pattern (> 3).

@@ -95,14 +95,15 @@ def test_a_seed_is_one_road_at_any_speed_and_duration(params) -> None:
     np.testing.assert_array_equal(short.left, long.left[:n])
     np.testing.assert_array_equal(short.right, long.right[:n])
     beyond = iso8608_road(params, "C", speed=20.0, duration=ISO8608_LENGTH / 20.0, seed=0)
-    assert beyond.left.size * beyond.dx > ISO8608_LENGTH  # longer: a road of its own
+    assert not np.array_equal(beyond.left[:n], short.left)  # longer: a road of its own
 
 
 def test_a_short_run_keeps_the_class_rms(params) -> None:
     """2 s at 10 m/s (27 m after the 5 m fade-in) over 200 seeds, both tracks: the mean
-    square is the band's integral of Gd, RMS ratio 1.011 measured (the sampling spread
-    of 400 short windows is ~3 %; asked: within 8 %). Drawn at the run's own 33 m, the
-    band's longest waves were missing: 0.77."""
+    square is the band's integral of Gd, RMS ratio 1.011 measured (1.018 on seeds
+    200-399; the standard error of the RMS ratio over 400 short windows is 1.7 %, so
+    5 % is 3 of them). Drawn at the run's own 33 m, the band's longest waves were
+    missing: 0.77."""
     from scipy.integrate import quad
 
     variance = quad(lambda n: float(iso8608_psd(np.array(n), "C")), *ISO8608_BAND, limit=200)[0]
@@ -111,7 +112,7 @@ def test_a_short_run_keeps_the_class_rms(params) -> None:
         road = iso8608_road(params, "C", speed=10.0, duration=2.0, seed=seed)
         start = round(5.0 / road.dx)
         squares += [np.mean(road.left[start:] ** 2), np.mean(road.right[start:] ** 2)]
-    assert np.sqrt(np.mean(squares) / variance) == pytest.approx(1.0, abs=0.08)
+    assert np.sqrt(np.mean(squares) / variance) == pytest.approx(1.0, abs=0.05)
 
 
 def test_track_correlation(params) -> None:

@@ -370,8 +370,11 @@ def test_a_refusing_controller_stops_both_loops_alike(params, plant, at, raised)
     """A controller that refuses its input (the float loop then builds an Observation
     for the diagnosis): inside the limits its ``ValueError`` goes on; at a runaway it
     becomes the divergence. Both loops raise the same, at the same step."""
+    from sim.runner import _has_corner_path
+
     messages = []
-    for ctrl in (RefusingCorners(at), ArraysOnly(RefusingCorners(at))):
+    for i, ctrl in enumerate((RefusingCorners(at), ArraysOnly(RefusingCorners(at)))):
+        assert _has_corner_path(plant(params), ctrl, make_damper("ideal")) == (i == 0)
         with pytest.raises(raised) as caught:
             run(plant(params), ctrl, make_damper("ideal"), SineRoad(params), duration=10.0,
                 meta={"damper": "ideal"})  # fmt: skip

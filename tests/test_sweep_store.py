@@ -115,7 +115,7 @@ def test_a_folder_the_lock_made_and_nothing_filled_is_removed(tmp_path) -> None:
     """A sweep that wrote nothing (its scheduler unreachable) leaves no empty folder;
     one that existed before, or that holds a file, stays."""
     new = tmp_path / "new" / "out"
-    with pytest.raises(OSError), folder_lock(new):
+    with pytest.raises(OSError, match="cannot connect"), folder_lock(new):
         raise OSError("cannot connect to the Dask scheduler")
     assert not new.exists() and (tmp_path / "new").is_dir()
     with folder_lock(new):
