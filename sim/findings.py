@@ -159,6 +159,11 @@ MR_ABLATION: dict[str, dict[str, float]] = {
 """Skyhook through variants of the MR device on ISO class C: which loss is which."""
 
 
+ISO_SEEDS = tuple(range(8))
+"""The class C roads of section 4: eight draws, so that each gain over passive
+carries a 95 % interval over the roads (two roads moved the figures by points)."""
+
+
 def _iso_scenario(seed: int, duration: float) -> Scenario:
     """ISO 8608 class C at 20 m/s, independent tracks."""
     return Scenario(
@@ -169,9 +174,9 @@ def _iso_scenario(seed: int, duration: float) -> Scenario:
 
 
 def run_studies(
-    *, duration: float = 10.0, iso_seeds: tuple[int, ...] = (0, 1), validity: bool = True
+    *, duration: float = 10.0, iso_seeds: tuple[int, ...] = ISO_SEEDS, validity: bool = True
 ) -> Study:
-    """Every run behind ``docs/results.md`` (about three minutes on two cores).
+    """Every run behind ``docs/results.md`` (about three and a half minutes on two cores).
 
     Args:
         duration: seconds of the paper-road and ISO runs.

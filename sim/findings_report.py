@@ -33,6 +33,41 @@ def _change(improvement_pct: float) -> str:
     return f"{abs(improvement_pct):.1f} % {'lower' if improvement_pct >= 0 else 'higher'}"
 
 
+def _change_ci(improvement_pct: float, half_width: float) -> str:
+    """:func:`_change` and its 95 % interval's half-width: ``"25.0 % lower ± 2.1"``."""
+    spread = "" if math.isnan(half_width) else f" ± {half_width:.1f}"
+    return _change(improvement_pct) + spread
+
+
+def paired_gain(runs: Mapping[int, Mapping[str, Any]], passive: Mapping[int, Mapping[str, Any]],
+                metric: str = "body_acc_wk_rms") -> tuple[float, float]:  # fmt: skip
+    """Mean over seeds of each seed's gain over passive on the same road, %, and the
+    half-width of its 95 % confidence interval (Student's t over the seeds; NaN for
+    one seed).
+
+    Paired by seed: the road's own roughness, most of the spread between seeds,
+    cancels in each seed's ratio. The seeds are independent draws of the class,
+    so the interval says how far another draw of as many roads could move the
+    mean (it is the spread of the roads, not of the model, which is deterministic).
+    """
+    gains = [_gain(passive[seed][metric], runs[seed][metric]) for seed in runs]
+    mean = float(np.mean(gains))
+    if len(gains) < 2:
+        return mean, math.nan
+    from scipy import stats
+
+    sem = float(np.std(gains, ddof=1)) / math.sqrt(len(gains))
+    return mean, float(stats.t.ppf(0.975, len(gains) - 1)) * sem
+
+
+def _clearly(gain: float, half_width: float) -> int:
+    """+1 if the interval lies above zero (lower than passive), -1 below, 0 across it
+    (the sign of ``gain`` where there is no interval)."""
+    if math.isnan(half_width):
+        return int(np.sign(gain))
+    return 1 if gain - half_width > 0 else -1 if gain + half_width < 0 else 0
+
+
 def _verdict(improvement_pct: float) -> str:
     return "holds" if improvement_pct > 0 else "**does not hold**"
 
@@ -58,9 +93,12 @@ class Findings:
         flipped_mr_acc: fuzzy (MR) under the opposite convention, m/s^2.
         iso_means: per ``controller[/damper]`` key, the means over seeds of
             ``wk``, ``travel``, ``tyre``, ``force`` on the ISO road.
-        iso_gain: per key, Wk gain over passive, %.
+        iso_gain: per key, Wk gain over passive, % (:func:`paired_gain`: the mean
+            over seeds of the gain on each seed's road).
+        iso_ci: per key, the half-width of that gain's 95 % interval, points.
         ranking: keys by ``iso_gain``, best first.
-        mr_worse: controllers whose ``mr`` row loses a ``clipped`` gain.
+        mr_worse: controllers whose ``clipped`` row gains on passive and whose ``mr``
+            row is above passive beyond its 95 % interval.
         ablation_gain: per MR-device variant, Wk gain over passive on seed
             ``iso_seed0``, % (empty unless ``mr_worse``).
         clipped_iso_gain: skyhook ``clipped`` Wk gain on that seed, %.
@@ -78,6 +116,7 @@ class Findings:
     flipped_mr_acc: float
     iso_means: dict[str, dict[str, float]]
     iso_gain: dict[str, float]
+    iso_ci: dict[str, float]
     ranking: tuple[str, ...]
     mr_worse: tuple[str, ...]
     ablation_gain: dict[str, float]
@@ -96,12 +135,13 @@ def compute_findings(study: Study) -> Findings:
     """The numbers behind every sentence of the results document."""
     p = study.paper
     means = {key: _mean_over_seeds(runs) for key, runs in study.iso.items()}
-    base = means["passive"]
-    gains = {key: _gain(base["wk"], m["wk"]) for key, m in means.items()}
-    mr_worse = tuple(
+    paired = {key: paired_gain(runs, study.iso["passive"]) for key, runs in study.iso.items()}
+    gains = {key: g for key, (g, _) in paired.items()}
+    mr_worse = tuple(  # clearly above passive through the MR damper, below it when clipped
         k.split("/")[0]
         for k in gains
-        if k.endswith("/mr") and gains[k] < 0 < gains.get(k.replace("/mr", "/clipped"), -1)
+        if k.endswith("/mr")
+        and _clearly(gains[k], paired[k][1]) < 0 < gains.get(k.replace("/mr", "/clipped"), -1)
     )
     seed0 = next(iter(study.iso["passive"]))
     passive_wk = study.iso["passive"][seed0]["body_acc_wk_rms"]
@@ -121,6 +161,7 @@ def compute_findings(study: Study) -> Findings:
         flipped_mr_acc=study.flipped["mr"]["body_acc_rms"],
         iso_means=means,
         iso_gain=gains,
+        iso_ci={key: ci for key, (_, ci) in paired.items()},
         ranking=tuple(sorted(gains, key=gains.get, reverse=True)),
         mr_worse=mr_worse,
         ablation_gain=ablation,
@@ -301,27 +342,31 @@ def _bump_section(study: Study) -> list[str]:
 
 
 def _iso_section(study: Study, found: Findings) -> list[str]:
-    gains = found.iso_gain
+    gains, ci = found.iso_gain, found.iso_ci
+    seeds = list(next(iter(study.iso.values())))
     lines = [
         "",
         "## 4. Every controller on an ISO 8608 class C road at 20 m/s",
         "",
         f"{study.iso_scenario['duration']:g} s, window {study.iso_scenario['settle']:g}-"
         f"{study.iso_scenario['duration']:g} s, independent left/right tracks, seeds "
-        f"{', '.join(str(s) for s in next(iter(study.iso.values())))}; the mean over seeds. "
-        "Travel and tyre load are the worst corner.",
+        f"{', '.join(str(s) for s in seeds)}; each column is the mean over the "
+        f'{len(seeds)} roads. "vs passive" is the mean of each road\'s Wk gain against '
+        "passive on the same road, ± the half-width of its 95 % confidence interval over "
+        "the roads (Student's t): how far another draw of as many class C roads could "
+        "move it. Travel and tyre load are the worst corner.",
         "",
-        "| controller / damper | Wk RMS [m/s²] | vs passive | travel peak [mm] | "
+        "| controller / damper | Wk RMS [m/s²] | vs passive (95 % CI) | travel peak [mm] | "
         "dyn. tyre load RMS [N] | controllable force RMS [N] | tyre off road [%] | "
         "at a stop [%] |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for key, m in found.iso_means.items():
         lines.append(
-            f"| {key} | {m['wk']:.3f} | {_change(gains[key])} | {m['travel']:.1f} | "
+            f"| {key} | {m['wk']:.3f} | {_change_ci(gains[key], ci[key])} | {m['travel']:.1f} | "
             f"{m['tyre']:.0f} | {m['force']:.0f} | {m['off_road']:.1f} | {m['stop']:.1f} |"
         )
-    best = ", ".join(f"{k} ({_change(gains[k])})" for k in found.ranking[:3])
+    best = ", ".join(f"{k} ({_change_ci(gains[k], ci[k])})" for k in found.ranking[:3])
     lines += [
         "",
         f"Best comfort: {best}. `lqr` is an ideal active actuator, an upper bound no damper",
@@ -343,36 +388,48 @@ def _replace_lines(found: Findings) -> list[str]:
     """What changes once the MR damper replaces the passive one."""
     if not found.replace_mr:
         return []
-    beats = [c for c, g in found.replace_mr.items() if g > 0]
-    parallel = found.parallel_mr
+    ci = found.iso_ci
+    side = {c: _clearly(g, ci[f"{c}/mr/replace"]) for c, g in found.replace_mr.items()}
+    beats = [c for c, s in side.items() if s > 0]
+    level = [c for c, s in side.items() if s == 0]
     verdict = (
-        f"{', '.join(beats)} beat{'s' if len(beats) == 1 else ''} passive through the MR damper"
+        f"{', '.join(beats)} beat{'s' if len(beats) == 1 else ''} passive through the MR "
+        "damper beyond the roads' spread"
         if beats
-        else "no law beats passive through the MR damper"
+        else "no law beats passive through the MR damper beyond the roads' spread"
     )
+    if level:
+        one = len(level) == 1
+        verdict += (
+            f"; {', '.join(level)} {'is' if one else 'are'} within it "
+            f"({'its interval spans' if one else 'their intervals span'} zero)"
+        )
     lines = [
         "",
-        "**Once the MR damper replaces the passive one**, " + verdict + " "
-        "(Wk RMS against the paper's passive car, mean over seeds):",
+        "**Once the MR damper replaces the passive one**, " + verdict + ". Wk RMS against "
+        "the paper's passive car, the mean of each road's gain ± its 95 % interval:",
         "",
         "| controller | MR, parallel | MR, replace | clipped, replace |",
         "|---|---|---|---|",
     ]
-    for c, gain in found.replace_mr.items():
-        clipped = found.replace_clipped.get(c, math.nan)
-        lines.append(
-            f"| {c} | {_change(parallel.get(c, math.nan))} | {_change(gain)} | {_change(clipped)} |"
-        )
+    for c in found.replace_mr:
+        cells = [
+            _change_ci(found.iso_gain[key], ci[key]) if key in found.iso_gain else "-"
+            for key in (f"{c}/mr", f"{c}/mr/replace", f"{c}/clipped/replace")
+        ]
+        lines.append(f"| {c} | {' | '.join(cells)} |")
     return lines
 
 
 def _ablation_lines(study: Study, found: Findings) -> list[str]:
     ablation = found.ablation_gain
+    one = len(found.mr_worse) == 1
     lines = [
         "",
-        f"Through the MR damper model, {', '.join(found.mr_worse)} lose their comfort gain and end",
-        "up below passive. Which property of the device costs it, for skyhook on seed "
-        f"{found.iso_seed0}:",
+        f"Through the MR damper model, {', '.join(found.mr_worse)} "
+        f"{'loses its' if one else 'lose their'} comfort gain and "
+        f"end{'s' if one else ''} up below passive, beyond the roads' spread. Which "
+        f"property of the device costs it, for skyhook on seed {found.iso_seed0}:",
         "",
         "| MR device | Wk RMS [m/s²] | vs passive (same road) |",
         "|---|---|---|",
@@ -479,4 +536,4 @@ def _bump_sentence(name: str, bump: Mapping[str, Mapping[str, float]]) -> str:
     )
 
 
-__all__ = ["Findings", "compute_findings", "output_ceiling", "render_markdown"]
+__all__ = ["Findings", "compute_findings", "output_ceiling", "paired_gain", "render_markdown"]

@@ -1,4 +1,5 @@
-"""The studies behind docs/results.md: sign convention and small-signal analysis."""
+"""The studies behind docs/results.md: sign convention, small-signal analysis, and the
+statistics of the ISO road section."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import pytest
 from controllers.base import Observation
 from controllers.fuzzy import FuzzyController
 from sim.findings import SignFlipped, origin_slopes, small_signal
+from sim.findings_report import Findings, _change_ci, _replace_lines, paired_gain
 from sim.metrics import trajectory_metrics
 from sim.reproduce import paper_scenario
 from sim.scenario import simulate
@@ -52,3 +54,55 @@ def test_only_the_adopted_convention_lowers_body_acceleration(damper: str) -> No
     flipped_traj = simulate(scenario, controller=SignFlipped(scenario.make_controller()))
     flipped = trajectory_metrics(flipped_traj, settle=base.settle)["body_acc_rms"]
     assert ours < passive < flipped
+
+
+def _runs(wk_by_seed: dict[int, float]) -> dict[int, dict[str, float]]:
+    return {seed: {"body_acc_wk_rms": wk} for seed, wk in wk_by_seed.items()}
+
+
+def test_paired_gain_is_the_mean_seed_gain_with_a_student_t_interval() -> None:
+    """Against scipy's own t interval of the per-road gains (computed here by hand)."""
+    from scipy import stats
+
+    passive = _runs({0: 0.50, 1: 0.62, 2: 0.55, 3: 0.47})
+    law = _runs({0: 0.45, 1: 0.60, 2: 0.47, 3: 0.46})
+    gains = [100 * (passive[s]["body_acc_wk_rms"] - law[s]["body_acc_wk_rms"])
+             / passive[s]["body_acc_wk_rms"] for s in passive]  # fmt: skip
+    low, high = stats.t.interval(0.95, len(gains) - 1, loc=np.mean(gains), scale=stats.sem(gains))
+    mean, half = paired_gain(law, passive)
+    assert mean == pytest.approx(np.mean(gains), rel=1e-12)
+    assert (mean - half, mean + half) == pytest.approx((low, high), rel=1e-12)
+    # The pairing: a law that scales every road's passive figure by 0.9 gains
+    # exactly 10 % with no spread, however different the roads are.
+    assert paired_gain(_runs({s: 0.9 * r["body_acc_wk_rms"] for s, r in passive.items()}),
+                       passive) == pytest.approx((10.0, 0.0), abs=1e-12)  # fmt: skip
+    # One road: no interval.
+    single = paired_gain(_runs({0: 0.45}), _runs({0: 0.5}))
+    assert single[0] == pytest.approx(10.0) and np.isnan(single[1])
+
+
+def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
+    """The replace verdict names as beating passive only the laws whose whole interval
+    is lower, and says which ones straddle it."""
+    passive = _runs({0: 0.50, 1: 0.60, 2: 0.55})
+    study = {
+        "passive": passive,
+        "clear/mr/replace": _runs({0: 0.45, 1: 0.54, 2: 0.50}),  # ~9-10 % lower on each road
+        "noisy/mr/replace": _runs({0: 0.40, 1: 0.66, 2: 0.55}),  # mean 3 % lower, +-30
+        "worse/mr/replace": _runs({0: 0.55, 1: 0.66, 2: 0.61}),
+    }
+    paired = {key: paired_gain(runs, passive) for key, runs in study.items()}
+    found = Findings(
+        paper_gain={}, clipped_gain=0.0, passive_acc=0.0, project_acc=0.0, flipped_acc=0.0,
+        flipped_mr_acc=0.0, iso_means={}, iso_gain={k: g for k, (g, _) in paired.items()},
+        iso_ci={k: ci for k, (_, ci) in paired.items()}, ranking=(), mr_worse=(),
+        ablation_gain={}, clipped_iso_gain=None, iso_seed0=0, parallel_mr={},
+        replace_mr={k.split("/")[0]: paired[k][0] for k in study if k.endswith("/replace")},
+        replace_clipped={},
+    )  # fmt: skip
+    assert paired["noisy/mr/replace"][0] > 0  # lower on the mean, and yet:
+    text = "\n".join(_replace_lines(found))
+    verdict = "clear beats passive through the MR damper beyond the roads' spread; noisy is within"
+    assert verdict in text
+    assert "worse" not in text.split("Wk RMS")[0]
+    assert f"| noisy | - | {_change_ci(*paired['noisy/mr/replace'])} | - |" in text
