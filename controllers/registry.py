@@ -106,7 +106,7 @@ def make_controller(name: str, params: VehicleParams, **options: Any) -> Control
         UserError: an unknown name (the message lists the valid ones), or an
             option the controller does not take or a bad value (named).
     """
-    checked = check_options(name, options)
+    checked = check_options(name, options, source=f"controller {name!r}")
     given = {key: getattr(checked, key) for key in options}
     return _FACTORIES[name](params, **given)
 

@@ -99,7 +99,7 @@ def test_ignores_damper_is_a_class_attribute() -> None:
 def test_registry_errors_name_the_problem() -> None:
     with pytest.raises(ValueError, match=r"unknown controller 'sky'.*passive, fuzzy"):
         make_controller("sky", PARAMS)
-    with pytest.raises(ValueError, match=r"\[controller\] c_skyy: unknown key"):
+    with pytest.raises(ValueError, match=r"controller 'skyhook': \[controller\] c_skyy: unknown"):
         make_controller("skyhook", PARAMS, c_skyy=1.0)
     with pytest.raises(ValueError, match=r"\[controller\] variant: input should be 'continuous'"):
         make_controller("skyhook", PARAMS, variant="fast")
