@@ -55,7 +55,8 @@ processes of MuJoCo cases also share the caches and the memory bus (on the
 development VM a case costs 5-13 % more CPU time beside another on a steady
 host, up to 30 % more in a slow spell). So the benchmark also runs the sweep's
 own batches on 2 plain ``multiprocessing`` processes forked from this one (no
-Dask, no row files):
+Dask, no row files), just before the cluster starts, so that the two meet the
+same spell of the host as nearly as they can:
 ``plain_2_process_s``, ``plain_speedup`` (serial over it) and
 ``speedup_of_plain`` (its time over the cluster's, start-up included): what
 Dask and the sweep's bookkeeping cost against the best two processes do with
@@ -177,10 +178,13 @@ def main() -> dict[str, float | int | bool]:
     # briefly (the batch's compiled kernels load per signature on first use; the
     # workers, forked after this, inherit them), and the league (matplotlib's
     # import and first figure, 0.35 s, would otherwise fall to the serial run alone).
-    warm_rows = []
+    warm_rows, signatures = [], set()
     for chunk in sweep_tasks(sweep.cases, BATCH_CASES):
-        warm_rows += run_cases([dataclasses.replace(c, scenario=c.scenario.replace(
-            duration=0.05, settle=0.0)) for c in chunk])  # fmt: skip
+        signature = tuple((c.scenario.controller, c.scenario.damper) for c in chunk)
+        if signature not in signatures:  # one batch of each kind is enough
+            signatures.add(signature)
+            warm_rows += run_cases([dataclasses.replace(c, scenario=c.scenario.replace(
+                duration=0.05, settle=0.0)) for c in chunk])  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         write_league(warm_rows, tmp, title="warm-up")
     alone, together = [], []  # the spin loop's seconds around each phase
@@ -191,6 +195,7 @@ def main() -> dict[str, float | int | bool]:
         serial_s, serial_cpu_s = time.perf_counter() - t0, time.process_time() - c0
         alone += spins.alone()
 
+        plain_s = plain_parallel_s(sweep)  # next to the end-to-end run: the same spell
         together += spins.together()
         t0 = time.perf_counter()
         with dask_client(workers=WORKERS) as client:
@@ -213,7 +218,6 @@ def main() -> dict[str, float | int | bool]:
     metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
     assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
     b = runs[0]
-    plain_s = plain_parallel_s(sweep)
     ceiling = WORKERS * statistics.median(alone) / statistics.median(together)
     speedup = serial_s / (startup_s + parallel_s)
     result = {
