@@ -109,6 +109,15 @@ def client():
         ({"space": {"add": {"c_on": {"low": 9.0, "high": 1.0}}}}, "needs finite low < high"),
         ({"space": {"add": {"c_on": {"lo": 9.0}}}}, "[space.add.c_on] lo: unknown key"),
         ({"space": {"lqr": {"force_ref": {"low": 9.0}}}}, "[space.lqr]: lqr is not in [tune]"),
+        # Wrong types are refused, never coerced (as in scenario and sweep files).
+        ({"tune": {"controllers": ["add"], "duration": True}}, "[tune] duration: input should be"),
+        ({"tune": {"controllers": ["add"], "duration": "1.0"}}, "[tune] duration: input should"),
+        ({"tune": {"controllers": ["add"], "trials": "2"}}, "[tune] trials: input should be"),
+        ({"tune": {"controllers": ["add"], "trials": 2.0}}, "[tune] trials: input should be"),
+        ({"train": {"road_class": ["C"], "speed": ["20"]}}, "[train.speed] 0: input should be"),
+        ({"train": {"road_class": ["C"], "seed": [True]}}, "[train.seed] 0: input should be"),
+        ({"space": {"add": {"c_on": {"low": "1"}}}}, "[space.add.c_on] low: input should be"),
+        ({"space": {"add": {"c_on": {"log": "yes"}}}}, "[space.add.c_on] log: input should be"),
     ],
 )
 def test_a_bad_tune_file_is_one_line_naming_the_key(change, message) -> None:

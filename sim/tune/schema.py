@@ -55,6 +55,12 @@ Positive = Annotated[float, pydantic.Field(gt=0)]
 NonEmpty = pydantic.Field(min_length=1)
 
 
+STRICT = pydantic.ConfigDict(**Schema.model_config, strict=True)
+"""Every tune schema's config: no coercion, as the scenario and sweep fields have it
+(``duration = "1.0"``, ``trials = 2.0``, ``seed = [true]`` and ``log = "yes"`` are
+wrong types, never read as 1.0, 2, 1 and true); an integer is a float."""
+
+
 def _unique(values: list[Any]) -> list[Any]:
     if len(set(values)) != len(values):
         raise ValueError(f"lists a value twice: {values}")
@@ -86,6 +92,8 @@ class TuneSettings(Schema):
             is reproducible for any worker count because every trial of a
             batch is told before the next batch is asked.
     """
+
+    model_config = STRICT
 
     controllers: Annotated[list[Literal[TUNABLE]], NonEmpty]  # type: ignore[valid-type]
     damper: Literal[DAMPER_MODES] = "mr"  # type: ignore[valid-type]
@@ -129,6 +137,8 @@ class RoadGrid(Schema):
         correlation: left/right track coherence, 0..1.
     """
 
+    model_config = STRICT
+
     road_class: Annotated[list[Literal[tuple(ISO8608_CLASSES)]], NonEmpty]  # type: ignore[valid-type]
     speed: Annotated[list[Positive], NonEmpty] = pydantic.Field(default_factory=lambda: [20.0])
     seed: Annotated[list[Annotated[int, pydantic.Field(ge=0)]], NonEmpty] = pydantic.Field(
@@ -152,6 +162,8 @@ class RoadGrid(Schema):
 class Range(Schema):
     """One parameter's range under ``[space.<controller>]`` (a key left out keeps the default)."""
 
+    model_config = STRICT
+
     low: float | None = None
     high: float | None = None
     log: bool | None = None
@@ -159,6 +171,8 @@ class Range(Schema):
 
 class TuneFile(Schema):
     """The whole file: ``[tune]``, ``[train]``, ``[holdout]`` and optional ``[space.*]``."""
+
+    model_config = STRICT
 
     tune: TuneSettings
     train: RoadGrid
