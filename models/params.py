@@ -12,10 +12,19 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+import pydantic
 
 from models.conventions import IS_FRONT, IS_LEFT
 from models.errors import UserError
 from models.schema import Schema, field_ranges, number, read_toml, validate
+
+MAX_STATIC_SPRING_DEFLECTION = 1.0
+"""The most a suspension spring may be compressed by the body at rest, m.
+
+The paper's car compresses its front springs 0.22 m and its rear 0.10 m; no
+road vehicle's spring carries a metre of static deflection, so more is a slip
+(``m_body = 8760`` for 876 kg gives 2.2 m, a body sitting 1.9 m lower than
+unloaded) that would otherwise run as a very soft, very heavy car."""
 
 
 class VehicleParams(Schema):
@@ -104,6 +113,20 @@ class VehicleParams(Schema):
     bump_stop_rate: float = number(1.0e5, unit="N/m", ge=0.0, le=1e8)
     rebound_stop_rate: float = number(1.0e5, unit="N/m", ge=0.0, le=1e8)
     stop_stage: float = number(0.010, unit="m", gt=0.0, le=0.5)
+
+    @pydantic.model_validator(mode="after")
+    def _springs_hold_the_body(self) -> VehicleParams:
+        # The body's weight on each spring at rest, front and rear (the CG on the
+        # centreline: the static loads are statically determinate).
+        front = self.m_body * self.gravity * self.b / (2 * (self.a + self.b)) / self.k_front
+        rear = self.m_body * self.gravity * self.a / (2 * (self.a + self.b)) / self.k_rear
+        if max(front, rear) > MAX_STATIC_SPRING_DEFLECTION:
+            raise ValueError(
+                f"the springs would be compressed {front:.3g} m (front) and {rear:.3g} m "
+                f"(rear) at rest, more than {MAX_STATIC_SPRING_DEFLECTION:g} m: check m_body "
+                "against k_front and k_rear (mass in kg, stiffness in N/m)"
+            )
+        return self
 
     @classmethod
     def paper(cls) -> VehicleParams:

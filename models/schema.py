@@ -182,6 +182,8 @@ def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, .
         ):
             problem += f", got {first['input']!r}"
     more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+    if not loc:  # a check of the whole schema (a model validator): the source names it
+        return f"{source}: {problem}{more}"
     return f"{source}: {where}: {problem}{more}"
 
 

@@ -81,7 +81,8 @@ def test_every_field_has_a_documented_range() -> None:
         assert f"{name}:" in doc, name
     # The ranges reach from a small car to a loaded truck (a 40 t sprung mass,
     # a 1e6 N/m truck tyre, 1500 kg axles per side) without accepting nonsense.
-    truck = VehicleParams(m_body=40_000.0, k_tyre=1e6, m_wheel_front=1500.0, k_front=1e6)
+    truck = VehicleParams(m_body=40_000.0, k_tyre=1e6, m_wheel_front=1500.0, k_front=1e6,
+                          k_rear=1e6)  # fmt: skip
     assert truck.m_body == 40_000.0
     small = VehicleParams(m_body=300.0, m_wheel_front=8.0, m_wheel_rear=8.0, k_tyre=1e5)
     assert small.m_wheel_front == 8.0
@@ -139,3 +140,23 @@ def test_stray_table_in_a_vehicle_file_is_named(tmp_path) -> None:
 def test_frozen(params: VehicleParams) -> None:
     with pytest.raises((AttributeError, ValueError)):
         params.m_body = 1.0  # type: ignore[misc]
+
+
+def test_a_body_the_springs_cannot_hold_is_refused() -> None:
+    """A mass slip (8760 for 876 kg) or car springs under a truck body would sit the body
+    metres down on its springs; the check's static deflection is the linear model's."""
+    from models.linear import FullCarLinear
+    from models.params import MAX_STATIC_SPRING_DEFLECTION
+
+    paper = VehicleParams.paper()
+    spring_load, _ = FullCarLinear(paper).static_loads()
+    static = spring_load / paper.k_susp  # 0.22 m front, 0.10 m rear
+    assert static.max() < MAX_STATIC_SPRING_DEFLECTION
+    # At the limit exactly (by the linear model's own static solution) it is accepted,
+    # a little past it refused.
+    limit = paper.m_body * MAX_STATIC_SPRING_DEFLECTION / static.max()
+    assert VehicleParams(m_body=limit * (1 - 1e-9)).m_body < limit
+    with pytest.raises(UserError, match=r"^vehicle: the springs would be compressed 2.22 m"):
+        VehicleParams(m_body=8760.0)
+    with pytest.raises(UserError, match="check m_body against k_front and k_rear"):
+        VehicleParams(m_body=40_000.0, k_front=1e6)  # car springs at the rear
