@@ -61,14 +61,31 @@ def _per_wheel_times(t: np.ndarray, delays: np.ndarray) -> np.ndarray:
     return np.atleast_1d(np.asarray(t, dtype=float))[:, None] - delays[None, :]
 
 
+MAX_SPEED = 100.0
+"""The fastest a road is driven, m/s (360 km/h: past any road car's top speed; speeds
+are m/s everywhere, so a speed in km/h above it is caught, though 72 for 72 km/h is
+not)."""
+
+MAX_FEATURE = 10.0
+"""The largest sine amplitude, bump height or pothole depth, m (a 5 m bump is a test of
+the tyre far past the stops; more is a slip of units)."""
+
+MIN_DX = 1e-3
+"""The finest ISO 8608 sample spacing, m (1 mm: below the tyre's contact patch)."""
+
+MAX_ROAD_SAMPLES = 20_000_000
+"""The most samples an ISO 8608 track may have (160 MB of float64 per track; 1000 km
+at the default 5 cm spacing)."""
+
+
 class SineRoadSpec(Schema):
     """A scenario's ``[road] type = "sine"``: the paper's road (:class:`SineRoad`)."""
 
     schema_name = "road"
     type: Literal["sine"] = "sine"
-    amplitude: float = number(0.02, unit="m", ge=0.0)
+    amplitude: float = number(0.02, unit="m", ge=0.0, le=MAX_FEATURE)
     omega: float = number(13.0, unit="rad/s", gt=0.0)
-    speed: float = number(20.0, unit="m/s", gt=0.0)
+    speed: float = number(20.0, unit="m/s", gt=0.0, le=MAX_SPEED)
     antisymmetric: bool = pydantic.Field(False, strict=True)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
@@ -82,7 +99,7 @@ class _OneEventSpec(Schema):
     schema_name = "road"
     type: str  # each subclass's tag (declared here so that it comes first, as in a file)
     length: float = number(0.5, unit="m", gt=0.0)
-    speed: float = number(10.0, unit="m/s", gt=0.0)
+    speed: float = number(10.0, unit="m/s", gt=0.0, le=MAX_SPEED)
     start: float = number(0.5, unit="s", ge=0.0)
 
 
@@ -90,7 +107,7 @@ class BumpRoadSpec(_OneEventSpec):
     """``[road] type = "bump"``: one cosine bump (:class:`BumpRoad`)."""
 
     type: Literal["bump"] = "bump"
-    height: float = number(0.05, unit="m", gt=0.0)
+    height: float = number(0.05, unit="m", gt=0.0, le=MAX_FEATURE)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """The road for ``params``."""
@@ -101,7 +118,7 @@ class PotholeRoadSpec(_OneEventSpec):
     """``[road] type = "pothole"``: a bump of height ``-depth``."""
 
     type: Literal["pothole"] = "pothole"
-    depth: float = number(0.05, unit="m", gt=0.0)
+    depth: float = number(0.05, unit="m", gt=0.0, le=MAX_FEATURE)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """The road for ``params``."""
@@ -122,10 +139,10 @@ class ISO8608RoadSpec(Schema):
     road_class: Annotated[
         str, pydantic.Field(strict=True), pydantic.AfterValidator(_class_name)
     ] = "C"
-    speed: float = number(20.0, unit="m/s", gt=0.0)
+    speed: float = number(20.0, unit="m/s", gt=0.0, le=MAX_SPEED)
     seed: int = pydantic.Field(0, strict=True, ge=0)
     correlation: float = number(0.0, unit="-", ge=0.0, le=1.0)
-    dx: float = number(0.05, unit="m", gt=0.0, lt=0.5 / ISO8608_BAND[1])
+    dx: float = number(0.05, unit="m", ge=MIN_DX, lt=0.5 / ISO8608_BAND[1])
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """A profile long enough for ``duration`` at the spec's speed."""
@@ -350,6 +367,25 @@ a short run keeps the band's longest waves (90 m): drawn at its own length, a
 and 20 s correlated at -0.17."""
 
 
+def iso8608_lengths(
+    params: VehicleParams, *, speed: float, duration: float, dx: float
+) -> tuple[float, float]:
+    """The length a run drives on an ISO 8608 road and the length it is drawn at, m.
+
+    Raises:
+        UserError: the drawn road would be more than :data:`MAX_ROAD_SAMPLES` per track.
+    """
+    needed = speed * duration + params.wheelbase + 10.0
+    drawn = max(ISO8608_LENGTH, needed)  # the same road for every run that fits in it
+    if drawn / dx > MAX_ROAD_SAMPLES:
+        raise UserError(
+            f"[road] an ISO 8608 road of {drawn:.4g} m at dx = {dx:g} m is {drawn / dx:.3g} "
+            f"samples per track; the limit is {MAX_ROAD_SAMPLES:,} (a shorter run, or a "
+            "coarser dx)"
+        )
+    return needed, drawn
+
+
 def iso8608_road(
     params: VehicleParams,
     road_class: str,
@@ -379,8 +415,7 @@ def iso8608_road(
     if not 0.0 <= correlation <= 1.0:
         raise UserError(f"road correlation must be in [0, 1], got {correlation}")
     rng = np.random.default_rng(seed)
-    needed = speed * duration + params.wheelbase + 10.0
-    drawn = max(ISO8608_LENGTH, needed)  # the same road for every run that fits in it
+    needed, drawn = iso8608_lengths(params, speed=speed, duration=duration, dx=dx)
     keep = round(needed / dx)
     left = iso8608_profile(road_class, drawn, dx, rng)[:keep]
     other = iso8608_profile(road_class, drawn, dx, rng)[:keep]

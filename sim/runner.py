@@ -231,12 +231,20 @@ def _fastest_mode(params: VehicleParams) -> Any:
     return max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
 
 
+@functools.lru_cache(maxsize=64)
+def _fastest_rate(params: VehicleParams) -> float:
+    """The largest ``|lambda|`` of the linear model's state matrix, 1/s."""
+    return float(np.abs(np.linalg.eigvals(FullCarLinear(params).state_space[0])).max())
+
+
 def check_timestep(params: VehicleParams, timestep: float) -> None:
-    """Refuse a timestep too coarse for the fastest mode (the wheel hop).
+    """Refuse a timestep too coarse for the fastest mode (the wheel hop), or for the
+    fast root of an overdamped pair (heavy damping on a light wheel).
 
     Raises:
         UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
-            the fastest mode, or a non-positive timestep.
+            the fastest mode or per ``2 pi / |lambda|`` of the fastest root, or a
+            non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
@@ -248,6 +256,16 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
             f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
             f"({STEPS_PER_PERIOD} steps per period)"
         )
+    # An overdamped pair's fast root is no mode (modes() keeps the slow one), and
+    # an explicit integrator must resolve it too: the same steps per 2 pi / |lambda|.
+    rate = _fastest_rate(params)
+    limit = 2 * math.pi / (STEPS_PER_PERIOD * rate)
+    if timestep > limit * (1 + 1e-9):
+        raise UserError(
+            f"timestep {timestep:g} s is too coarse for the car's fastest time constant "
+            f"{1 / rate:.3g} s (an overdamped root, |lambda| = {rate:.4g} 1/s: damping too heavy "
+            f"for the wheel's mass): use at most {limit:.4g} s"
+        )
 
 
 def step_count(duration: float, timestep: float) -> int:
@@ -256,14 +274,15 @@ def step_count(duration: float, timestep: float) -> int:
     Raises:
         UserError: fewer than two steps, or more than :data:`MAX_STEPS`.
     """
-    n = round(duration / timestep)
+    steps = duration / timestep  # a float first: 1e308 s, or a 5e-324 s step, is inf steps
+    if steps > MAX_STEPS:
+        raise UserError(
+            f"duration {duration:g} s would take {steps:,.0f} steps of {timestep:g} s; the limit "
+            f"is {MAX_STEPS:,} (split the run, or use a coarser timestep)"
+        )
+    n = round(steps)
     if n < 2:
         raise UserError(f"duration {duration:g} s is shorter than two timesteps of {timestep:g} s")
-    if n > MAX_STEPS:
-        raise UserError(
-            f"duration {duration:g} s would take {n:,} steps of {timestep:g} s; the limit is "
-            f"{MAX_STEPS:,} (split the run, or use a coarser timestep)"
-        )
     return n
 
 

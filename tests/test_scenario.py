@@ -63,6 +63,23 @@ def test_shipped_scenarios_are_valid(path: Path) -> None:
         ({"timestep": 0.004, "control_rate": 250.0}, "too coarse for the ISO 2631"),
         ({"road": {"type": "iso8608", "dx": 0.2}}, "[road] dx: input should be less than 0.176"),
         ({"control_rate": 0.05}, "calls the controller less than once"),
+        # Sizes that overflowed, ran out of memory, or ran a road that never acted.
+        ({"duration": 1e308}, "would take inf steps of 0.001 s; the limit is 10,000,000"),
+        ({"timestep": 5e-324}, "would take inf steps"),
+        ({"road": {"type": "iso8608", "speed": 1e9}}, "[road] speed: input should be less than"),
+        ({"road": {"type": "bump", "speed": 1e308}}, "[road] speed: input should be less than"),
+        ({"road": {"type": "iso8608", "dx": 1e-300}}, "[road] dx: input should be greater than"),
+        (
+            {"duration": 9000.0, "road": {"type": "iso8608", "speed": 100.0, "dx": 0.001}},
+            "[road] an ISO 8608 road of 9e+05 m at dx = 0.001 m is 9e+08 samples per track",
+        ),
+        ({"road": {"type": "sine", "amplitude": 1e308}}, "[road] amplitude: input should be"),
+        ({"road": {"type": "pothole", "depth": 1e308}}, "[road] depth: input should be less"),
+        ({"road": {"type": "sine", "omega": 1e308}}, "[road] omega 1e+308 rad/s is at or above"),
+        (
+            {"duration": 1.0, "settle": 0.0, "road": {"type": "bump", "start": 5.0}},
+            "[road] start 5 s: the bump reaches the front wheels after the run ends",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key(data: dict, fragment: str) -> None:

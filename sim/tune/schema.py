@@ -45,13 +45,14 @@ import pydantic
 from models.damper import DAMPER_MODES, TOPOLOGIES
 from models.errors import UserError
 from models.schema import Schema, read_toml, validate
-from sim.road import ISO8608_CLASSES
+from sim.road import ISO8608_CLASSES, MAX_SPEED
 from sim.tune.spaces import TUNABLE, Space, space_for
 
 OBJECTIVES: tuple[str, ...] = ("comfort", "road_holding")
 """The two objectives, in the order the study minimises them (see :mod:`sim.tune.objective`)."""
 
 Positive = Annotated[float, pydantic.Field(gt=0)]
+Speed = Annotated[float, pydantic.Field(gt=0, le=MAX_SPEED)]
 NonEmpty = pydantic.Field(min_length=1)
 
 
@@ -140,7 +141,7 @@ class RoadGrid(Schema):
     model_config = STRICT
 
     road_class: Annotated[list[Literal[tuple(ISO8608_CLASSES)]], NonEmpty]  # type: ignore[valid-type]
-    speed: Annotated[list[Positive], NonEmpty] = pydantic.Field(default_factory=lambda: [20.0])
+    speed: Annotated[list[Speed], NonEmpty] = pydantic.Field(default_factory=lambda: [20.0])
     seed: Annotated[list[Annotated[int, pydantic.Field(ge=0)]], NonEmpty] = pydantic.Field(
         default_factory=lambda: [0]
     )
