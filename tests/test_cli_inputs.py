@@ -410,3 +410,17 @@ def test_a_misspelt_required_key_is_named_as_typed(run_cli, tmp_path) -> None:
     sweep.write_text('[grid]\ncontroler = ["passive"]\nroad_class = ["B"]\n')
     line = one_line(run_cli("sweep", str(sweep), "--out", str(tmp_path / "o")))
     assert "[grid] controler: unknown key (did you mean 'controller'?)" in line
+
+
+def test_an_overflowing_run_is_its_divergence_line_alone(run_cli, tmp_path) -> None:
+    """c_sky = 1e308 overflows numpy in the controller: the divergence check's one line,
+    with no RuntimeWarning from numpy printed before it."""
+    import warnings
+
+    path = tmp_path / "s.toml"
+    path.write_text(SHORT + '[controller]\nname = "skyhook"\nc_sky = 1e308\n')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        line = one_line(run_cli("simulate", str(path), "--out", str(tmp_path / "o")), code=1)
+    assert line.startswith("suspension: error: simulation diverged at t = ")
+    assert [w for w in caught if issubclass(w.category, RuntimeWarning)] == []
