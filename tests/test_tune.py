@@ -99,6 +99,8 @@ def client():
         ({"tune": {"controllers": ["add", "add"]}}, "lists a value twice"),
         ({"tune": {"controllers": ["add"], "damper": "magic"}}, "[tune] damper: input should be"),
         ({"tune": {"controllers": ["add"], "max_travel": -0.1}}, "[tune] max_travel: input should"),
+        ({"tune": {"controllers": ["add"], "max_travel": 80.0}}, "[tune] max_travel: input should"),
+        ({"train": {"road_class": ["C"], "speed": [120.0]}}, "[train.speed] 0: input should be"),
         ({"tune": {"controllers": ["add"], "objectives": ["comfort"]}}, "must be both of"),
         ({"tune": {"controllers": ["add"], "settle": 5.0, "duration": 1.0}}, "[tune] settle (5 s)"),
         ({"train": {"road_class": ["Z"]}}, "[train.road_class] 0: input should be 'A'"),

@@ -87,7 +87,8 @@ class TuneSettings(Schema):
         control_rate: controller calls per second, Hz.
         objectives: both of :data:`OBJECTIVES` (their order is fixed).
         max_travel: constraint: the peak suspension travel over every corner
-            and training road must not exceed it, m.
+            and training road must not exceed it, m (at most 1 m, the longest
+            free travel a stop allows: 80 meant as mm is refused).
         seed: the samplers' seed.
         batch: trials asked of each controller's sampler at a time; the study
             is reproducible for any worker count because every trial of a
@@ -109,7 +110,7 @@ class TuneSettings(Schema):
     objectives: list[Literal[OBJECTIVES]] = pydantic.Field(  # type: ignore[valid-type]
         default_factory=lambda: list(OBJECTIVES)
     )
-    max_travel: Positive = 0.08
+    max_travel: Annotated[float, pydantic.Field(gt=0, le=1.0)] = 0.08
     seed: Annotated[int, pydantic.Field(ge=0)] = 0
     batch: Annotated[int, pydantic.Field(ge=1, le=1000)] = 8
 
