@@ -192,7 +192,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from sim.metrics import trajectory_metrics, validity_warning
-    from sim.outputs import check_output_folder, terminate_as_exit, write_json
+    from sim.outputs import check_output_folder, output_set, terminate_as_exit, write_json
     from sim.plots import overview_figure
     from sim.scenario import Scenario, simulate
 
@@ -207,11 +207,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     warning = validity_warning(traj, metrics)  # flagged beside the numbers, then explained
     note = "outside the linear model's validity" if warning else ""
     flag = f" [{note}]" if note else ""
-    traj.save(out / "trajectory.npz")
-    write_json(
-        out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
-    )
-    overview_figure(traj, out / "overview.png", note=note)
+    with output_set():  # the three files of this run, or the old ones: never a mix
+        traj.save(out / "trajectory.npz")
+        write_json(
+            out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
+        )
+        overview_figure(traj, out / "overview.png", note=note)
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "
         f"Wk {metrics['body_acc_wk_rms']:.3f} m/s² ({metrics['comfort']}){flag}; wrote {out}/"

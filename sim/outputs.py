@@ -8,12 +8,19 @@ fails or is interrupted (Ctrl-C, or SIGTERM once :func:`terminate_as_exit`
 is installed); one left by a process that no longer exists (a ``kill -9``)
 is removed by the next write of the same file.
 
+A command that writes several files that belong together (``simulate``'s
+trajectory, metrics and figure) writes them inside :func:`output_set`: each
+file is written to its temporary name as usual, and the renames wait until
+the set is complete, so a failure or an interrupt before that leaves every
+old file in place, never a mix of new and old.
+
 JSON is strict (RFC 8259): a NaN or an infinity is written as ``null``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import json
 import math
 import os
@@ -100,11 +107,71 @@ def fsync_directory(folder: str | Path) -> None:
         os.close(fd)
 
 
+_STAGED: contextvars.ContextVar[list[tuple[Path, Path]] | None] = contextvars.ContextVar(
+    "_STAGED", default=None
+)
+
+
+@contextlib.contextmanager
+def output_set() -> Iterator[None]:
+    """Write the files of one result together: every :func:`write_atomic` inside keeps
+    its complete temporary file, and they are renamed over their targets when the
+    block ends without an error.
+
+    On an error or an interrupt inside the block the temporary files are
+    removed and every old file stays. If a rename fails (a target that cannot
+    be replaced), the files already renamed are put back from hard links made
+    beforehand, so the set is still the old one (where the file system has no
+    hard links, the files renamed before the failure stay new).
+    """
+    staged: list[tuple[Path, Path]] = []
+    token = _STAGED.set(staged)
+    try:
+        yield
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        _STAGED.reset(token)
+    _commit(staged)
+
+
+def _commit(staged: list[tuple[Path, Path]]) -> None:
+    """Rename every staged temporary file over its target, or none (see :func:`output_set`)."""
+    backups: dict[Path, Path] = {}
+    done: list[Path] = []
+    try:
+        for tmp, path in staged:
+            if path.exists():
+                backup = tmp.with_name(tmp.name + ".old")
+                with contextlib.suppress(OSError):
+                    os.link(path, backup)
+                    backups[path] = backup
+        for tmp, path in staged:
+            os.replace(tmp, path)
+            done.append(path)
+    except BaseException:
+        for path in done:
+            if path in backups:
+                with contextlib.suppress(OSError):
+                    os.replace(backups.pop(path), path)
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        for backup in backups.values():
+            backup.unlink(missing_ok=True)
+    for folder in {path.parent for _, path in staged}:
+        fsync_directory(folder)
+
+
 def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool = False) -> Path:
-    """Create ``path`` atomically; ``write(handle)`` fills the temporary file.
+    """Create ``path`` atomically; ``write(handle)`` fills the temporary file (inside
+    :func:`output_set`, the rename waits for the set).
 
     Returns:
-        The path written.
+        The path written (or to be written, inside a set).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -118,6 +185,10 @@ def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, FILE_MODE)
+        staged = _STAGED.get()
+        if staged is not None:
+            staged.append((Path(tmp), path))
+            return path
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -19,6 +19,7 @@ from sim.outputs import (
     check_output_file,
     check_output_folder,
     json_text,
+    output_set,
     remove_stale_temporaries,
     write_json,
     write_text,
@@ -165,3 +166,67 @@ def test_bad_output_files_are_refused(tmp_path) -> None:
         check_output_file("")
     assert check_output_file(tmp_path / "new" / "results.md") == tmp_path / "new" / "results.md"
     assert not (tmp_path / "new").exists()
+
+
+def _old_set(folder: Path) -> dict[str, bytes]:
+    folder.mkdir()
+    for name in ("a.txt", "b.json", "c.txt"):
+        (folder / name).write_text(f"old {name}")
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+def _write_set(folder: Path) -> None:
+    with output_set():
+        write_text(folder / "a.txt", "new a")
+        write_json(folder / "b.json", {"new": True})
+        write_text(folder / "c.txt", "new c")
+
+
+def test_an_output_set_is_all_new_or_all_old(tmp_path, monkeypatch) -> None:
+    """The renames wait for the whole set: an error while writing it, or a rename that
+    fails half way (a target that cannot be replaced), leaves every old file and no
+    temporary behind."""
+    folder = tmp_path / "out"
+    old = _old_set(folder)
+    with pytest.raises(RuntimeError), output_set():  # the third file never comes
+        write_text(folder / "a.txt", "new a")
+        write_json(folder / "b.json", {"new": True})
+        raise RuntimeError("the figure failed")
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
+    real_replace = os.replace
+
+    def refuse_c(src, dst):
+        if Path(dst).name == "c.txt":
+            raise PermissionError(1, "Operation not permitted", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(outputs.os, "replace", refuse_c)
+    with pytest.raises(PermissionError):
+        _write_set(folder)  # a and b were renamed first, then put back
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
+    monkeypatch.setattr(outputs.os, "replace", real_replace)
+    _write_set(folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["a.txt", "b.json", "c.txt"]
+    assert (folder / "c.txt").read_text() == "new c"
+
+
+def test_simulate_keeps_the_old_run_when_its_figure_fails(run_cli, tmp_path, monkeypatch) -> None:
+    """The audit's case: overview.png could not be replaced; trajectory.npz and
+    metrics.json were already the new run's. Now all three stay the old run's."""
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('engine = "linear"\nduration = 0.6\nsettle = 0.2\n')
+    out = tmp_path / "o"
+    assert run_cli("simulate", str(scenario), "--out", str(out)).returncode == 0
+    old = {p.name: p.read_bytes() for p in out.iterdir()}
+    scenario.write_text('engine = "linear"\nduration = 0.8\nsettle = 0.2\n')
+    real_replace = os.replace
+
+    def refuse_figure(src, dst):
+        if Path(dst).name == "overview.png":
+            raise PermissionError(1, "Operation not permitted", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(outputs.os, "replace", refuse_figure)
+    result = run_cli("simulate", str(scenario), "--out", str(out))
+    assert result.returncode == 1 and "overview.png" in result.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == old
