@@ -44,7 +44,7 @@ import pydantic
 from models.conventions import N_CORNERS
 from models.errors import UserError
 from models.mr_damper import MRDamper, MRDamperParams
-from models.schema import Schema
+from models.schema import Schema, nested_error
 
 DamperModeName = Literal["ideal", "clipped", "mr"]
 DAMPER_MODES: tuple[str, ...] = get_args(DamperModeName)
@@ -98,7 +98,7 @@ class DamperSpec(Schema):
             try:
                 load_device(device)
             except UserError as exc:
-                raise ValueError(str(exc)) from None
+                raise nested_error(exc) from None
         return device
 
     @pydantic.model_validator(mode="after")

@@ -147,6 +147,10 @@ def device_from_mapping(
         UserError: unknown model, unknown key, missing or invalid value (one line).
     """
     model = data.get("model")
+    if model is None:
+        raise UserError(
+            f"{source}: model: missing (required: one of {', '.join(map(repr, SCHEMAS))})"
+        )
     if model not in SCHEMAS:
         raise UserError(
             f"{source}: model: must be one of {', '.join(map(repr, SCHEMAS))}, got {model!r}"

@@ -18,6 +18,7 @@ from typing import Any, ClassVar, TypeVar
 
 import annotated_types
 import pydantic
+import pydantic_core
 
 from models.errors import UserError
 
@@ -121,6 +122,17 @@ def _union_branch(part: int | str) -> bool:
     return part[:1].isupper() and any(c.islower() for c in part)
 
 
+NESTED = "nested_file"
+"""The error type of :func:`nested_error`: its message already says what was given."""
+
+
+def nested_error(exc: UserError) -> pydantic_core.PydanticCustomError:
+    """A field's error that is another file's one-line message (a device file a
+    scenario names), raised from the field's validator: reported as it stands,
+    without the field's own value appended (the path, which the message names)."""
+    return pydantic_core.PydanticCustomError(NESTED, "{message}", {"message": str(exc)})
+
+
 def key_path(loc: tuple[int | str, ...]) -> str:
     """``("road", "amplitude")`` as ``[road] amplitude``; ``("duration",)`` as ``duration``
     (union branch names such as ``MRDamperParams`` left out)."""
@@ -177,7 +189,7 @@ def one_line(exc: pydantic.ValidationError, *, source: str, prefix: tuple[str, .
         problem = problem.removeprefix("value error, ")
         if (
             "input" in first
-            and kind not in ("union_tag_invalid",)
+            and kind not in ("union_tag_invalid", NESTED)
             and not isinstance(first["input"], Mapping)
         ):
             problem += f", got {first['input']!r}"

@@ -61,6 +61,15 @@ def test_a_device_needs_mode_mr_and_a_file_that_loads(tmp_path, device_file) -> 
     with pytest.raises(UserError, match="not found") as info:
         Scenario.from_toml(_scenario_file(tmp_path, "devices/missing.toml"))
     assert "\n" not in str(info.value)
+    # A device file's own message, as it stands: no ", got <the path>" after it (it was
+    # there twice), and a missing model is "missing", not "got None".
+    (tmp_path / "devices").mkdir(exist_ok=True)
+    (tmp_path / "devices" / "empty.toml").write_text("")
+    with pytest.raises(UserError) as info:
+        Scenario.from_toml(_scenario_file(tmp_path, "devices/empty.toml"))
+    assert str(info.value).endswith(
+        "empty.toml': model: missing (required: one of 'algebraic', 'bouc-wen')"
+    ), info.value
 
 
 def test_a_sweep_gives_its_device_to_every_mr_case(tmp_path, device_file) -> None:

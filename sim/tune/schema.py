@@ -64,7 +64,7 @@ wrong types, never read as 1.0, 2, 1 and true); an integer is a float."""
 
 def _unique(values: list[Any]) -> list[Any]:
     if len(set(values)) != len(values):
-        raise ValueError(f"lists a value twice: {values}")
+        raise ValueError("lists a value twice")  # the message appends the list
     return values
 
 
