@@ -80,6 +80,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _trial_count(text: str) -> int:
+    """``--trials``: as the tune file's ``trials``, 1 to 100,000."""
+    from sim.tune.schema import MAX_TRIALS
+
+    value = _positive_int(text)
+    if value > MAX_TRIALS:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_TRIALS:,}, got {text}")
+    return value
+
+
 REPRODUCE_FILES = (
     "metrics.json",
     "metrics.md",
@@ -560,7 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
     tune = sub.add_parser("tune", help="tune controllers on Optuna and Dask: fronts and picks")
     tune.add_argument("tune", metavar="TUNE.toml")
     tune.add_argument("--out", required=True, help="study folder (a rerun continues the study)")
-    tune.add_argument("--trials", type=int, help="trials per controller (default the file's)")
+    tune.add_argument(
+        "--trials", type=_trial_count, help="trials per controller (default the file's)"
+    )
     _add_cluster_options(tune)
     tune.add_argument("--force", action="store_true", help="delete the folder's study first")
     tune.add_argument("--tuning-md", metavar="PATH", help="splice tuning.md into this document")
@@ -580,7 +592,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ["MUJOCO_GL"] = "glfw"  # the interactive viewer needs a window, not EGL
     select_backend()  # MUJOCO_GL (default egl) before anything imports mujoco
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # argparse reports these against the top-level parser: name the sub-command
+        sub = f"suspension {args.command}"
+        parser.exit(
+            EXIT_USAGE,
+            f"{sub}: error: unrecognized arguments: {' '.join(extra)} (see {sub} --help)\n",
+        )
     code = _run(args)
     if as_program:
         # The process exits next: out of the collector's reach, the objects of the

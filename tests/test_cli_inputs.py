@@ -391,8 +391,13 @@ def test_a_linear_run_outside_its_validity_is_flagged_beside_its_numbers(
         (("reproduce", "--duration", "nan"), "got nan"),
         (("rig", "--model", "bouc-wen", "--device", "d.toml", "--out", "r.csv"), "not allowed"),
         (("bogus",), "invalid choice: 'bogus'"),
+        (
+            ("simulate", "scenarios/paper.toml", "--out", "o", "--bogus"),
+            "suspension simulate: error: unrecognized arguments: --bogus (see suspension simulate",
+        ),
+        (("tune", "t.toml", "--out", "t", "--trials", "1000000"), "must be at most 100,000"),
     ],
-    ids=["fps", "frequencies", "duration", "model_and_device", "command"],
+    ids=["fps", "frequencies", "duration", "model_and_device", "command", "unknown", "trials"],
 )
 def test_a_bad_argument_is_one_line_naming_the_command(args, fragment, capsys) -> None:
     """argparse's own errors too: one line with where to look (no usage block), exit 2."""
@@ -424,3 +429,12 @@ def test_an_overflowing_run_is_its_divergence_line_alone(run_cli, tmp_path) -> N
         line = one_line(run_cli("simulate", str(path), "--out", str(tmp_path / "o")), code=1)
     assert line.startswith("suspension: error: simulation diverged at t = ")
     assert [w for w in caught if issubclass(w.category, RuntimeWarning)] == []
+
+
+def test_an_empty_mujoco_gl_is_the_default_backend() -> None:
+    """MUJOCO_GL set but empty was taken for glfw (mujoco's own default), not egl."""
+    from helpers import fresh_python
+
+    code = "from sim.render.gl import select_backend; print(select_backend())"
+    assert fresh_python(code, MUJOCO_GL="").strip() == "egl"
+    assert fresh_python(code, MUJOCO_GL="  ").strip() == "egl"

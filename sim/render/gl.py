@@ -84,7 +84,9 @@ def select_backend() -> str:
     if "mujoco" in sys.modules:
         _state["backend"] = os.environ.get("MUJOCO_GL", "").strip().lower() or "glfw"
         return _state["backend"]
-    backend = os.environ.setdefault("MUJOCO_GL", DEFAULT_BACKEND).strip().lower()
+    if not os.environ.get("MUJOCO_GL", "").strip():  # unset or empty: the default
+        os.environ["MUJOCO_GL"] = DEFAULT_BACKEND
+    backend = os.environ["MUJOCO_GL"].strip().lower()
     _state["backend"] = backend
     groups = _LIBRARIES.get(backend, ())
     if backend in _OFF:

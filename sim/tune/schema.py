@@ -51,6 +51,9 @@ from sim.tune.spaces import TUNABLE, Space, space_for
 OBJECTIVES: tuple[str, ...] = ("comfort", "road_holding")
 """The two objectives, in the order the study minimises them (see :mod:`sim.tune.objective`)."""
 
+MAX_TRIALS = 100_000
+"""The most trials per controller a tune file or ``--trials`` asks for."""
+
 Positive = Annotated[float, pydantic.Field(gt=0)]
 Speed = Annotated[float, pydantic.Field(gt=0, le=MAX_SPEED)]
 NonEmpty = pydantic.Field(min_length=1)
@@ -102,7 +105,7 @@ class TuneSettings(Schema):
     topology: Literal[TOPOLOGIES] = "parallel"  # type: ignore[valid-type]
     device: str | None = None
     engine: Literal["linear", "lumped", "mujoco"] = "linear"
-    trials: Annotated[int, pydantic.Field(ge=1, le=100_000)] = 60
+    trials: Annotated[int, pydantic.Field(ge=1, le=MAX_TRIALS)] = 60
     duration: Positive = 10.0
     settle: Annotated[float, pydantic.Field(ge=0)] = 2.0
     timestep: Positive = 0.001
