@@ -70,8 +70,9 @@ def rig_records(
 
     Raises:
         UserError: a non-positive frequency, amplitude, rate or cycle count,
-            negative noise, a rate not above twice the highest frequency, or more
-            than :data:`MAX_SAMPLES` samples.
+            noise that is negative or not finite, a negative or non-integer seed, no
+            levels, a rate not above twice the highest frequency, or more than
+            :data:`MAX_SAMPLES` samples.
     """
     bouc_wen = isinstance(params, SpencerParams)
     model = "bouc-wen" if bouc_wen else "algebraic"
@@ -84,21 +85,34 @@ def rig_records(
     ):
         if not values or not all(math.isfinite(v) and v > 0 for v in values):
             raise UserError(f"rig: every {what} must be a positive number, got {list(values)}")
-    if not (noise >= 0 and displacement_noise >= 0) or not levels:
-        raise UserError("rig: noise must be >= 0 and at least one level given")
+    for flag, value, unit in (
+        ("--noise", noise, "a fraction of each record's RMS force"),
+        ("--displacement-noise", displacement_noise, "m"),
+    ):
+        if not (math.isfinite(value) and value >= 0):
+            raise UserError(f"rig: {flag} must be a finite number >= 0 ({unit}), got {value}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise UserError(f"rig: --seed must be a whole number >= 0, got {seed!r}")
+    if not levels:
+        raise UserError("rig: no levels given (--levels)")
     if sample_rate <= 2.0 * max(frequencies):
         raise UserError(
             f"rig: a sample rate of {sample_rate:g}/s cannot record a {max(frequencies):g} Hz "
             "test (it must be more than twice the highest frequency)"
         )
-    samples = (
-        len(levels)
-        * len(amplitudes)
-        * sum(round(cycles * sample_rate / f) + 1 for f in frequencies)
-    )
-    if samples > MAX_SAMPLES:
+    # Counted in floats first: --cycles or --rate near the float limit make the count
+    # infinite (round() of it would overflow); the cap refuses them before any work.
+    samples = len(levels) * len(amplitudes) * sum(cycles * sample_rate / f + 1 for f in frequencies)
+    if samples < 1e18:
+        samples = (
+            len(levels)
+            * len(amplitudes)
+            * sum(round(cycles * sample_rate / f) + 1 for f in frequencies)
+        )
+    if not samples <= MAX_SAMPLES:
+        shown = f"{samples:,.0f}" if samples < 1e15 else f"{samples:.3g}"
         raise UserError(
-            f"rig: the tests would take {samples:,} samples, more than {MAX_SAMPLES:,}: "
+            f"rig: the tests would take {shown} samples, more than {MAX_SAMPLES:,}: "
             "lower the sample rate, the cycles or the number of tests"
         )
     rng = np.random.default_rng(seed)

@@ -115,6 +115,36 @@ def test_rig_is_seeded_and_noise_has_its_size() -> None:
     assert rel_rms([r.force for r in a], clean) == pytest.approx(NOISE, rel=0.03)
 
 
+def rig_refusal(tmp_path, capsys, *args: str) -> str:
+    """``suspension rig --out r.csv ARGS`` in this process: its one stderr line, having
+    checked exit status 2 and that no file was written."""
+    out = tmp_path / "r.csv"
+    try:
+        code = main(["rig", "--out", str(out), *args])
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert not out.exists()
+    return err
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (("--seed", "-1"), "--seed must be a whole number >= 0, got -1"),
+        (("--cycles", "1e308"), "would take inf samples, more than 20,000,000"),
+        (("--rate", "1e308"), "would take inf samples, more than 20,000,000"),
+        (("--noise", "nan"), "--noise must be a finite number >= 0"),
+        (("--displacement-noise=-1e-3",), "--displacement-noise must be a finite number >= 0"),
+    ],
+    ids=["seed", "cycles", "rate", "noise", "displacement_noise"],
+)
+def test_bad_rig_flags_are_one_line_exit_2(tmp_path, capsys, args, fragment) -> None:
+    err = rig_refusal(tmp_path, capsys, *args)
+    assert fragment in err, err
+
+
 # --- the fits -------------------------------------------------------------------------------
 
 
