@@ -58,6 +58,16 @@ BOUC_WEN_STEP = 2e-4
 and 6.4e-4 at 1e-4 s (tested in ``tests/test_damper_fit.py``). 2e-4 s halves
 the fit time for an error ten times below a 2 % sensor noise."""
 
+# What a damper test rig does, in SI units: data beyond these is a unit slip (mm for m,
+# mA for A, kN for N), refused by the rig and by ``fit-damper`` with one line.
+MAX_DISPLACEMENT = 0.5
+"""Largest |displacement| (extension), m. A car damper's whole stroke is under about
+0.3 m; 0.5 m is past any of them, and 10 mm written in mm is 10."""
+MAX_VELOCITY = 10.0
+"""Largest |velocity|, m/s. Damper rigs test to about 1.5 m/s (race dampers to about
+5 m/s); the algebraic model's ``v0`` is bounded here too. A velocity in mm/s, or
+differentiated from a displacement in mm, is 1000 times the m/s."""
+
 
 @dataclasses.dataclass(frozen=True)
 class Record:
@@ -582,6 +592,8 @@ __all__ = [
     "ALGEBRAIC_FREE",
     "BOUC_WEN_FREE",
     "BOUC_WEN_STEP",
+    "MAX_DISPLACEMENT",
+    "MAX_VELOCITY",
     "MODELS",
     "FitResult",
     "Record",

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models.damper_fit import Record
+from models.damper_fit import MAX_DISPLACEMENT, MAX_VELOCITY, Record
 from models.errors import UserError
 from models.mr_damper import MRDamper, MRDamperParams, SpencerBoucWen, SpencerParams
 
@@ -34,6 +34,11 @@ DEFAULT_FREQUENCIES = (2.0, 3.5, 5.0)
 DEFAULT_AMPLITUDES = (0.005, 0.01)
 """m; peak rates 0.06-0.31 m/s."""
 
+
+MAX_FREQUENCY = 100.0
+"""Highest test frequency, Hz: damper rigs test to a few tens of Hz (a car's wheel hop
+is at 10-15 Hz); above 100 Hz the number is more likely a slip (an angular frequency,
+rad/s, of a fast test is still below it)."""
 
 MAX_SAMPLES = 20_000_000
 """Most samples one ``rig`` call makes (about 1.5 GB of CSV, several GB while made)."""
@@ -55,8 +60,9 @@ def rig_records(
 
     Args:
         params: the device (:class:`MRDamperParams` or :class:`SpencerParams`).
-        frequencies: Hz.
-        amplitudes: displacement amplitudes, m.
+        frequencies: Hz, at most :data:`MAX_FREQUENCY`.
+        amplitudes: displacement amplitudes, m, at most
+            :data:`~models.damper_fit.MAX_DISPLACEMENT`.
         levels: currents (A) or voltages (V); default :data:`DEFAULT_LEVELS`.
         cycles: cycles per record.
         sample_rate: samples per second, Hz.
@@ -69,22 +75,44 @@ def rig_records(
         displacement, exact velocity) and the noise-free forces, N, per record.
 
     Raises:
-        UserError: a non-positive frequency, amplitude, rate or cycle count,
-            noise that is negative or not finite, a negative or non-integer seed, no
-            levels, a rate not above twice the highest frequency, or more than
-            :data:`MAX_SAMPLES` samples.
+        UserError: a non-positive frequency, amplitude, rate or cycle count; a
+            frequency above :data:`MAX_FREQUENCY`, an amplitude above
+            :data:`~models.damper_fit.MAX_DISPLACEMENT` or a peak rate above
+            :data:`~models.damper_fit.MAX_VELOCITY`; noise that is negative or
+            not finite; a negative or non-integer seed; no levels; a rate not
+            above twice the highest frequency; more than :data:`MAX_SAMPLES`
+            samples; a force or displacement made that is not finite.
     """
     bouc_wen = isinstance(params, SpencerParams)
     model = "bouc-wen" if bouc_wen else "algebraic"
     levels = DEFAULT_LEVELS[model] if levels is None else tuple(levels)
-    for what, values in (
-        ("frequency", frequencies),
-        ("amplitude", amplitudes),
-        ("sample rate", [sample_rate]),
-        ("cycles", [cycles]),
+    for flag, values, unit in (
+        ("--frequencies", frequencies, "Hz"),
+        ("--amplitudes", amplitudes, "m"),
+        ("--rate", [sample_rate], "samples/s"),
+        ("--cycles", [cycles], "per record"),
     ):
         if not values or not all(math.isfinite(v) and v > 0 for v in values):
-            raise UserError(f"rig: every {what} must be a positive number, got {list(values)}")
+            raise UserError(
+                f"rig: {flag} must be positive finite numbers ({unit}), got {list(values)}"
+            )
+    if max(frequencies) > MAX_FREQUENCY:
+        raise UserError(
+            f"rig: --frequencies {max(frequencies):g} Hz is above {MAX_FREQUENCY:g} Hz: damper "
+            "rigs test to a few tens of Hz (frequencies are in Hz, not rad/s)"
+        )
+    if max(amplitudes) > MAX_DISPLACEMENT:
+        raise UserError(
+            f"rig: --amplitudes {max(amplitudes):g} m is above {MAX_DISPLACEMENT:g} m, longer "
+            "than a car damper's whole stroke (amplitudes are in m: 10 mm is 0.01)"
+        )
+    peak = 2.0 * math.pi * max(frequencies) * max(amplitudes)
+    if peak > MAX_VELOCITY:
+        raise UserError(
+            f"rig: --amplitudes {max(amplitudes):g} m at --frequencies {max(frequencies):g} Hz is "
+            f"a peak rate of {peak:.3g} m/s, above the {MAX_VELOCITY:g} m/s of any damper rig "
+            "(lower the amplitude or the frequency)"
+        )
     for flag, value, unit in (
         ("--noise", noise, "a fraction of each record's RMS force"),
         ("--displacement-noise", displacement_noise, "m"),
@@ -134,8 +162,16 @@ def rig_records(
                 else:
                     force = MRDamper(params).force(np.full(n, level), v)
                 rms = float(np.sqrt(np.mean(force**2)))
-                noisy = force + noise * rms * rng.standard_normal(n)
-                x_meas = x + displacement_noise * rng.standard_normal(n)
+                with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+                    noisy = force + noise * rms * rng.standard_normal(n)
+                    x_meas = x + displacement_noise * rng.standard_normal(n)
+                if not (np.all(np.isfinite(noisy)) and np.all(np.isfinite(x_meas))):
+                    # a device file or a noise level the float range cannot hold
+                    raise UserError(
+                        f"rig: the test at level {level:g}, {freq:g} Hz, {amp:g} m gives a "
+                        "force or displacement that is not a finite number (check the device "
+                        "and the noise)"
+                    )
                 records.append(Record(t=t + t_start, x=x_meas, v=v, force=noisy, level=level))
                 clean.append(force)
                 t_start += t[-1] + 1.0 / sample_rate
@@ -172,6 +208,7 @@ __all__ = [
     "DEFAULT_AMPLITUDES",
     "DEFAULT_FREQUENCIES",
     "DEFAULT_LEVELS",
+    "MAX_FREQUENCY",
     "rig_records",
     "write_csv",
 ]

@@ -129,17 +129,32 @@ def rig_refusal(tmp_path, capsys, *args: str) -> str:
     return err
 
 
-@pytest.mark.parametrize(
-    ("args", "fragment"),
-    [
-        (("--seed", "-1"), "--seed must be a whole number >= 0, got -1"),
-        (("--cycles", "1e308"), "would take inf samples, more than 20,000,000"),
-        (("--rate", "1e308"), "would take inf samples, more than 20,000,000"),
-        (("--noise", "nan"), "--noise must be a finite number >= 0"),
-        (("--displacement-noise=-1e-3",), "--displacement-noise must be a finite number >= 0"),
-    ],
-    ids=["seed", "cycles", "rate", "noise", "displacement_noise"],
-)
+RIG_REFUSALS = {
+    "seed": (("--seed", "-1"), "--seed must be a whole number >= 0, got -1"),
+    "cycles": (("--cycles", "1e308"), "would take inf samples, more than 20,000,000"),
+    "rate": (("--rate", "1e308"), "would take inf samples, more than 20,000,000"),
+    "noise": (("--noise", "nan"), "--noise must be a finite number >= 0"),
+    "displacement_noise": (
+        ("--displacement-noise=-1e-3",),
+        "--displacement-noise must be a finite number >= 0",
+    ),
+    # metres of stroke: 1e308 m made NaN forces and infinite rates, 10 (mm?) ran
+    "amplitude_huge": (("--amplitudes", "1e308"), "--amplitudes 1e+308 m is above 0.5 m"),
+    "amplitude_mm": (("--amplitudes", "10"), "(amplitudes are in m: 10 mm is 0.01)"),
+    "frequency": (
+        ("--frequencies", "2,500", "--rate", "5000"),
+        "--frequencies 500 Hz is above 100 Hz",
+    ),
+    "peak_rate": (
+        ("--amplitudes", "0.4", "--frequencies", "50", "--rate", "5000"),
+        "a peak rate of 126 m/s, above the 10 m/s",
+    ),
+    "force_inf": (("--noise", "1e308"), "not a finite number"),
+    "displacement_inf": (("--displacement-noise", "1e308"), "not a finite number"),
+}
+
+
+@pytest.mark.parametrize(("args", "fragment"), RIG_REFUSALS.values(), ids=RIG_REFUSALS.keys())
 def test_bad_rig_flags_are_one_line_exit_2(tmp_path, capsys, args, fragment) -> None:
     err = rig_refusal(tmp_path, capsys, *args)
     assert fragment in err, err
