@@ -361,9 +361,10 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
 
     check_output_file(args.out, what="rig CSV file")
+    level_max = None  # the device's own (rig_records)
     if args.device is not None:
         device = load_device(args.device)
-        params, input_name = device.params, device.input
+        params, input_name, level_max = device.params, device.input, device.u_max
     elif args.model == "bouc-wen":
         params, input_name = SpencerParams.published(), "voltage"
     else:
@@ -373,6 +374,7 @@ def _cmd_rig(args: argparse.Namespace) -> int:
         frequencies=args.frequencies or DEFAULT_FREQUENCIES,
         amplitudes=args.amplitudes or DEFAULT_AMPLITUDES,
         levels=args.levels,
+        level_max=level_max,
         cycles=args.cycles,
         sample_rate=args.rate,
         noise=args.noise,
@@ -557,7 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--frequencies", type=_float_list, metavar="F1,F2", help="Hz (2,3.5,5)")
     rig.add_argument("--amplitudes", type=_float_list, metavar="A1,A2", help="m (0.005,0.01)")
     rig.add_argument("--levels", type=_float_list, metavar="L1,L2",
-                     help="currents A (0,0.5,1,1.5,2) or voltages V (0,0.75,1.5,2.25)")  # fmt: skip
+                     help="currents A (0,0.5,1,1.5,2) or voltages V (0,0.75,1.5,2.25), "
+                     "from 0 to the device's limit (default: evenly to it)")  # fmt: skip
     rig.add_argument("--cycles", type=_positive_float, default=2.0, help="per record (2)")
     rig.add_argument("--rate", type=_positive_float, default=2000.0, help="samples/s (2000)")
     rig.add_argument("--noise", type=float, default=0.0,

@@ -28,7 +28,8 @@ from models.errors import UserError
 from models.mr_damper import MRDamper, MRDamperParams, SpencerBoucWen, SpencerParams
 
 DEFAULT_LEVELS = {"algebraic": (0.0, 0.5, 1.0, 1.5, 2.0), "bouc-wen": (0.0, 0.75, 1.5, 2.25)}
-"""Currents (A) and Spencer et al.'s voltages (V)."""
+"""Currents (A) of ``MRDamperParams()`` and Spencer et al.'s voltages (V): as many levels
+evenly from 0 to the device's input limit (:func:`default_levels`)."""
 DEFAULT_FREQUENCIES = (2.0, 3.5, 5.0)
 """Hz; with two cycles the longest record is 1 s (the Bouc-Wen fit's cost grows with it)."""
 DEFAULT_AMPLITUDES = (0.005, 0.01)
@@ -44,12 +45,31 @@ MAX_SAMPLES = 20_000_000
 """Most samples one ``rig`` call makes (about 1.5 GB of CSV, several GB while made)."""
 
 
+def input_limit(params: MRDamperParams | SpencerParams) -> float:
+    """The device's input limit when no device file gives one: ``i_max`` (A) of the
+    algebraic model, the device file's default ``u_max`` (Spencer et al.'s 2.25 V)
+    for Bouc-Wen."""
+    from models.device import BoucWenParamsSchema
+
+    if isinstance(params, SpencerParams):
+        return float(BoucWenParamsSchema.model_fields["u_max"].default)
+    return params.i_max
+
+
+def default_levels(model: str, level_max: float) -> tuple[float, ...]:
+    """As many levels as :data:`DEFAULT_LEVELS` gives ``model``, evenly from 0 to
+    ``level_max`` (A or V): :data:`DEFAULT_LEVELS` itself for the project's devices."""
+    n = len(DEFAULT_LEVELS[model])
+    return tuple(k * level_max / (n - 1) for k in range(n))
+
+
 def rig_records(
     params: MRDamperParams | SpencerParams,
     *,
     frequencies: Sequence[float] = DEFAULT_FREQUENCIES,
     amplitudes: Sequence[float] = DEFAULT_AMPLITUDES,
     levels: Sequence[float] | None = None,
+    level_max: float | None = None,
     cycles: float = 2.0,
     sample_rate: float = 2000.0,
     noise: float = 0.0,
@@ -63,7 +83,10 @@ def rig_records(
         frequencies: Hz, at most :data:`MAX_FREQUENCY`.
         amplitudes: displacement amplitudes, m, at most
             :data:`~models.damper_fit.MAX_DISPLACEMENT`.
-        levels: currents (A) or voltages (V); default :data:`DEFAULT_LEVELS`.
+        levels: currents (A) or voltages (V), each from 0 to ``level_max``;
+            default :func:`default_levels`.
+        level_max: the device's input limit, A or V (a device file's
+            ``u_max``); default :func:`input_limit`.
         cycles: cycles per record.
         sample_rate: samples per second, Hz.
         noise: force noise, as a fraction of each record's RMS force.
@@ -79,13 +102,18 @@ def rig_records(
             frequency above :data:`MAX_FREQUENCY`, an amplitude above
             :data:`~models.damper_fit.MAX_DISPLACEMENT` or a peak rate above
             :data:`~models.damper_fit.MAX_VELOCITY`; noise that is negative or
-            not finite; a negative or non-integer seed; no levels; a rate not
+            not finite; a negative or non-integer seed; no levels, or one outside
+            0 to ``level_max``; a rate not
             above twice the highest frequency; more than :data:`MAX_SAMPLES`
             samples; a force or displacement made that is not finite.
     """
     bouc_wen = isinstance(params, SpencerParams)
     model = "bouc-wen" if bouc_wen else "algebraic"
-    levels = DEFAULT_LEVELS[model] if levels is None else tuple(levels)
+    if level_max is None:
+        level_max = input_limit(params)
+    if not (math.isfinite(level_max) and level_max > 0):
+        raise UserError(f"rig: the input limit must be a positive number, got {level_max}")
+    levels = default_levels(model, level_max) if levels is None else tuple(levels)
     for flag, values, unit in (
         ("--frequencies", frequencies, "Hz"),
         ("--amplitudes", amplitudes, "m"),
@@ -123,6 +151,13 @@ def rig_records(
         raise UserError(f"rig: --seed must be a whole number >= 0, got {seed!r}")
     if not levels:
         raise UserError("rig: no levels given (--levels)")
+    for level in levels:
+        if not 0.0 <= level <= level_max:  # NaN too
+            what = "currents in A, not mA" if not bouc_wen else "in the device's unit, V or A"
+            raise UserError(
+                f"rig: --levels {level:g} is outside 0 to {level_max:g}, the device's input range "
+                f"({'i_max' if not bouc_wen else 'u_max'}; levels are {what})"
+            )
     if sample_rate <= 2.0 * max(frequencies):
         raise UserError(
             f"rig: a sample rate of {sample_rate:g}/s cannot record a {max(frequencies):g} Hz "
@@ -209,6 +244,8 @@ __all__ = [
     "DEFAULT_FREQUENCIES",
     "DEFAULT_LEVELS",
     "MAX_FREQUENCY",
+    "default_levels",
+    "input_limit",
     "rig_records",
     "write_csv",
 ]

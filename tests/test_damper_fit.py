@@ -23,7 +23,7 @@ from models.device import device_from_mapping, device_toml, load_device, resolve
 from models.errors import UserError
 from models.mr_damper import MRDamperParams, SpencerParams
 from sim.cli import main
-from sim.rig import rig_records
+from sim.rig import DEFAULT_LEVELS, default_levels, rig_records
 
 NOISE = 0.02  # the issue's 2 % sensor noise (of each record's RMS force)
 # A smaller rig than the default for test speed: the Bouc-Wen fit's cost grows
@@ -115,6 +115,16 @@ def test_rig_is_seeded_and_noise_has_its_size() -> None:
     assert rel_rms([r.force for r in a], clean) == pytest.approx(NOISE, rel=0.03)
 
 
+def test_rig_default_levels_span_the_device_input_range() -> None:
+    quick = {"frequencies": (5.0,), "amplitudes": (0.01,), "cycles": 1.0}
+    levels = [r.level for r in rig_records(MRDamperParams(), **quick)[0]]
+    assert tuple(levels) == DEFAULT_LEVELS["algebraic"]  # the project's device: unchanged
+    # A 1 A device was tested at up to 2 A, beyond its coil; now evenly to its i_max
+    levels = [r.level for r in rig_records(MRDamperParams(i_max=1.0), **quick)[0]]
+    assert levels == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert default_levels("bouc-wen", 2.25) == DEFAULT_LEVELS["bouc-wen"]
+
+
 def rig_refusal(tmp_path, capsys, *args: str) -> str:
     """``suspension rig --out r.csv ARGS`` in this process: its one stderr line, having
     checked exit status 2 and that no file was written."""
@@ -151,6 +161,11 @@ RIG_REFUSALS = {
     ),
     "force_inf": (("--noise", "1e308"), "not a finite number"),
     "displacement_inf": (("--displacement-noise", "1e308"), "not a finite number"),
+    # currents in A, from 0 to the device's i_max (2 A), Spencer's voltages to u_max 2.25 V
+    "level_ma": (("--levels", "0,200"), "--levels 200 is outside 0 to 2, the device's input"),
+    "level_negative": (("--levels=-1,1",), "--levels -1 is outside 0 to 2"),
+    "level_nan": (("--levels", "0,nan"), "--levels nan is outside 0 to 2"),
+    "voltage_high": (("--model", "bouc-wen", "--levels", "0,3"), "--levels 3 is outside 0 to 2.25"),
 }
 
 
@@ -158,6 +173,13 @@ RIG_REFUSALS = {
 def test_bad_rig_flags_are_one_line_exit_2(tmp_path, capsys, args, fragment) -> None:
     err = rig_refusal(tmp_path, capsys, *args)
     assert fragment in err, err
+
+
+def test_rig_levels_stop_at_a_device_file_limit(tmp_path, capsys) -> None:
+    device = tmp_path / "d.toml"
+    device.write_text(device_toml(MRDamperParams(i_max=1.0), input_name="current"))
+    err = rig_refusal(tmp_path, capsys, "--device", str(device), "--levels", "0,1.5")
+    assert "--levels 1.5 is outside 0 to 1, the device's input range (i_max" in err
 
 
 # --- the fits -------------------------------------------------------------------------------
