@@ -319,8 +319,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _float_list(text: str) -> list[float]:
+    parts = [part.strip() for part in text.split(",")]
+    if not any(parts):  # '' silently meant the defaults
+        raise argparse.ArgumentTypeError("an empty list: give comma-separated numbers")
+    if "" in parts:  # '1,,2' silently dropped the gap
+        raise argparse.ArgumentTypeError(
+            f"an empty entry in {text!r} (two commas, or one at an end)"
+        )
     try:
-        return [float(part) for part in text.split(",") if part.strip()]
+        return [float(part) for part in parts]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"not a comma-separated list of numbers: {text!r}"
@@ -371,8 +378,8 @@ def _cmd_rig(args: argparse.Namespace) -> int:
         params, input_name = MRDamperParams(), "current"
     records, _ = rig_records(
         params,
-        frequencies=args.frequencies or DEFAULT_FREQUENCIES,
-        amplitudes=args.amplitudes or DEFAULT_AMPLITUDES,
+        frequencies=DEFAULT_FREQUENCIES if args.frequencies is None else args.frequencies,
+        amplitudes=DEFAULT_AMPLITUDES if args.amplitudes is None else args.amplitudes,
         levels=args.levels,
         level_max=level_max,
         cycles=args.cycles,

@@ -124,6 +124,17 @@ def rig_records(
             raise UserError(
                 f"rig: {flag} must be positive finite numbers ({unit}), got {list(values)}"
             )
+    for flag, values in (
+        ("--frequencies", frequencies),
+        ("--amplitudes", amplitudes),
+        ("--levels", levels),
+    ):
+        twice = [v for k, v in enumerate(values) if v in values[:k]]
+        if twice:
+            raise UserError(
+                f"rig: {flag} gives {twice[0]:g} twice (each test would be made "
+                "twice): give each value once"
+            )
     if max(frequencies) > MAX_FREQUENCY:
         raise UserError(
             f"rig: --frequencies {max(frequencies):g} Hz is above {MAX_FREQUENCY:g} Hz: damper "

@@ -166,6 +166,13 @@ RIG_REFUSALS = {
     "level_negative": (("--levels=-1,1",), "--levels -1 is outside 0 to 2"),
     "level_nan": (("--levels", "0,nan"), "--levels nan is outside 0 to 2"),
     "voltage_high": (("--model", "bouc-wen", "--levels", "0,3"), "--levels 3 is outside 0 to 2.25"),
+    # '' ran the defaults, '1,,2' dropped the gap, '2,2' made every test twice
+    "list_empty": (("--frequencies", ""), "argument --frequencies: an empty list"),
+    "list_gap": (("--amplitudes", "0.005,,0.01"), "argument --amplitudes: an empty entry in"),
+    "list_end": (("--levels", "0,1,"), "argument --levels: an empty entry in '0,1,'"),
+    "frequency_twice": (("--frequencies", "2,2"), "--frequencies gives 2 twice"),
+    "amplitude_twice": (("--amplitudes", "0.01,0.005,0.01"), "--amplitudes gives 0.01 twice"),
+    "level_twice": (("--levels", "0,1,1.0"), "--levels gives 1 twice"),
 }
 
 
