@@ -368,6 +368,13 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
 
     check_output_file(args.out, what="rig CSV file")
+    out = Path(args.out)
+    if (out.exists() or out.is_symlink()) and not args.force:
+        # A CSV in this format may be measured rig data, which nothing could bring back.
+        raise UserError(
+            f"rig CSV file {args.out!r} exists (it may be measured data): give another --out, "
+            "or --force to replace it"
+        )
     level_max = None  # the device's own (rig_records)
     if args.device is not None:
         device = load_device(args.device)
@@ -575,6 +582,7 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--displacement-noise", type=float, default=0.0, help="m (0)")
     rig.add_argument("--seed", type=int, default=0, help="noise seed (0)")
     rig.add_argument("--no-velocity", action="store_true", help="leave out the velocity column")
+    rig.add_argument("--force", action="store_true", help="replace --out if it exists")
     rig.set_defaults(func=_cmd_rig)
 
     tune = sub.add_parser("tune", help="tune controllers on Optuna and Dask: fronts and picks")

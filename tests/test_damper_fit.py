@@ -182,6 +182,19 @@ def test_bad_rig_flags_are_one_line_exit_2(tmp_path, capsys, args, fragment) -> 
     assert fragment in err, err
 
 
+def test_rig_does_not_replace_an_existing_file_without_force(tmp_path, capsys) -> None:
+    out = tmp_path / "measured.csv"
+    measured = "time,displacement,force,current\n0,0,0,1\n"  # could be real rig data
+    out.write_text(measured)
+    quick = ["--frequencies", "5", "--amplitudes", "0.01", "--levels", "0,1", "--cycles", "1"]
+    assert main(["rig", "--out", str(out), *quick]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists" in err and "--force to replace it" in err, err
+    assert out.read_text() == measured
+    assert main(["rig", "--out", str(out), *quick, "--force"]) == 0
+    assert out.read_text().startswith("record,time,displacement,velocity,force,current\n")
+
+
 def test_rig_levels_stop_at_a_device_file_limit(tmp_path, capsys) -> None:
     device = tmp_path / "d.toml"
     device.write_text(device_toml(MRDamperParams(i_max=1.0), input_name="current"))
