@@ -67,6 +67,17 @@ MAX_VELOCITY = 10.0
 """Largest |velocity|, m/s. Damper rigs test to about 1.5 m/s (race dampers to about
 5 m/s); the algebraic model's ``v0`` is bounded here too. A velocity in mm/s, or
 differentiated from a displacement in mm, is 1000 times the m/s."""
+MAX_LEVEL = 100.0
+"""Largest coil current (A) or input voltage (V). MR damper coils take a few A at
+12-24 V (Spencer et al.'s command, 0-2.25 V); 100 A is the device file's bound on
+``i_max``. A current in mA or a voltage in mV is 1000 times it."""
+MAX_FORCE = 1e5
+"""Largest |force|, N (100 kN, ten times the largest car damper's force): a force in
+mN is above it."""
+MIN_PEAK_FORCE = 10.0
+"""Smallest largest-|force| of a fit's data, N. A fit needs two levels or more, and the
+highest gives the largest force: car MR dampers give 1-5 kN at full current, and even
+small laboratory ones about 100 N. A car damper's force written in kN peaks at 1-5."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -593,7 +604,10 @@ __all__ = [
     "BOUC_WEN_FREE",
     "BOUC_WEN_STEP",
     "MAX_DISPLACEMENT",
+    "MAX_FORCE",
+    "MAX_LEVEL",
     "MAX_VELOCITY",
+    "MIN_PEAK_FORCE",
     "MODELS",
     "FitResult",
     "Record",

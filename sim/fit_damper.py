@@ -27,6 +27,11 @@ from typing import Any
 import numpy as np
 
 from models.damper_fit import (
+    MAX_DISPLACEMENT,
+    MAX_FORCE,
+    MAX_LEVEL,
+    MAX_VELOCITY,
+    MIN_PEAK_FORCE,
     MODELS,
     FitResult,
     Record,
@@ -38,6 +43,8 @@ from models.damper_fit import (
 )
 from models.device import device_toml
 from models.errors import UserError
+from models.mr_damper import MRDamperParams, SpencerParams
+from models.schema import field_ranges
 
 REQUIRED = ("time", "displacement", "force")
 LEVELS = ("current", "voltage")
@@ -58,7 +65,11 @@ def read_records(path: str | Path) -> tuple[list[Record], str]:
 
     Raises:
         UserError: unreadable file; missing, unknown (misspelled) or repeated
-            columns; a value that is not a finite number; time not increasing;
+            columns; a value that is not a finite number; a value outside what a
+            damper rig measures (a negative level or one above
+            :data:`~models.damper_fit.MAX_LEVEL`, a displacement, velocity or
+            force beyond its ``MAX_*`` bound, a largest force below
+            :data:`~models.damper_fit.MIN_PEAK_FORCE`); time not increasing;
             a level varying within a record.
     """
     path = Path(path)
@@ -119,6 +130,7 @@ def read_records(path: str | Path) -> tuple[list[Record], str]:
     if len(data) == 0:
         raise UserError(f"{source}: no data rows")
     col = {name: data[:, header.index(name)] for name in header}
+    _check_ranges(col, level_name=level_name, source=source)
     level = col[level_name]
     if "record" in col:
         bounds = np.nonzero(np.diff(col["record"]) != 0)[0] + 1
@@ -149,6 +161,13 @@ def read_records(path: str | Path) -> tuple[list[Record], str]:
             v = col["velocity"][a:b]
         elif len(t) >= 3:
             v = differentiate(t, x)
+            if np.max(np.abs(v)) > MAX_VELOCITY:
+                raise UserError(
+                    f"{source}: rows {a + 2}-{b + 1}: the velocity differentiated from column "
+                    f"'displacement' reaches {np.max(np.abs(v)):.3g} m/s, faster than the "
+                    f"{MAX_VELOCITY:g} m/s of any damper rig (the displacement is in m: mm? "
+                    "divide by 1000; time in s)"
+                )
         else:
             raise UserError(
                 f"{source}: rows {a + 2}-{b + 1}: a record of {len(t)} samples; at least 3 are "
@@ -156,6 +175,46 @@ def read_records(path: str | Path) -> tuple[list[Record], str]:
             )
         records.append(Record(t=t, x=x, v=v, force=col["force"][a:b], level=float(np.median(lv))))
     return records, level_name
+
+
+def _check_ranges(col: dict[str, np.ndarray], *, level_name: str, source: str) -> None:
+    """Refuse a column outside what a damper rig measures: a unit slip (mm, mA, kN)
+    that the fit would turn into a device a thousand times off, or into a message
+    about a fitted parameter. Bounds: :mod:`models.damper_fit` (``MAX_*``).
+
+    Raises:
+        UserError: the first offending row and column, with the unit expected.
+    """
+    unit = {"current": "A", "voltage": "V"}[level_name]
+    small = {"current": "mA", "voltage": "mV"}[level_name]
+    checks = [
+        (level_name, col[level_name] < 0.0,
+         f"{unit} is negative: give its size, 0 or more (an MR damper's field and force "
+         "do not depend on the sign)"),
+        (level_name, col[level_name] > MAX_LEVEL,
+         f"{unit} is above {MAX_LEVEL:g} {unit}, more than any MR damper takes (the column "
+         f"is in {unit}: {small}? divide by 1000)"),
+        ("displacement", np.abs(col["displacement"]) > MAX_DISPLACEMENT,
+         f"m is beyond +-{MAX_DISPLACEMENT:g} m, more than a car damper's whole stroke (the "
+         "column is in m: mm? divide by 1000)"),
+        ("velocity", np.abs(col["velocity"]) > MAX_VELOCITY if "velocity" in col else None,
+         f"m/s is beyond +-{MAX_VELOCITY:g} m/s, faster than any damper rig (the column is "
+         "in m/s: mm/s? divide by 1000)"),
+        ("force", np.abs(col["force"]) > MAX_FORCE,
+         f"N is beyond +-{MAX_FORCE:g} N, more than any vehicle damper gives (the column is "
+         "in N: mN? divide by 1000)"),
+    ]  # fmt: skip
+    for name, bad, why in checks:
+        if bad is not None and np.any(bad):
+            i = int(np.argmax(bad))
+            raise UserError(f"{source}: row {i + 2}, column {name!r}: {col[name][i]:g} {why}")
+    peak = float(np.max(np.abs(col["force"])))
+    if peak < MIN_PEAK_FORCE:
+        raise UserError(
+            f"{source}: column 'force': the largest |force| is {peak:g} N, below the "
+            f"{MIN_PEAK_FORCE:g} N that even small MR dampers exceed (the column is in N: kN? "
+            "multiply by 1000)"
+        )
 
 
 def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -> Path:
@@ -236,14 +295,19 @@ def fit_damper(
         raise UserError(f"--out {str(out)!r}: the device file must end in .toml")
     if out.is_dir():
         raise UserError(f"--out {str(out)!r} is a directory")
-    if lag is not None and not (
-        math.isfinite(lag) and lag >= 0 and (model == "algebraic" or lag > 0)
-    ):
-        bound = {
-            "algebraic": "0 or more (the coil lag tau, s)",
-            "bouc-wen": "more than 0 (the voltage filter eta, 1/s)",
+    if lag is not None:
+        # The range is the device file's (the schema's), so --lag and the file agree.
+        schema, name, what = {
+            "algebraic": (MRDamperParams, "tau", "the coil lag"),
+            "bouc-wen": (SpencerParams, "eta", "the voltage filter rate"),
         }[model]
-        raise UserError(f"--lag for model {model} must be a finite number, {bound}, got {lag}")
+        try:
+            schema(**{name: lag})
+        except UserError:
+            raise UserError(
+                f"--lag for model {model} is {what} {name}, a finite number in "
+                f"{field_ranges(schema)[name]}, got {lag:g}"
+            ) from None
     records, level_name = read_records(data)
     if model == "algebraic" and level_name != "current":
         raise UserError(

@@ -291,6 +291,21 @@ GOOD_ROWS = [f"{0.001 * k},{0.01 * math.sin(k / 5)},{-200 * math.cos(k / 5)},{k 
              for k in range(20)]  # fmt: skip
 
 
+def scaled(rows: list[str], column: int, factor: float) -> list[str]:
+    """``rows`` with one column multiplied by ``factor`` (a unit slip)."""
+    out = []
+    for row in rows:
+        cells = row.split(",")
+        cells[column] = repr(float(cells[column]) * factor)
+        out.append(",".join(cells))
+    return out
+
+
+# The velocity of GOOD_ROWS' displacement (0.01 sin(200 t)): 2 m/s peak
+WITH_VELOCITY = [f"{r.split(',')[0]},{r.split(',')[1]},{2 * math.cos(k / 5)},"
+                 + ",".join(r.split(",")[2:]) for k, r in enumerate(GOOD_ROWS)]  # fmt: skip
+
+
 @pytest.mark.parametrize(
     ("header", "rows", "fragment"),
     [
@@ -311,9 +326,31 @@ GOOD_ROWS = [f"{0.001 * k},{0.01 * math.sin(k / 5)},{-200 * math.cos(k / 5)},{k 
         ("time,displacement,force,current",
          [",".join([a, b, str(-float(c)), d]) for a, b, c, d in (r.split(",") for r in GOOD_ROWS)],
          "negate the force column"),
+        # unit slips, which the fit turned into a message about a fitted parameter
+        # (i_max, v0) or into a device 1000 times too weak (kN)
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 3, 1000.0),
+         "row 12, column 'current': 1000 A is above 100 A, more than any MR damper takes "
+         "(the column is in A: mA? divide by 1000)"),
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 3, -1.0),
+         "row 12, column 'current': -1 A is negative: give its size"),
+        ("time,displacement,force,voltage", scaled(GOOD_ROWS, 3, 2250.0),
+         "column 'voltage': 2250 V is above 100 V"),
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 1, 1000.0),
+         "column 'displacement': 1.98669 m is beyond +-0.5 m"),
+        # 0.4 sin(200 t) "m" (0.4 mm in mm): 80 m/s, differentiated over 10 samples 81.1
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 1, 40.0),
+         "the velocity differentiated from column 'displacement' reaches 81.1 m/s"),
+        ("time,displacement,velocity,force,current", scaled(WITH_VELOCITY, 2, 1000.0),
+         "row 2, column 'velocity': 2000 m/s is beyond +-10 m/s"),
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 2, 1e-3),
+         "column 'force': the largest |force| is 0.2 N, below the 10 N"),
+        ("time,displacement,force,current", scaled(GOOD_ROWS, 2, 1e3),
+         "row 2, column 'force': -200000 N is beyond +-100000 N"),
     ],
     ids=["no_level", "misspelled", "missing", "nan", "inf", "time_back", "too_few",
-         "one_level", "both_levels", "sign"],
+         "one_level", "both_levels", "sign", "current_ma", "current_negative", "voltage_mv",
+         "displacement_mm", "velocity_differentiated", "velocity_mm_s", "force_kn",
+         "force_mn"],
 )  # fmt: skip
 def test_bad_data_one_line_exit_2_nothing_written(tmp_path, capsys, header, rows, fragment):
     data = _csv(tmp_path, header, rows)
@@ -321,6 +358,27 @@ def test_bad_data_one_line_exit_2_nothing_written(tmp_path, capsys, header, rows
     code = main(["fit-damper", str(data), "--model", "algebraic", "--out", str(out)])
     err = capsys.readouterr().err
     assert code == 2
+    assert err.count("\n") == 1 and fragment in err, err
+    assert not out.parent.exists()
+
+
+@pytest.mark.parametrize(
+    ("model", "lag", "fragment"),
+    [
+        ("algebraic", "5", "--lag for model algebraic is the coil lag tau, a finite number in "
+         "[0, 1] s, got 5"),
+        ("algebraic", "-0.01", "in [0, 1] s, got -0.01"),
+        ("bouc-wen", "0", "--lag for model bouc-wen is the voltage filter rate eta, a finite "
+         "number in (0, 1e+09] 1/s, got 0"),
+    ],
+    ids=["tau_seconds", "tau_negative", "eta_zero"],
+)  # fmt: skip
+def test_a_bad_lag_names_the_flag(tmp_path, capsys, model, lag, fragment) -> None:
+    """It said 'MR damper: tau: input should be ...' (after reading the data), not --lag."""
+    data = _csv(tmp_path, "time,displacement,force,current", GOOD_ROWS)
+    out = tmp_path / "out" / "device.toml"
+    assert main(["fit-damper", str(data), "--model", model, "--out", str(out), "--lag", lag]) == 2
+    err = capsys.readouterr().err
     assert err.count("\n") == 1 and fragment in err, err
     assert not out.parent.exists()
 
