@@ -75,7 +75,7 @@ def read_records(path: str | Path) -> tuple[list[Record], str]:
     path = Path(path)
     source = f"data file {str(path)!r}"
     try:
-        with path.open(newline="", encoding="utf-8") as f:
+        with path.open(newline="", encoding="utf-8-sig") as f:  # Excel writes a BOM
             rows = list(csv.reader(f))
     except FileNotFoundError:
         raise UserError(f"{source} not found") from None

@@ -23,6 +23,7 @@ from models.device import device_from_mapping, device_toml, load_device, resolve
 from models.errors import UserError
 from models.mr_damper import MRDamperParams, SpencerParams
 from sim.cli import main
+from sim.fit_damper import read_records
 from sim.rig import DEFAULT_LEVELS, default_levels, rig_records
 
 NOISE = 0.02  # the issue's 2 % sensor noise (of each record's RMS force)
@@ -381,6 +382,18 @@ def test_a_bad_lag_names_the_flag(tmp_path, capsys, model, lag, fragment) -> Non
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and fragment in err, err
     assert not out.parent.exists()
+
+
+def test_a_byte_order_mark_is_read_as_nothing(tmp_path) -> None:
+    """Excel's 'CSV UTF-8' starts with a BOM: it was "unknown column '\\ufeffrecord'"."""
+    plain = _csv(tmp_path, "record,time,displacement,force,current",
+                 [f"{r.split(',')[-1]},{r}" for r in GOOD_ROWS])  # fmt: skip
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    (want, level), (got, got_level) = read_records(plain), read_records(bom)
+    assert got_level == level == "current" and len(got) == len(want) == 2
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a.force, b.force)
 
 
 def test_bad_data_through_the_real_command(tmp_path) -> None:
