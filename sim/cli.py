@@ -283,6 +283,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         load_sweep,
         run_sweep,
     )
+    from sim.sweep.league import check_league_target
 
     terminate_as_exit()
     check_workers(args.workers)
@@ -290,6 +291,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     check_output_folder(args.out, files=SWEEP_FILES)
     if args.league_md is not None:
         check_output_file(args.league_md, what="--league-md file")
+        check_league_target(args.league_md)
     sweep = load_sweep(args.sweep)  # every case is validated before any runs
     try:
         report = run_sweep(
@@ -404,6 +406,7 @@ def _cmd_rig(args: argparse.Namespace) -> int:
 def _cmd_tune(args: argparse.Namespace) -> int:
     from sim.outputs import check_output_file, check_output_folder
     from sim.sweep import check_scheduler
+    from sim.sweep.league import check_league_target
     from sim.tune import TuneInterrupted, load_tune, run_tune
 
     check_scheduler(args.scheduler)
@@ -411,6 +414,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     for flag, path in (("--tuning-md", args.tuning_md), ("--league-md", args.league_md)):
         if path is not None:  # before the study runs, not after
             check_output_file(path, what=f"{flag} file")
+    if args.league_md is not None:
+        check_league_target(args.league_md)
     tune = load_tune(args.tune)  # the whole file is checked before anything runs
     try:
         report = run_tune(

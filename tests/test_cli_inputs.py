@@ -95,6 +95,21 @@ def test_sweep_league_md_a_folder_is_refused_before_any_case(run_cli, tmp_path) 
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["sweep", "tune"])
+def test_league_md_does_not_replace_another_document(run_cli, tmp_path, command) -> None:
+    """--league-md rewrites its file whole: a document that is not a league (the audit
+    pointed it at a 248-line paper copy) is refused before anything runs, untouched;
+    a league written before is replaced as ever (tests/test_sweep_run.py)."""
+    source = {"sweep": "sweeps/smoke.toml", "tune": "tunes/league.toml"}[command]
+    paper = tmp_path / "paper_copy.md"
+    paper.write_text("# The paper\n\nwhat a user wrote\n")
+    out = tmp_path / "out"
+    line = one_line(run_cli(command, source, "--out", str(out), "--league-md", str(paper)))
+    assert "exists and is not a league table" in line and "paper_copy.md" in line
+    assert paper.read_text() == "# The paper\n\nwhat a user wrote\n"
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("setup", "fragment"),
     [

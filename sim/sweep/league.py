@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from models.conventions import CORNERS
+from models.errors import UserError
 from models.params import VehicleParams
 from sim.road import ISO8608_CLASSES
 from sim.sweep.grid import INPUT_COLUMNS, ROAD_COLUMNS
@@ -130,10 +131,35 @@ def league_markdown(rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
     return _markdown(frame, scored, _ranked_table(scored), title=title)
 
 
+LEAGUE_HEADING = "# Controller league: "
+"""How every league document begins (what ``--league-md`` may overwrite)."""
+
+
+def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
+    """Refuse to write a league over an existing file that is not a league document.
+
+    ``--league-md`` rewrites its file whole (``--tuning-md`` splices between
+    markers), so pointing it at another document by mistake would replace it.
+
+    Raises:
+        UserError: ``path`` exists and does not begin with :data:`LEAGUE_HEADING`.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return
+    with open(path, encoding="utf-8", errors="replace") as f:
+        first = f.readline()
+    if not first.startswith(LEAGUE_HEADING):
+        raise UserError(
+            f"{flag} {str(path)!r} exists and is not a league table (it does not begin "
+            f"{LEAGUE_HEADING.strip()!r}); it would be replaced whole: give a new path"
+        )
+
+
 def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
     """:func:`league_markdown` of the rows' frame, its ``ok`` cases scored
     (:func:`scored_cases`) and their :func:`league_frame` (``table``)."""
-    lines = [f"# Controller league: `{title}`", ""]
+    lines = [f"{LEAGUE_HEADING}`{title}`", ""]
     if ok.empty:
         return "\n".join([*lines, f"No completed case among {len(frame)}.", ""])
     variants = list(dict.fromkeys(table.index.get_level_values(0)))
