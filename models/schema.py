@@ -236,9 +236,12 @@ def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
     Raises:
         UserError: missing, unreadable or invalid TOML.
     """
+    if isinstance(path, str) and not path.strip():  # Path("") is ".", the folder
+        raise UserError(f"{kind} file: the path is empty")
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        # utf-8-sig: a byte-order mark (some Windows editors write one) is not TOML's
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))
     except FileNotFoundError:
         raise UserError(f"{kind} file {str(path)!r} not found") from None
     except IsADirectoryError:

@@ -198,7 +198,7 @@ class Scenario:
         if isinstance(controller, dict) and isinstance(controller.get("file"), str):
             controller["file"] = str(_beside(path, controller["file"]))
         damper = data.get("damper")
-        if isinstance(damper, dict) and isinstance(damper.get("device"), str):
+        if isinstance(damper, dict) and isinstance(damper.get("device"), str) and damper["device"]:
             # A device file is named relative to the scenario file's folder.
             data["damper"] = damper | {"device": str(_beside(path, damper["device"]))}
         return cls.from_mapping(data, source=f"scenario file {str(path)!r}")

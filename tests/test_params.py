@@ -99,6 +99,15 @@ def test_toml_subset_overrides_the_paper(tmp_path) -> None:
     assert (p.m_body, p.k_front, p.k_rear) == (1000.0, 20000.0, 15730.0)
     (tmp_path / "table.toml").write_text("[vehicle]\nm_body = 900.0\n")
     assert VehicleParams.from_toml(tmp_path / "table.toml").m_body == 900.0
+    # A byte-order mark (a Windows editor's) is not part of the TOML.
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbfm_body = 1000\n")
+    assert VehicleParams.from_toml(tmp_path / "bom.toml").m_body == 1000.0
+
+
+def test_an_empty_path_is_named_as_empty() -> None:
+    """Path("") is the current folder: the message said "'.' is a directory"."""
+    with pytest.raises(UserError, match="vehicle file: the path is empty"):
+        VehicleParams.from_toml("")
 
 
 @pytest.mark.parametrize(
