@@ -175,6 +175,18 @@ def _old_set(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in folder.iterdir()}
 
 
+def _refuse_replacing(monkeypatch, name: str) -> None:
+    """``os.replace`` onto a file called ``name`` fails as onto an immutable file."""
+    real_replace = os.replace
+
+    def replace(src, dst):
+        if Path(dst).name == name:
+            raise PermissionError(1, "Operation not permitted", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(outputs.os, "replace", replace)
+
+
 def _write_set(folder: Path) -> None:
     with output_set():
         write_text(folder / "a.txt", "new a")
@@ -193,18 +205,11 @@ def test_an_output_set_is_all_new_or_all_old(tmp_path, monkeypatch) -> None:
         write_json(folder / "b.json", {"new": True})
         raise RuntimeError("the figure failed")
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
-    real_replace = os.replace
-
-    def refuse_c(src, dst):
-        if Path(dst).name == "c.txt":
-            raise PermissionError(1, "Operation not permitted", str(dst))
-        return real_replace(src, dst)
-
-    monkeypatch.setattr(outputs.os, "replace", refuse_c)
-    with pytest.raises(PermissionError):
-        _write_set(folder)  # a and b were renamed first, then put back
+    with monkeypatch.context() as m:
+        _refuse_replacing(m, "c.txt")
+        with pytest.raises(PermissionError):
+            _write_set(folder)  # a and b were renamed first, then put back
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
-    monkeypatch.setattr(outputs.os, "replace", real_replace)
     _write_set(folder)
     assert sorted(p.name for p in folder.iterdir()) == ["a.txt", "b.json", "c.txt"]
     assert (folder / "c.txt").read_text() == "new c"
@@ -219,14 +224,7 @@ def test_simulate_keeps_the_old_run_when_its_figure_fails(run_cli, tmp_path, mon
     assert run_cli("simulate", str(scenario), "--out", str(out)).returncode == 0
     old = {p.name: p.read_bytes() for p in out.iterdir()}
     scenario.write_text('engine = "linear"\nduration = 0.8\nsettle = 0.2\n')
-    real_replace = os.replace
-
-    def refuse_figure(src, dst):
-        if Path(dst).name == "overview.png":
-            raise PermissionError(1, "Operation not permitted", str(dst))
-        return real_replace(src, dst)
-
-    monkeypatch.setattr(outputs.os, "replace", refuse_figure)
+    _refuse_replacing(monkeypatch, "overview.png")
     result = run_cli("simulate", str(scenario), "--out", str(out))
     assert result.returncode == 1 and "overview.png" in result.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == old
