@@ -35,10 +35,12 @@ def test_stiffness_entries_match_the_paper_table(params: VehicleParams, linear) 
 
 def test_damping_has_the_stiffness_structure(params: VehicleParams, linear) -> None:
     """C is K with k -> c and no tyre term (section 2: 'the same form as K')."""
+    # An algebraic stand-in, no car (springs of 1e3 N/m could not hold the body), so
+    # copied without validation; k_tyre = 0 removes the tyre term.
     swapped = FullCarLinear(
-        params.replace(k_front=params.c_front, k_rear=params.c_rear, k_tyre=1e3)
-    ).K  # k_tyre at the bottom of its range, removed again below
-    swapped[3:, 3:] -= 1e3 * np.eye(4)
+        params.model_copy(update={"k_front": params.c_front, "k_rear": params.c_rear,
+                                  "k_tyre": 0.0})  # fmt: skip
+    ).K
     np.testing.assert_allclose(linear.C, swapped, atol=1e-9)
 
 
