@@ -369,6 +369,54 @@ def test_a_trajectory_without_a_required_array_is_bad_input(run_cli, tmp_path) -
     assert "run.npz" in line and "no array x" in line
 
 
+def _edited(name: str, data) -> np.ndarray:
+    """One array of a saved trajectory, edited by hand as the cases below say."""
+    t, x = data["t"], data["x"]
+    return {
+        "x_3_columns": lambda: x[:, :3],
+        "x_as_text": lambda: x.astype(str),
+        "x_nan": lambda: np.where(np.arange(len(t))[:, None] == 5, np.nan, x),
+        "x_1e300": lambda: np.where(np.arange(len(t))[:, None] == 5, 1e300, x),
+        "road_inf": lambda: np.where(np.arange(len(t))[:, None] == 5, np.inf, data["road"]),
+        "xddot_nan": lambda: np.where(np.arange(len(t))[:, None] == 5, np.nan, data["xddot"]),
+        "t_reversed": lambda: t[::-1].copy(),
+        "t_repeated": lambda: np.concatenate((t[:10], t[9:-1])),
+    }[name]()
+
+
+@pytest.mark.parametrize(
+    ("case", "array", "fragment"),
+    [
+        ("x_3_columns", "x", "must have shape (600, 7), got (600, 3)"),
+        ("x_as_text", "x", "must hold real numbers"),
+        ("x_nan", "x", "holds nan at row 5"),
+        ("x_1e300", "x", "holds 1e+300 at row 5"),
+        ("road_inf", "road", "holds inf at row 5"),
+        ("xddot_nan", "xddot", "holds nan at row 5"),
+        ("t_reversed", "t", "must increase strictly"),
+        ("t_repeated", "t", "must increase strictly, but t[10] = 0.009 s follows t[9] = 0.009 s"),
+    ],
+)
+@pytest.mark.parametrize("command", ["render"])
+def test_a_hand_edited_trajectory_is_refused_naming_file_and_array(
+    run_cli, monkeypatch, tmp_path, case, array, fragment, command
+) -> None:
+    """Was a traceback (shape, text) or a video of nonsense with exit 0 (NaN, 1e300, a
+    reversed or repeated time)."""
+    monkeypatch.setenv("MUJOCO_GL", "egl")  # restored after: 'view' sets glfw for itself
+    path = _npz(tmp_path / "run.npz")
+    with np.load(path) as data:
+        edited = _edited(case, data)
+    _npz(path, **{array: edited})
+    out = tmp_path / ("v.mp4" if command == "render" else "s.png")
+    args = ("--out", str(out), "--width", "128", "--height", "96")
+    if command == "view":
+        args = ("--frames", "1", "--screenshot", str(out))
+    line = one_line(run_cli(command, str(path), *args))
+    assert f"{str(path)!r}: array {array!r} " in line and fragment in line, line
+    assert list(tmp_path.iterdir()) == [path]  # nothing written, no temporary left
+
+
 @pytest.mark.filterwarnings("error")  # pytest keeps warnings off stderr: make them fail
 def test_a_sweep_whose_every_case_fails_says_so_in_one_line(run_cli, tmp_path) -> None:
     """No case completed: the league figure says so (its empty heatmaps had printed

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from models.conventions import N_COORDS, N_CORNERS
 from models.errors import UserError
 from models.params import VehicleParams
 from sim.outputs import (
@@ -205,12 +206,38 @@ def comparison_runs(runs: dict[str, Trajectory]) -> list[tuple[str, Trajectory]]
     return [(VARIANT_LABELS.get(name, name), runs[name]) for name in ordered]
 
 
+_COLUMNS = dict.fromkeys(("x", "xdot", "xddot"), N_COORDS) | dict.fromkeys(
+    ("ext", "ext_rate", "road", "force_cmd", "force", "current", "tyre_force", "stop_force"),
+    N_CORNERS,
+)
+"""Columns of each recorded array of a :class:`sim.runner.Trajectory` but ``t`` (1-D)."""
+MAX_POSITION = 10.0
+"""Largest magnitude of a coordinate or road height a render accepts, m or rad. The
+runner stops a run whose body, wheels, roll or pitch pass 0.5 m or rad, or whose
+tyres deflect 0.5 m (:data:`sim.runner.RUNAWAY_ANGLE`, ``RUNAWAY_EXTENSION``), so a
+finished run stays under 1 m everywhere: 10 refuses only what no run can record."""
+MAX_ACCELERATION = 1e6
+"""Largest magnitude of a recorded acceleration a render accepts, m/s^2 or rad/s^2:
+a 10 cm bump at 20 m/s peaks at 270 m/s^2 on the wheels, 4 m/s^2 on the body."""
+_BOUNDED = {"t": math.inf, "x": MAX_POSITION, "road": MAX_POSITION, "xddot": MAX_ACCELERATION}
+"""The arrays a render or the viewer draws, each finite and within its bound; the
+others need only their shape and a numeric type (``current`` is NaN outside ``mr``,
+``tyre_force`` and ``stop_force`` NaN in a file written before they were recorded)."""
+
+
 def load_trajectory(path: str | Path) -> Trajectory:
     """A saved trajectory, checked for what rendering reads.
 
+    Every recorded array must be real numbers (not text, not complex) of shape
+    (N,) for ``t`` and (N, columns) for the others (7 coordinates or 4 corners,
+    :data:`_COLUMNS`); ``t`` must hold at least two times, strictly increasing,
+    ending after 0 s; what the video draws (``t``, ``x``, ``road``, ``xddot``)
+    must be finite and within :data:`MAX_POSITION` or :data:`MAX_ACCELERATION`;
+    the road speed and ``meta``'s ``settle``, where given, finite numbers.
+
     Raises:
         UserError: not a saved trajectory, ``meta_json`` not a JSON object, or
-            a recorded array whose length differs from ``t`` (file and field named).
+            an array that breaks the rules above (file and array named).
     """
     name = repr(str(path))
     try:
@@ -223,14 +250,58 @@ def load_trajectory(path: str | Path) -> Trajectory:
     if not isinstance(traj.meta, dict):
         kind = type(traj.meta).__name__
         raise UserError(f"{name}: meta_json must be a JSON object, got a {kind}")
-    n = len(traj.t)
-    for field in (f.name for f in dataclasses.fields(traj)):
-        array = getattr(traj, field)
-        if not isinstance(array, np.ndarray):
+    arrays = {
+        f.name: getattr(traj, f.name)
+        for f in dataclasses.fields(traj)
+        if isinstance(getattr(traj, f.name), np.ndarray)
+    }
+    for field, array in arrays.items():
+        if array.dtype.kind not in "iuf":  # bool, complex, text, bytes: no coordinates
+            raise UserError(
+                f"{name}: array {field!r} must hold real numbers, got dtype {array.dtype}"
+            )
+    t = traj.t
+    if t.ndim != 1 or len(t) < 2:
+        got = f"shape {t.shape}" if t.ndim != 1 else f"{len(t)} sample(s)"
+        raise UserError(f"{name}: array 't' must be a 1-D series of at least 2 times, got {got}")
+    n = len(t)
+    for field, array in arrays.items():
+        if field == "t":
             continue
         if array.ndim == 0 or array.shape[0] != n:
             got = "a scalar" if array.ndim == 0 else f"{array.shape[0]} samples"
-            raise UserError(f"{name}: field {field!r} has {got}, but t has {n}")
+            raise UserError(f"{name}: array {field!r} has {got}, but t has {n}")
+        if field in _COLUMNS and array.shape != (n, _COLUMNS[field]):
+            raise UserError(
+                f"{name}: array {field!r} must have shape ({n}, {_COLUMNS[field]}), "
+                f"got {array.shape}"
+            )
+    for field, bound in _BOUNDED.items():
+        array = arrays[field]
+        bad = ~np.isfinite(array) | (np.abs(array) > bound)
+        if bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            at = f"row {index[0]}" + (f", column {index[1]}" if len(index) > 1 else "")
+            must = "finite" if math.isinf(bound) else f"finite and at most {bound:g} in magnitude"
+            raise UserError(
+                f"{name}: array {field!r} holds {float(array[index]):g} at {at}: "
+                f"each value must be {must}"
+            )
+    steps = np.diff(t)
+    if not (steps > 0).all():
+        k = int(np.argmax(steps <= 0))
+        raise UserError(
+            f"{name}: array 't' must increase strictly, but t[{k + 1}] = {t[k + 1]:g} s "
+            f"follows t[{k}] = {t[k]:g} s"
+        )
+    if not t[-1] > 0:
+        raise UserError(f"{name}: array 't' ends at {t[-1]:g} s: a video starts at 0 s")
+    speed = traj.road_speed
+    if speed is not None and not (math.isfinite(speed) and speed > 0):
+        raise UserError(f"{name}: road_speed must be a positive number of m/s, got {speed:g}")
+    settle = traj.meta.get("settle", 0.0)
+    if isinstance(settle, bool) or not isinstance(settle, int | float) or not math.isfinite(settle):
+        raise UserError(f"{name}: meta_json's settle must be a number of seconds, got {settle!r}")
     return traj
 
 
