@@ -173,18 +173,20 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def _cmd_view(args: argparse.Namespace) -> int:
     """The interactive viewer on a saved run or a scenario; exit 1 without a display."""
-    from sim.render import RenderUnavailable, load_runs
-    from sim.render.viewer import NoDisplay, check_display, view
+    from sim.render import RenderUnavailable, prepare_runs
+    from sim.render.viewer import NoDisplay, check_display, check_options, view
 
+    check_options(speed=args.speed, frames=args.frames, screenshot=args.screenshot)
     if args.screenshot is not None:
         from sim.outputs import check_output_file
 
         check_output_file(args.screenshot, what="screenshot file")
+    prepared = prepare_runs(args.source)  # bad input is exit 2 with or without a display
+    if prepared.count > 1:
+        raise UserError(f"{args.source!r} holds {prepared.count} runs: view one of its .npz files")
     try:
         check_display()  # before a scenario is simulated
-        runs = load_runs(args.source)
-        if len(runs) > 1:
-            raise UserError(f"{args.source!r} holds {len(runs)} runs: view one of its .npz files")
+        runs = prepared.load()
         stats = view(
             runs[0][1],
             speed=args.speed,

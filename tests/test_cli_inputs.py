@@ -397,13 +397,15 @@ def _edited(name: str, data) -> np.ndarray:
         ("t_repeated", "t", "must increase strictly, but t[10] = 0.009 s follows t[9] = 0.009 s"),
     ],
 )
-@pytest.mark.parametrize("command", ["render"])
+@pytest.mark.parametrize("command", ["render", "view"])
 def test_a_hand_edited_trajectory_is_refused_naming_file_and_array(
     run_cli, monkeypatch, tmp_path, case, array, fragment, command
 ) -> None:
     """Was a traceback (shape, text) or a video of nonsense with exit 0 (NaN, 1e300, a
-    reversed or repeated time)."""
+    reversed or repeated time); the viewer refuses it before it looks for a display."""
     monkeypatch.setenv("MUJOCO_GL", "egl")  # restored after: 'view' sets glfw for itself
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
     path = _npz(tmp_path / "run.npz")
     with np.load(path) as data:
         edited = _edited(case, data)

@@ -84,6 +84,31 @@ def test_view_without_a_display_is_one_line_and_exit_1(tmp_path):
     assert result.stdout == ""
 
 
+@pytest.mark.parametrize(
+    ("source", "args", "fragment"),
+    [
+        ("missing.npz", (), "trajectory file '{dir}/missing.npz' not found"),
+        ("bad.toml", (), "scenario file '{dir}/bad.toml': duration:"),
+        ("s.toml", ("--frames", "0"), "--frames must be at least 1"),
+        ("s.toml", ("--screenshot", "a.jpg"), "must be a .png file"),
+    ],
+    ids=["missing_npz", "bad_toml", "frames_0", "jpg_screenshot"],
+)
+def test_bad_input_is_exit_2_naming_it_even_without_a_display(
+    run_cli, monkeypatch, tmp_path, source, args, fragment
+):
+    """The input is checked before the display (was exit 1, 'no display', whatever the input)."""
+    for name in ("DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("MUJOCO_GL", "egl")  # restored after: view sets glfw for itself
+    (tmp_path / "bad.toml").write_text('duration = "x"\n')
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    result = run_cli("view", str(tmp_path / source), *args)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith("suspension: error: ") and result.stderr.count("\n") == 1
+    assert fragment.format(dir=tmp_path) in result.stderr
+
+
 def test_keys_pause_and_restart():
     playback = _Playback()
     playback.on_key(KEY_PAUSE)

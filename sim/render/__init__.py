@@ -23,12 +23,14 @@ select_backend()  # MUJOCO_GL (default egl) before anything below imports mujoco
 
 __all__ = [
     "VIDEO_NAME",
+    "PreparedRuns",
     "RenderStats",
     "RenderUnavailable",
     "VideoOptions",
     "check_video_path",
     "comparison_runs",
     "load_runs",
+    "prepare_runs",
     "render_video",
     "select_backend",
 ]
@@ -40,6 +42,8 @@ _LAZY = {
     "check_video_path": "sim.render.video",
     "comparison_runs": "sim.render.video",
     "load_runs": "sim.render.video",
+    "PreparedRuns": "sim.render.video",
+    "prepare_runs": "sim.render.video",
     "render_video": "sim.render.video",
 }
 

@@ -21,7 +21,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -319,22 +319,55 @@ def load_runs(source: str | Path) -> list[tuple[str, Trajectory]]:
     Raises:
         UserError: the path is none of these, or its content is invalid.
     """
+    return prepare_runs(source).load()
+
+
+@dataclasses.dataclass(frozen=True)
+class PreparedRuns:
+    """Runs read and checked, a scenario's not yet simulated (:func:`prepare_runs`).
+
+    Attributes:
+        count: how many runs :attr:`load` returns.
+        load: ``(label, trajectory)`` per panel (simulates a scenario).
+    """
+
+    count: int
+    load: Callable[[], list[tuple[str, Trajectory]]]
+
+
+def prepare_runs(source: str | Path) -> PreparedRuns:
+    """:func:`load_runs` in two halves: every check now, the simulation (if any) later.
+
+    A folder or a saved trajectory is read and checked here; a scenario is
+    read and validated here and simulated by :attr:`PreparedRuns.load`, so
+    that what else must be checked (a display) can be checked in between.
+
+    Raises:
+        UserError: the path is none of those of :func:`load_runs`, or its
+            content is invalid.
+    """
     path = Path(source)
     if path.is_dir():
         found = {n: path / f"{n}.npz" for n in VARIANT_LABELS if (path / f"{n}.npz").is_file()}
         if not found:
             names = ", ".join(f"{n}.npz" for n in VARIANT_LABELS)
             raise UserError(f"folder {str(path)!r} holds none of {names}")
-        return comparison_runs({n: load_trajectory(p) for n, p in found.items()})
+        runs = comparison_runs({n: load_trajectory(p) for n, p in found.items()})
+        return PreparedRuns(len(runs), lambda: runs)
     suffix = path.suffix.lower()
     if suffix == ".npz":
         traj = load_trajectory(path)
-        return [(run_label(traj), traj)]
+        return PreparedRuns(1, lambda: [(run_label(traj), traj)])
     if suffix == ".toml":
         from sim.scenario import Scenario, simulate
 
-        traj = simulate(Scenario.from_toml(path))
-        return [(run_label(traj), traj)]
+        scenario = Scenario.from_toml(path)
+
+        def run() -> list[tuple[str, Trajectory]]:
+            simulated = simulate(scenario)
+            return [(run_label(simulated), simulated)]
+
+        return PreparedRuns(1, run)
     if not path.exists():
         raise UserError(f"{str(path)!r} not found")
     raise UserError(

@@ -84,6 +84,21 @@ def check_display() -> None:
         )
 
 
+def check_options(*, speed: float, frames: int | None, screenshot: str | Path | None) -> None:
+    """Refuse what :func:`view` cannot play (before any window).
+
+    Raises:
+        UserError: a non-positive speed or frame count, or a screenshot path
+            not ending in ``.png``.
+    """
+    if not speed > 0:
+        raise UserError(f"--speed must be positive, got {speed}")
+    if frames is not None and frames < 1:
+        raise UserError(f"--frames must be at least 1, got {frames}")
+    if screenshot is not None and Path(screenshot).suffix.lower() != ".png":
+        raise UserError(f"the screenshot must be a .png file, got {str(screenshot)!r}")
+
+
 class _Playback:
     """Pause and restart flags, set by the viewer's key callback (its thread)."""
 
@@ -149,12 +164,7 @@ def view(
         NoDisplay: no window can be opened.
         RenderUnavailable: the screenshot cannot be rendered.
     """
-    if not speed > 0:
-        raise UserError(f"--speed must be positive, got {speed}")
-    if frames is not None and frames < 1:
-        raise UserError(f"--frames must be at least 1, got {frames}")
-    if screenshot is not None and Path(screenshot).suffix.lower() != ".png":
-        raise UserError(f"the screenshot must be a .png file, got {str(screenshot)!r}")
+    check_options(speed=speed, frames=frames, screenshot=screenshot)
     check_display()
     import mujoco
 
