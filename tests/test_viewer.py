@@ -68,6 +68,43 @@ def test_view_plays_frames_and_writes_the_last_as_a_screenshot(tmp_path):
     assert not np.allclose(top, bottom, atol=10)
 
 
+_OUTLIVES = """
+import sys, threading
+from sim.render.video import load_trajectory
+from sim.render.viewer import view
+traj = load_trajectory(sys.argv[1])
+before = set(threading.enumerate())
+view(traj, frames=3)
+print(sorted(t.name for t in threading.enumerate() if t not in before and t.is_alive()))
+"""
+
+
+def test_view_closes_its_window_before_the_process_exits(tmp_path):
+    """``handle.close()`` only asks the viewer's thread to stop; a process exiting
+    under it died in GLFW's exit handler (exit 139 or 134, or hung in XCloseDisplay)
+    in about a third of the runs here. The command exits 0 every time, and no thread
+    of the viewer outlives :func:`view` (the check that fails every time without the
+    wait)."""
+    reason = _virtual_display()
+    if reason:
+        pytest.skip(reason)
+    traj = simulate(Scenario.from_mapping({"engine": "linear", "duration": 0.3, "settle": 0.1}))
+    run = traj.save(tmp_path / "run.npz")
+    for _ in range(3):  # each run of the race is a draw
+        result = subprocess.run(
+            ["xvfb-run", "-a", sys.executable, "-m", "sim", "view", str(run), "--frames", "3"],
+            capture_output=True, text=True, timeout=120, env=_env(), cwd=tmp_path,
+        )  # fmt: skip
+        assert result.returncode == 0, (result.returncode, result.stderr)
+        assert result.stdout == "viewed 3 frames (last: frame 2)\n" and result.stderr == ""
+    result = subprocess.run(
+        ["xvfb-run", "-a", sys.executable, "-c", _OUTLIVES, str(run)],
+        capture_output=True, text=True, timeout=120, env=_env(MUJOCO_GL="glfw"), cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, (result.returncode, result.stderr)
+    assert result.stdout == "[]\n", result.stdout
+
+
 def test_view_without_a_display_is_one_line_and_exit_1(tmp_path):
     scenario = tmp_path / "s.toml"
     scenario.write_text(SCENARIO)

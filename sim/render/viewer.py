@@ -39,6 +39,7 @@ FPS = 30.0
 KEY_PAUSE = 32  # GLFW_KEY_SPACE
 KEY_RESTART = 259  # GLFW_KEY_BACKSPACE
 _OPEN_TIMEOUT = 60.0  # s: the viewer's window must be up by then
+_CLOSE_TIMEOUT = 10.0  # s: its last frame and its window's destruction take ~0.1 s
 
 
 class NoDisplay(RuntimeError):
@@ -113,11 +114,17 @@ class _Playback:
             self.restart = True
 
 
-def _launch(model: Any, data: Any, key_callback: Any) -> Any:
+def _launch(model: Any, data: Any, key_callback: Any) -> tuple[Any, list[threading.Thread]]:
     """``launch_passive``, but failing instead of waiting forever when the window cannot open
-    (its window thread dies and the handle never comes)."""
+    (its window thread dies and the handle never comes).
+
+    Returns:
+        The viewer's handle and the threads it started (its window's, which
+        :func:`_close` waits for).
+    """
     import mujoco.viewer
 
+    before = set(threading.enumerate())
     out: dict[str, Any] = {}
 
     def target() -> None:
@@ -132,9 +139,26 @@ def _launch(model: Any, data: Any, key_callback: Any) -> Any:
     thread.start()
     thread.join(_OPEN_TIMEOUT)
     if "handle" in out:
-        return out["handle"]
+        started = [t for t in threading.enumerate() if t not in before and t is not thread]
+        return out["handle"], started
     reason = out.get("error", f"no window after {_OPEN_TIMEOUT:g} s")
     raise NoDisplay(f"no display: the MuJoCo viewer could not open a window ({reason})")
+
+
+def _close(handle: Any, threads: list[threading.Thread]) -> None:
+    """Close the viewer and wait until its window is gone.
+
+    ``handle.close()`` only asks the viewer's thread (a daemon) to stop: it
+    still draws its last frame, then destroys its window and context. A
+    process that exits meanwhile runs GLFW's ``atexit`` ``glfwTerminate``
+    under that thread (a ``GLXBadDrawable`` in its swap, then a segmentation
+    fault or a deadlock in ``XCloseDisplay``), and frees the model it draws;
+    so the thread is joined here, for at most :data:`_CLOSE_TIMEOUT`.
+    """
+    handle.close()
+    deadline = time.monotonic() + _CLOSE_TIMEOUT
+    for thread in threads:
+        thread.join(max(0.0, deadline - time.monotonic()))
 
 
 def view(
@@ -177,7 +201,7 @@ def view(
     data = scene.new_data()
     scene.set_pose(data, poses, 0)
     playback = _Playback()
-    handle = _launch(scene.model, data, playback.on_key)
+    handle, window_threads = _launch(scene.model, data, playback.on_key)
     shown, k, last = 0, 0, 0
     period = 1.0 / (FPS * speed)
     try:
@@ -197,7 +221,7 @@ def view(
             due += period
             time.sleep(max(0.0, due - time.perf_counter()))
     finally:
-        handle.close()
+        _close(handle, window_threads)
     path = None
     if screenshot is not None:
         path = write_screenshot(scene, poses, last, screenshot, camera=camera)
