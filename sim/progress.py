@@ -1,4 +1,4 @@
-"""A small text progress bar on stderr (no dependency, silent when not a terminal)."""
+"""A small text progress bar on stderr (no dependency; only its last line when not a terminal)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from typing import TextIO
 class Progress:
     """Progress over ``total`` items: ``advance(label)`` after each.
 
-    On a terminal it redraws one line; elsewhere (CI, pipes) it prints one
-    line per item so logs stay readable.
+    On a terminal it redraws one line; elsewhere (CI, pipes, a redirected
+    stderr) it writes only the last line, once every item is done, so a log
+    gets the count and the time, not one bar per update.
 
     Args:
         total: number of items.
@@ -33,17 +34,17 @@ class Progress:
 
     def advance(self, label: str = "", count: int = 1) -> None:
         """Mark ``count`` more items done, the last one described by ``label``."""
-        self.done = min(self.done + count, self.total)
-        if not self.enabled:
-            return
+        before, self.done = self.done, min(self.done + count, self.total)
+        finished = self.done == self.total
+        if not self.enabled or not (self._tty or (finished and before < self.total)):
+            return  # off a terminal: the line that finishes, once
         width = 28
         filled = round(width * self.done / self.total)
         bar = "#" * filled + "-" * (width - filled)
         elapsed = time.perf_counter() - self.start
         line = f"{self.title} [{bar}] {self.done}/{self.total} {elapsed:5.1f}s {label}"
         if self._tty:
-            end = "\n" if self.done == self.total else ""
-            self.stream.write("\r\x1b[2K" + line + end)
+            self.stream.write("\r\x1b[2K" + line + ("\n" if finished else ""))
         else:
             self.stream.write(line + "\n")
         self.stream.flush()

@@ -134,6 +134,19 @@ def test_render_without_driver_exits_1_with_one_line(reproduced, tmp_path: Path)
     assert not video.exists()
 
 
+def test_render_into_a_redirected_stderr_writes_one_progress_line(tmp_path: Path) -> None:
+    """Not a terminal: the finished bar only (was one line per twentieth of the frames)."""
+    run = simulate(Scenario(name="s", engine="linear", duration=0.7, settle=0.1))
+    source = run.save(tmp_path / "run.npz")
+    video = tmp_path / "v.mp4"
+    result = run_cli("render", str(source), "--out", str(video), "--width", "128",
+                     "--height", "96")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("video [" + "#" * 28 + "] 21/21 "), lines
+    assert video.is_file()
+
+
 _SEAM_CHECK = """
 import mujoco, numpy as np
 from models.params import VehicleParams
