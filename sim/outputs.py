@@ -63,6 +63,23 @@ def temporary_prefix(path: Path) -> str:
     return f".{path.name}.{os.getpid()}."
 
 
+@contextlib.contextmanager
+def naming_target(path: str | Path) -> Iterator[None]:
+    """Re-raise an ``OSError`` about ``path``'s temporary file as one about ``path``.
+
+    The temporary's name (``.<name>.<pid>.<random>.tmp``) means nothing to
+    whoever asked for ``path``: a folder where no file can be made (``/proc``),
+    a full disk or a failed rename are reported with the path they gave.
+    """
+    path = Path(path)
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is None or not Path(exc.filename).name.startswith(temporary_prefix(path)):
+            raise
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
 def remove_stale_temporaries(path: str | Path) -> list[Path]:
     """Remove the temporary files of ``path`` left by processes that no longer exist.
 
@@ -176,23 +193,24 @@ def write_atomic(path: str | Path, write: Callable[[Any], None], *, binary: bool
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp")
-    try:
-        with os.fdopen(
-            fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})
-        ) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, FILE_MODE)
-        staged = _STAGED.get()
-        if staged is not None:
-            staged.append((Path(tmp), path))
-            return path
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with naming_target(path):
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp")
+        try:
+            with os.fdopen(
+                fd, "wb" if binary else "w", **({} if binary else {"encoding": "utf-8"})
+            ) as f:
+                write(f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.chmod(tmp, FILE_MODE)
+            staged = _STAGED.get()
+            if staged is not None:
+                staged.append((Path(tmp), path))
+                return path
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
     fsync_directory(path.parent)
     return path
 

@@ -228,3 +228,20 @@ def test_simulate_keeps_the_old_run_when_its_figure_fails(run_cli, tmp_path, mon
     result = run_cli("simulate", str(scenario), "--out", str(out))
     assert result.returncode == 1 and "overview.png" in result.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == old
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_a_file_that_cannot_be_made_is_named_as_given_not_as_its_temporary() -> None:
+    """No file can be made in /proc (ENOENT as root, EACCES otherwise): the error
+    named '/proc/.x.json.<pid>.<random>.tmp', a name the user never gave."""
+    with pytest.raises(OSError) as info:
+        write_text("/proc/x.json", "{}\n")
+    assert info.value.filename == "/proc/x.json" and info.value.strerror
+    assert info.value.errno is not None and info.value.filename2 is None
+
+
+def test_an_error_about_another_file_is_left_alone(tmp_path) -> None:
+    other = OSError(28, "No space left on device", str(tmp_path / ".y.json.1.a.tmp"))
+    with pytest.raises(OSError) as info, outputs.naming_target(tmp_path / "x.json"):
+        raise other
+    assert info.value is other

@@ -147,6 +147,19 @@ def test_render_into_a_redirected_stderr_writes_one_progress_line(tmp_path: Path
     assert video.is_file()
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_a_video_that_cannot_be_written_names_the_path_given(tmp_path: Path) -> None:
+    """No file can be made in /proc: the line named the temporary '.x.mp4.<pid>...'."""
+    run = simulate(Scenario(name="s", engine="linear", duration=0.2, settle=0.1))
+    source = run.save(tmp_path / "run.npz")
+    result = run_cli("render", str(source), "--out", "/proc/x.mp4", "--width", "128",
+                     "--height", "96", "--quiet")  # fmt: skip
+    # Root may write in /proc (os.access): the write fails (1); others are refused first (2).
+    assert result.returncode == (1 if os.access("/proc", os.W_OK) else 2), result.stderr
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and "'/proc/x.mp4'" in lines[0] and ".tmp" not in lines[0], lines
+
+
 _SEAM_CHECK = """
 import mujoco, numpy as np
 from models.params import VehicleParams

@@ -34,6 +34,7 @@ from sim.outputs import (
     FILE_MODE,
     fsync_directory,
     fsync_file,
+    naming_target,
     remove_stale_temporaries,
     temporary_prefix,
 )
@@ -548,9 +549,10 @@ def render_video(
         mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_temporaries(path)
-        fd, tmp_name = tempfile.mkstemp(
-            dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp.mp4"
-        )
+        with naming_target(path):  # an error names the video, never its temporary
+            fd, tmp_name = tempfile.mkstemp(
+                dir=path.parent, prefix=temporary_prefix(path), suffix=".tmp.mp4"
+            )
         os.close(fd)
         tmp = Path(tmp_name)
         render_s = 0.0
@@ -572,9 +574,10 @@ def render_video(
                     if (k + 1) % every == 0 or k + 1 == len(times):
                         progress.advance(f"frame {k + 1}", count=k + 1 - progress.done)
             loop_s = time.perf_counter() - loop_start  # includes the encoder finishing
-            tmp.chmod(FILE_MODE)  # mkstemp made it private; a video is for sharing
-            fsync_file(tmp)  # the encoder (ffmpeg) closed it; its data must be on disk first
-            os.replace(tmp, path)
+            with naming_target(path):
+                tmp.chmod(FILE_MODE)  # mkstemp made it private; a video is for sharing
+                fsync_file(tmp)  # the encoder (ffmpeg) closed it; its data must be on disk
+                os.replace(tmp, path)
             fsync_directory(path.parent)
         except BaseException:
             tmp.unlink(missing_ok=True)
