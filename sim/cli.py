@@ -104,9 +104,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     """Figures, metrics and trajectories, then the video unless ``--no-video``.
 
     Returns 0, or :data:`EXIT_NO_VIDEO` (3) when the video could not be
-    rendered (no OpenGL driver); every other output is written by then.
+    rendered (no OpenGL driver); every other output is written by then. A
+    video an earlier run left in the folder shows that run's data: once the
+    data is replaced, it is replaced too or, where no new one is rendered
+    (``--no-video``, no driver, an error), removed, and the output says so.
     """
     from sim.outputs import check_output_folder, terminate_as_exit
+    from sim.render import VIDEO_NAME  # the name only: sim.render.video is the renderer
     from sim.reproduce import VARIANTS, check_duration, reproduce, summary
 
     terminate_as_exit()
@@ -115,7 +119,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.no_video:
         video: tuple[str, ...] = ()
     else:  # only then: sim.render imports the renderer, SciPy and matplotlib
-        from sim.render import VIDEO_NAME, RenderUnavailable, comparison_runs, render_video
+        from sim.render import RenderUnavailable, comparison_runs, render_video
 
         video = (VIDEO_NAME,)
     check_output_folder(args.out, files=(*REPRODUCE_FILES, *runs, *video))
@@ -127,15 +131,30 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         f"wrote {args.out}/ (fig6-8 PNG, metrics.json, metrics.md, trajectories) "
         f"in {doc['wall_time_s']:.1f} s"
     )
+    video_path = Path(args.out) / VIDEO_NAME
+
+    def remove_earlier_video() -> str:
+        """Remove the video an earlier run left (none is rendered yet); what to say of it."""
+        if not video_path.is_file():
+            return ""
+        video_path.unlink(missing_ok=True)
+        return f"removed the earlier run's {video_path}: it showed the data now replaced"
+
     if args.no_video:
+        removed = remove_earlier_video()
+        if removed:
+            print(removed)
         return 0
     try:
-        stats = render_video(
-            comparison_runs(runs), Path(args.out) / VIDEO_NAME, show_progress=not args.quiet
-        )
+        stats = render_video(comparison_runs(runs), video_path, show_progress=not args.quiet)
     except RenderUnavailable as exc:
-        print(f"suspension: error: video not written: {exc}", file=sys.stderr)
+        removed = remove_earlier_video()
+        note = f"; {removed}" if removed else ""
+        print(f"suspension: error: video not written: {exc}{note}", file=sys.stderr)
         return EXIT_NO_VIDEO
+    except BaseException:  # a full disk, Ctrl-C: no video of other data left either
+        remove_earlier_video()
+        raise
     print(stats.summary())
     return 0
 

@@ -73,6 +73,21 @@ def test_a_worker_that_dies_is_one_line_and_exit_1(run_cli, monkeypatch, tmp_pat
     assert len(lines) == 1 and "stopped before finishing its work (exit status 9)" in lines[0]
 
 
+def test_no_video_removes_an_earlier_runs_video_and_says_so(tmp_path, capsys) -> None:
+    """The folder's data is replaced: a video left from an earlier run showed other data."""
+    from sim.cli import main
+    from sim.render import VIDEO_NAME
+
+    earlier = tmp_path / VIDEO_NAME
+    earlier.write_bytes(b"an earlier run's video")
+    code = main(["reproduce", "--no-video", "--quiet", "--duration", "1", "--jobs", "1",
+                 "--out", str(tmp_path)])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0 and err == "", err
+    assert not earlier.exists() and (tmp_path / "passive.npz").is_file()
+    assert out.endswith(f"removed the earlier run's {earlier}: it showed the data now replaced\n")
+
+
 def test_jobs_below_one_is_refused(run_cli, tmp_path) -> None:
     with pytest.raises(SystemExit) as info:
         run_cli("reproduce", "--no-video", "--jobs", "0", "--out", str(tmp_path / "r"))

@@ -114,12 +114,17 @@ def test_missing_driver_keeps_other_outputs(forcing: str, tmp_path: Path) -> Non
         env = {"MUJOCO_GL": "osmesa"}  # importing mujoco itself fails without the library
     else:
         env = NO_EGL_DRIVER
+    earlier = tmp_path / VIDEO_NAME
+    earlier.write_bytes(b"an earlier run's video")  # of data this run replaces
     result = run_cli("reproduce", "--out", str(tmp_path), "--duration", "1", "--quiet", env=env)
     assert result.returncode == 3, (result.returncode, result.stderr)
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert "cannot render" in lines[0] and f"MUJOCO_GL={env['MUJOCO_GL']}" in lines[0]
     assert "apt-get install" in lines[0]  # and how to fix it
+    # The earlier video was left beside the new data, unsaid; now it goes, and the line says so.
+    removed = f"; removed the earlier run's {earlier}: it showed the data now replaced"
+    assert lines[0].endswith(removed) and not earlier.exists()
     for name in ("metrics.json", "metrics.md", "fig8_body_acceleration.png", "passive.npz"):
         assert (tmp_path / name).is_file(), name
     assert not list(tmp_path.glob("*.mp4")) and not list(tmp_path.glob(".*.mp4"))

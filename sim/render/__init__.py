@@ -21,6 +21,10 @@ from sim.render.gl import RenderUnavailable, select_backend
 
 select_backend()  # MUJOCO_GL (default egl) before anything below imports mujoco
 
+VIDEO_NAME = "passive_vs_fuzzy.mp4"
+"""File name of the comparison video ``suspension reproduce`` writes (here, not in
+:mod:`sim.render.video`: ``reproduce --no-video`` needs it without the renderer)."""
+
 __all__ = [
     "VIDEO_NAME",
     "PreparedRuns",
@@ -36,7 +40,6 @@ __all__ = [
 ]
 
 _LAZY = {
-    "VIDEO_NAME": "sim.render.video",
     "RenderStats": "sim.render.video",
     "VideoOptions": "sim.render.video",
     "check_video_path": "sim.render.video",

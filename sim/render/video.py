@@ -39,14 +39,13 @@ from sim.outputs import (
     temporary_prefix,
 )
 from sim.progress import Progress
+from sim.render import VIDEO_NAME as VIDEO_NAME  # its name, kept here too
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
 from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times, road_speed
 from sim.runner import Trajectory
 from sim.variants import VARIANTS
 
-VIDEO_NAME = "passive_vs_fuzzy.mp4"
-"""File name of the comparison video ``suspension reproduce`` writes."""
 VARIANT_LABELS = {name: v.short_label for name, v in VARIANTS.items()}
 """Panel label of each variant of :mod:`sim.reproduce`, in panel order."""
 _SEPARATOR = 2  # pixels between panels
