@@ -141,17 +141,39 @@ def output_set() -> Iterator[None]:
     beforehand, so the set is still the old one (where the file system has no
     hard links, the files renamed before the failure stay new).
     """
+    with staged_writes() as staged:
+        yield
+    _commit(staged)
+
+
+@contextlib.contextmanager
+def staged_writes() -> Iterator[list[tuple[Path, Path]]]:
+    """The writes inside, staged and not renamed: yields the ``(temporary, target)``
+    pairs, for another process's :func:`output_set` to take over (:func:`adopt`).
+    An error or an interrupt inside removes the temporary files."""
     staged: list[tuple[Path, Path]] = []
     token = _STAGED.set(staged)
     try:
-        yield
+        yield staged
     except BaseException:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
     finally:
         _STAGED.reset(token)
-    _commit(staged)
+
+
+def adopt(pairs: Iterable[tuple[str | Path, str | Path]]) -> None:
+    """Make staged writes of another process (:func:`staged_writes`) part of the
+    :func:`output_set` running here: renamed with it, or removed with it.
+
+    Raises:
+        RuntimeError: no output set is open in this context (a bug).
+    """
+    staged = _STAGED.get()
+    if staged is None:
+        raise RuntimeError("adopt() needs an open output_set()")
+    staged.extend((Path(tmp), Path(path)) for tmp, path in pairs)
 
 
 def _commit(staged: list[tuple[Path, Path]]) -> None:

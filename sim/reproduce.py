@@ -26,7 +26,7 @@ from models.conventions import CORNERS
 from models.errors import UserError
 from sim.forked import Forked, can_fork, signals_held
 from sim.metrics import TrajectoryMetrics, crosscheck, improvement, trajectory_metrics
-from sim.outputs import write_json, write_text
+from sim.outputs import adopt, output_set, staged_writes, write_json, write_text
 from sim.progress import Progress
 from sim.resources import cores
 from sim.runner import Trajectory
@@ -270,11 +270,12 @@ def reproduce(
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     plans = plan_runs(list(VARIANTS), jobs)
-    mujoco_runs, linear_runs = _run_plans(base, plans, out, progress=progress)
-    doc = collect_metrics(mujoco_runs, linear_runs, settle=base.settle, scenario=base)
-    doc["wall_time_s"] = round(time.perf_counter() - started, 3)
-    write_json(out / "metrics.json", doc)
-    write_text(out / "metrics.md", metrics_markdown(doc))
+    with output_set():  # every file of this run, or the earlier run's: never a mix
+        mujoco_runs, linear_runs = _run_plans(base, plans, out, progress=progress)
+        doc = collect_metrics(mujoco_runs, linear_runs, settle=base.settle, scenario=base)
+        doc["wall_time_s"] = round(time.perf_counter() - started, 3)
+        write_json(out / "metrics.json", doc)
+        write_text(out / "metrics.md", metrics_markdown(doc))
     progress.advance("figures and metrics")
     return doc, mujoco_runs
 
@@ -315,7 +316,8 @@ def _run_plans(
         paper_figures(mujoco_runs, out)
         linear_runs = {name: fetch((name, "linear")) for name in names}
         for worker in workers:
-            worker.wait()  # its trajectories are written
+            adopt(worker.get(STAGED))  # its trajectories, written, renamed with the set
+            worker.wait()
     return mujoco_runs, linear_runs
 
 
@@ -337,12 +339,20 @@ def _gc_frozen() -> Iterator[None]:
 def _worker_runs(
     base: Scenario, runs: Sequence[Run], out: Path
 ) -> Iterator[tuple[Run, Trajectory]]:
-    """A worker's share: each run as it finishes, then its MuJoCo trajectories written."""
+    """A worker's share: each run as it finishes, then its MuJoCo trajectories written
+    to their temporary files, whose names it yields last (under :data:`STAGED`) for the
+    parent's output set to rename."""
     done = {}
     for run in runs:
         done[run] = run_one(base, run)
         yield run, done[run]
-    _save_mujoco_runs(done, out)
+    with staged_writes() as staged:
+        _save_mujoco_runs(done, out)
+    yield STAGED, [(str(tmp), str(path)) for tmp, path in staged]
+
+
+STAGED = ("staged", "files")
+"""The key under which a worker yields its staged trajectory files."""
 
 
 def _save_mujoco_runs(runs: Mapping[Run, Trajectory], out: Path) -> None:

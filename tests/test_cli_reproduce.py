@@ -114,11 +114,12 @@ def _group(pgid: int) -> list[int]:
 def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     tmp_path, how, code
 ) -> None:
-    """Signalled while the worker simulates (the parent has written its own run): the
-    signal's exit status, its one line (Ctrl-C) or nothing (SIGTERM: no traceback from
-    either process), and no process left, the worker included. (No
-    file is being written at that moment; that a signalled worker removes the one it
-    was writing is ``tests/test_forked.py``'s.)"""
+    """Signalled while the worker simulates (the parent has written its own run, to a
+    temporary file: the output set is renamed at the end): the signal's exit status,
+    its one line (Ctrl-C) or nothing (SIGTERM: no traceback from either process), no
+    process left, the worker included, and nothing of the run in the folder (a
+    killed parent leaves its temporary, removed by the next write of that file). That a
+    signalled worker removes the file it was writing is ``tests/test_forked.py``'s."""
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim", "reproduce", "--no-video", "--quiet", "--jobs", "2",
@@ -128,7 +129,7 @@ def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 120
-        while not (out / "passive.npz").exists():
+        while not (out.is_dir() and any(out.glob(".passive.npz.*.tmp"))):
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
             time.sleep(0.01)
         assert len(_group(proc.pid)) == 2  # the command and its worker
@@ -147,3 +148,8 @@ def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     while _group(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _group(proc.pid) == []
+    left = sorted(p.name for p in out.iterdir())
+    if how == "kill_parent":
+        assert all(name.startswith(".") and ".tmp" in name for name in left), left
+    else:
+        assert left == [], left

@@ -160,3 +160,26 @@ def test_every_run_is_planned_once_and_the_figures_wait_on_few(jobs) -> None:
         for plan in plans[1:]:
             engines = [engine for _, engine in plan]
             assert engines == sorted(engines, key=ENGINES.index)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_rerun_that_fails_leaves_the_earlier_run_whole(tmp_path, monkeypatch, jobs) -> None:
+    """Trajectories, figures and metrics are one output set: a rerun that fails after
+    every trajectory and figure is written (here: its metrics) leaves the earlier run's
+    files, all of them, and no temporary. With two jobs the worker's trajectories are
+    staged in the worker and renamed by the parent with the rest. (A rerun killed half
+    way used to leave the new passive.npz beside the old metrics.)"""
+    import sim.reproduce as rep
+
+    out = tmp_path / "paper"
+    reproduce(out, duration=1.0, show_progress=False, jobs=jobs)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert {f"{name}.npz" for name in VARIANTS} <= set(before)
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("metrics failed")
+
+    monkeypatch.setattr(rep, "collect_metrics", fail)
+    with pytest.raises(RuntimeError, match="metrics failed"):
+        reproduce(out, duration=1.5, show_progress=False, jobs=jobs)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
