@@ -37,10 +37,8 @@ def test_damping_has_the_stiffness_structure(params: VehicleParams, linear) -> N
     """C is K with k -> c and no tyre term (section 2: 'the same form as K')."""
     # An algebraic stand-in, no car (springs of 1e3 N/m could not hold the body), so
     # copied without validation; k_tyre = 0 removes the tyre term.
-    swapped = FullCarLinear(
-        params.model_copy(update={"k_front": params.c_front, "k_rear": params.c_rear,
-                                  "k_tyre": 0.0})  # fmt: skip
-    ).K
+    stand_in = {"k_front": params.c_front, "k_rear": params.c_rear, "k_tyre": 0.0}
+    swapped = FullCarLinear(params.model_copy(update=stand_in)).K
     np.testing.assert_allclose(linear.C, swapped, atol=1e-9)
 
 
