@@ -112,7 +112,7 @@ def test_road_speed_is_a_typed_field_with_no_fallback(tmp_path) -> None:
     from sim.runner import Trajectory
     from sim.scenario import Scenario, simulate
 
-    scenario = Scenario(engine="linear", duration=0.5, settle=0.1, road={"type": "bump"})
+    scenario = Scenario(engine="linear", duration=1.0, settle=0.1, road={"type": "bump"})
     traj = simulate(scenario)
     assert traj.road_speed == 10.0  # the bump's default speed, not the sine's 20 m/s
     assert Trajectory.load(traj.save(tmp_path / "run.npz")).road_speed == 10.0
