@@ -188,7 +188,8 @@ def _commit(staged: list[tuple[Path, Path]]) -> None:
                     os.link(path, backup)
                     backups[path] = backup
         for tmp, path in staged:
-            os.replace(tmp, path)
+            with naming_target(path):
+                os.replace(tmp, path)
             done.append(path)
     except BaseException:
         for path in done:
