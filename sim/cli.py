@@ -357,12 +357,37 @@ def _float_list(text: str) -> list[float]:
         ) from None
 
 
+def _check_refit(out: Path, *, force: bool) -> None:
+    """Refuse to replace a device file that no fit wrote (without ``--force``).
+
+    A refit replaces the file a fit wrote (its ``[fit]`` table says so); a
+    hand-written device file, or any other file, is not replaced unless asked.
+
+    Raises:
+        UserError: ``out`` exists and holds no device file with a ``[fit]`` table.
+    """
+    from models.device import load_device
+
+    if force or not (out.exists() or out.is_symlink()):
+        return
+    try:
+        fitted = load_device(out).fit is not None
+    except UserError:
+        fitted = False
+    if not fitted:
+        raise UserError(
+            f"device file {str(out)!r} exists and was not written by fit-damper (no [fit] "
+            "table): give another --out, or --force to replace it"
+        )
+
+
 def _cmd_fit_damper(args: argparse.Namespace) -> int:
     """Fit a device model to rig CSV; write the device file and loop plots."""
     from sim.fit_damper import fit_damper
     from sim.outputs import check_output_file
 
     check_output_file(args.out, what="device file")  # and its plots beside it
+    _check_refit(Path(args.out), force=args.force)
     summary = fit_damper(
         args.data, model=args.model, out=args.out, validate=args.validate, lag=args.lag
     )
@@ -585,6 +610,9 @@ def build_parser() -> argparse.ArgumentParser:
         "(algebraic, default 0.015) or voltage filter eta in 1/s (bouc-wen, default 190)",
     )
     fitd.add_argument("--json", action="store_true", help="print the errors as one JSON line")
+    fitd.add_argument(
+        "--force", action="store_true", help="replace an --out file fit-damper did not write"
+    )
     fitd.set_defaults(func=_cmd_fit_damper)
 
     rig = sub.add_parser(

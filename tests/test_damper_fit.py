@@ -442,3 +442,27 @@ def test_resolve_device_takes_a_path_or_an_inline_table(tmp_path) -> None:
     with pytest.raises(UserError, match=r"scenario \[damper.device\]: \[params\] v0"):
         resolve_device({"model": "algebraic", "params": {"v0": 0.0}},
                        source="scenario [damper.device]")  # fmt: skip
+
+
+def test_fit_damper_replaces_a_fitted_device_file_only(tmp_path, capsys) -> None:
+    """A refit replaces the device file a fit wrote; a hand-written device file (no
+    [fit] table) or another file is left as it is, unless --force."""
+    from sim.cli import main
+
+    data = tmp_path / "rig.csv"
+    assert main(["rig", "--out", str(data), "--seed", "1", "--frequencies", "2.5,4.5"]) == 0
+    hand = tmp_path / "hand.toml"
+    hand.write_text(device_toml(MRDamperParams(), input_name="current"))  # written by hand
+    notes = tmp_path / "notes.toml"
+    notes.write_text("# my notes\n")
+    fit = ["fit-damper", str(data), "--model", "algebraic"]
+    for path in (hand, notes):
+        before = path.read_bytes()
+        capsys.readouterr()
+        assert main([*fit, "--out", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "was not written by fit-damper" in err, err
+        assert path.read_bytes() == before
+    assert main([*fit, "--out", str(hand), "--force"]) == 0
+    assert load_device(hand).fit is not None  # now a fit's file: a refit replaces it
+    assert main([*fit, "--out", str(hand)]) == 0
