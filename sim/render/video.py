@@ -182,6 +182,8 @@ def check_video_path(path: str | Path) -> Path:
     """
     from sim.outputs import check_output_file
 
+    if isinstance(path, str) and not path.strip():  # Path("") is ".", the folder
+        raise UserError("the video path is empty (give a file, e.g. --out renders/run.mp4)")
     path = Path(path)
     if path.suffix.lower() != ".mp4":
         raise UserError(f"the video must be an .mp4 file, got {str(path)!r}")
