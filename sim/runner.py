@@ -231,10 +231,45 @@ def _fastest_mode(params: VehicleParams) -> Any:
     return max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
 
 
+MAX_DECAY_STEP = 2.0
+"""The largest ``|lambda| dt`` a run accepts for a real (overdamped) root. RK4 is
+stable to 2.8 on the negative real axis, and at 2 such a root still decays by a third
+each step; a bump ride at ``|lambda| dt`` = 1.7 (the paper's car with c_s = 1e5 N s/m
+at 1 ms) matched one at a tenth of the step to 3.5e-5 m of 0.05 m, and c_s = 1e6
+(``|lambda| dt`` = 17) diverges."""
+
+
+_EXACT_DIVISORS = sorted(2**a * 5**b for a in range(20) for b in range(9))
+"""``n`` for which 1 ms / n is a short decimal (2, 4, 5, 8, 10, ...)."""
+
+
+def _down(value: float) -> str:
+    """An advised upper limit of a timestep: ``value`` to 4 significant digits, rounded
+    down so that it holds, in s; below 1 ms also the largest 1 ms / n under it that a
+    1 kHz control rate divides and a file can write exactly (n = 2, 4, 5, 8, 10, ...)."""
+    digits = 3 - math.floor(math.log10(value))
+    text = f"{math.floor(value * 10**digits) / 10**digits:.4g} s"
+    if value < 1e-3:
+        n = next(n for n in _EXACT_DIVISORS if 1e-3 / n <= value)
+        text += f" (e.g. {1e-3 / n:g} s: 1 ms / {n}, which a 1 kHz control rate divides)"
+    return text
+
+
 @functools.lru_cache(maxsize=64)
-def _fastest_rate(params: VehicleParams) -> float:
-    """The largest ``|lambda|`` of the linear model's state matrix, 1/s."""
-    return float(np.abs(np.linalg.eigvals(FullCarLinear(params).state_space[0])).max())
+def _fastest_decay(params: VehicleParams) -> tuple[float, str]:
+    """The fastest real decay rate of the car, 1/s, and what damping sets it.
+
+    The largest real eigenvalue magnitude of the linear model's state matrix
+    (the suspension dampers), or ``(c_s + c_tyre) / m_wheel`` of a corner where
+    the tyre is damped (which the linear model leaves out), whichever is faster.
+    """
+    eig = np.linalg.eigvals(FullCarLinear(params).state_space[0])
+    real = eig[np.abs(eig.imag) <= 1e-9 * np.abs(eig)]
+    rate, source = float(np.abs(real).max(initial=0.0)), "the suspension (c_front, c_rear)"
+    wheel = float(((params.c_susp + params.c_tyre) / params.wheel_mass).max())
+    if params.c_tyre > 0 and wheel > rate:
+        rate, source = wheel, "the wheels (c_tyre with c_front, c_rear, on m_wheel)"
+    return rate, source
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
@@ -253,18 +288,20 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
     if timestep > limit * (1 + 1e-9):
         raise UserError(
             f"timestep {timestep:g} s is too coarse for the {fastest.label} mode at "
-            f"{fastest.freq_hz:.2f} Hz: use at most {limit:.4g} s "
+            f"{fastest.freq_hz:.2f} Hz: use at most {_down(limit)} "
             f"({STEPS_PER_PERIOD} steps per period)"
         )
-    # An overdamped pair's fast root is no mode (modes() keeps the slow one), and
-    # an explicit integrator must resolve it too: the same steps per 2 pi / |lambda|.
-    rate = _fastest_rate(params)
-    limit = 2 * math.pi / (STEPS_PER_PERIOD * rate)
-    if timestep > limit * (1 + 1e-9):
+    # A heavily damped wheel decays with a fast real root that no mode shows
+    # (modes() keeps an overdamped pair's slow root), and the tyre's damping is
+    # not in the linear model at all: an explicit RK4 step diverges past
+    # |lambda| dt = 2.8 (MAX_DECAY_STEP).
+    rate, source = _fastest_decay(params)
+    if rate * timestep > MAX_DECAY_STEP * (1 + 1e-9):  # rate 0: no real root
+        limit = MAX_DECAY_STEP / rate
         raise UserError(
-            f"timestep {timestep:g} s is too coarse for the car's fastest time constant "
-            f"{1 / rate:.3g} s (an overdamped root, |lambda| = {rate:.4g} 1/s: damping too heavy "
-            f"for the wheel's mass): use at most {limit:.4g} s"
+            f"timestep {timestep:g} s is too coarse for the damping of {source} "
+            f"(a decay rate of {rate:.4g} 1/s, time constant {1 / rate:.3g} s): use at most "
+            f"{_down(limit)}, or less damping"
         )
 
 

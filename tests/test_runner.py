@@ -421,27 +421,34 @@ def test_observe_floats_are_the_observation_fields(params, plant) -> None:
 def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> None:
     """c = 1e6 N s/m makes an overdamped pair whose fast root (|lambda| = 1.7e4 1/s) no
     mode shows: at the 1 ms the mode check accepts, MuJoCo's RK4 diverges (|lambda| dt =
-    17, past RK4's 2.8); at the limit the check gives, it runs and agrees with the
+    17, past RK4's 2.8); at the step the message advises it runs and agrees with the
     linear engine's exact discretisation on a 2 mm sine (the paper's 2 cm lifts the
-    locked car's front tyres): NRMSE <= 1e-4 on every signal, measured 1.7e-6."""
-    from sim.runner import STEPS_PER_PERIOD, _fastest_mode, _fastest_rate
+    locked car's front tyres): NRMSE <= 1e-4 on every signal, measured 1.7e-6. A damped
+    tyre on a light wheel (not in the linear model) is caught the same way; heavy but
+    usual damping (2e4 N s/m, |lambda| dt = 0.33) still runs at 1 ms."""
+    import re
 
+    from sim.runner import MAX_DECAY_STEP, _fastest_decay
+
+    check_timestep(params.replace(c_front=2e4, c_rear=2e4), 0.001)
+    assert _fastest_decay(params)[0] * 0.001 < 0.1  # the paper's car: nothing near
     stiff = params.replace(c_front=1e6, c_rear=1e6)
-    rate = _fastest_rate(stiff)
-    assert rate > 50 * 2 * np.pi * _fastest_mode(stiff).freq_hz  # far past every mode
-    # On the paper's car the fastest root is the fastest mode: nothing changes there.
-    assert _fastest_rate(params) == pytest.approx(2 * np.pi * _fastest_mode(params).freq_hz)
-    with pytest.raises(ValueError, match=r"fastest time constant .* \(an overdamped root"):
+    assert _fastest_decay(stiff)[0] * 0.001 > 8 * MAX_DECAY_STEP
+    with pytest.raises(ValueError, match=r"too coarse for the damping of the suspension") as e:
         check_timestep(stiff, 0.001)
-    with monkeypatch.context() as m, pytest.raises(SimulationDiverged):
-        m.setattr("sim.runner.check_timestep", lambda *_: None)  # what the mode check allowed
-        run(MujocoCar(stiff, timestep=0.001), Constant([0] * 4), make_damper("ideal"),
-            SineRoad(stiff), duration=1.0)  # fmt: skip
-    dt = 1e-5 * np.floor(1e5 * 2 * np.pi / (STEPS_PER_PERIOD * rate))  # the limit, rounded
-    check_timestep(stiff, dt)
+    advised = float(re.search(r"\(e\.g\. ([0-9.e-]+) s", str(e.value)).group(1))
+    bumpy = params.replace(m_wheel_front=20.0, m_wheel_rear=20.0, c_tyre=1e5)
+    with pytest.raises(ValueError, match=r"damping of the wheels \(c_tyre"):
+        check_timestep(bumpy, 0.001)
+    for car in (MujocoCar(stiff, timestep=0.001), MujocoCar(bumpy, timestep=0.001)):
+        with monkeypatch.context() as m, pytest.raises(SimulationDiverged):
+            m.setattr("sim.runner.check_timestep", lambda *_: None)  # as the checks were
+            run(car, Constant([0] * 4), make_damper("ideal"), SineRoad(car.params),
+                duration=1.0)  # fmt: skip
+    check_timestep(stiff, advised)
     road = SineRoad(stiff, 0.002)
+    cars = (MujocoCar(stiff, timestep=advised), LinearCar(stiff, timestep=advised))
     a, b = (run(car, Constant([0] * 4), make_damper("ideal"), road, duration=0.3,
-                control_period=dt) for car in (MujocoCar(stiff, timestep=dt),
-                                               LinearCar(stiff, timestep=dt)))  # fmt: skip
+                control_period=advised) for car in cars)  # fmt: skip
     assert (a.tyre_force > 0).all()
     assert max(crosscheck(a, b, settle=0.0).values()) < 1e-4
