@@ -41,6 +41,11 @@ from models.errors import UserError
 from models.mr_damper import MRDamperParams, SpencerParams
 from models.schema import Schema, number, read_toml, validate
 
+MAX_INPUT = 100.0
+"""The largest input limit a device may have, A or V: the algebraic model's ``i_max``
+bound, and what ``fit-damper`` accepts in its data (:data:`models.damper_fit.MAX_LEVEL`),
+so that a rig of any valid device writes data a fit reads."""
+
 NonNeg = pydantic.NonNegativeFloat
 Pos = pydantic.PositiveFloat
 
@@ -49,7 +54,7 @@ class BoucWenParamsSchema(SpencerParams):
     """:class:`~models.mr_damper.SpencerParams` (a missing field keeps the published
     value) and the input limit ``u_max``, V or A."""
 
-    u_max: float = number(2.25, unit="V or A", gt=0.0, le=1e3)
+    u_max: float = number(2.25, unit="V or A", gt=0.0, le=MAX_INPUT)
 
 
 class FitSchema(Schema):

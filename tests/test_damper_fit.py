@@ -466,3 +466,16 @@ def test_fit_damper_replaces_a_fitted_device_file_only(tmp_path, capsys) -> None
     assert main([*fit, "--out", str(hand), "--force"]) == 0
     assert load_device(hand).fit is not None  # now a fit's file: a refit replaces it
     assert main([*fit, "--out", str(hand)]) == 0
+
+
+def test_a_device_s_input_bound_is_what_a_fit_reads() -> None:
+    """A rig of any valid device writes data fit-damper accepts: the device file's
+    u_max bound, the algebraic i_max bound and fit-damper's level bound are one number
+    (a device with u_max = 150 V made a rig CSV that fit-damper then refused)."""
+    from models.device import MAX_INPUT, BoucWenParamsSchema
+
+    def upper(model, name):
+        return next(c.le for c in model.model_fields[name].metadata if hasattr(c, "le"))
+
+    assert upper(BoucWenParamsSchema, "u_max") == MAX_INPUT == df.MAX_LEVEL
+    assert upper(MRDamperParams, "i_max") == MAX_INPUT
