@@ -110,6 +110,16 @@ def test_league_md_does_not_replace_another_document(run_cli, tmp_path, command)
     assert not out.exists()
 
 
+def test_league_md_may_replace_an_empty_file_or_a_league_with_a_bom(tmp_path) -> None:
+    from sim.sweep.league import LEAGUE_HEADING, check_league_target
+
+    (tmp_path / "empty.md").write_text("")
+    (tmp_path / "blank.md").write_text("\n  \n")
+    (tmp_path / "bom.md").write_bytes(b"\xef\xbb\xbf" + f"{LEAGUE_HEADING}`x`\n".encode())
+    for name in ("empty.md", "blank.md", "bom.md", "absent.md"):
+        check_league_target(tmp_path / name)  # nothing to lose: no refusal
+
+
 @pytest.mark.parametrize(
     ("setup", "fragment"),
     [

@@ -141,15 +141,19 @@ def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
     ``--league-md`` rewrites its file whole (``--tuning-md`` splices between
     markers), so pointing it at another document by mistake would replace it.
 
+    An empty (or blank) file holds nothing to lose; a byte-order mark before
+    the heading is no difference.
+
     Raises:
-        UserError: ``path`` exists and does not begin with :data:`LEAGUE_HEADING`.
+        UserError: ``path`` exists, is not blank and does not begin with
+            :data:`LEAGUE_HEADING`.
     """
     path = Path(path)
     if not path.is_file():
         return
-    with open(path, encoding="utf-8", errors="replace") as f:
-        first = f.readline()
-    if not first.startswith(LEAGUE_HEADING):
+    with open(path, encoding="utf-8-sig", errors="replace") as f:
+        text = f.read(64 * 1024)
+    if text.strip() and not text.startswith(LEAGUE_HEADING):
         raise UserError(
             f"{flag} {str(path)!r} exists and is not a league table (it does not begin "
             f"{LEAGUE_HEADING.strip()!r}); it would be replaced whole: give a new path"
