@@ -120,6 +120,15 @@ class VehicleParams(Schema):
         # centreline: the static loads are statically determinate).
         front = self.m_body * self.gravity * self.b / (2 * (self.a + self.b)) / self.k_front
         rear = self.m_body * self.gravity * self.a / (2 * (self.a + self.b)) / self.k_rear
+        roll, pitch, yaw = self.i_roll, self.i_pitch, self.i_yaw
+        if roll + pitch < yaw or roll + yaw < pitch or pitch + yaw < roll:
+            # What any rigid body's principal inertias satisfy (MuJoCo refuses the
+            # model otherwise: "inertia must satisfy A + B >= C").
+            raise ValueError(
+                f"i_roll {roll:g}, i_pitch {pitch:g} and i_yaw {yaw:g} kg m^2 are no rigid "
+                "body's: each must be at most the sum of the other two (a light car's "
+                "roll and pitch need a yaw inertia to match: set i_yaw)"
+            )
         if max(front, rear) > MAX_STATIC_SPRING_DEFLECTION:
             raise ValueError(
                 f"the springs would be compressed {front:.3g} m (front) and {rear:.3g} m "

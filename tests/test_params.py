@@ -169,3 +169,11 @@ def test_a_body_the_springs_cannot_hold_is_refused() -> None:
         VehicleParams(m_body=8760.0)
     with pytest.raises(UserError, match="check m_body against k_front and k_rear"):
         VehicleParams(m_body=40_000.0, k_front=1e6)  # car springs at the rear
+
+
+def test_inertias_no_rigid_body_has_are_refused() -> None:
+    """A race car's roll and pitch with the default yaw (the audit's 80 + 250 < 2500)
+    was a 26-line MuJoCo traceback ("inertia must satisfy A + B >= C")."""
+    with pytest.raises(UserError, match=r"^vehicle: i_roll 80, i_pitch 250 and i_yaw 2500"):
+        VehicleParams(i_roll=80.0, i_pitch=250.0)
+    VehicleParams(i_roll=80.0, i_pitch=250.0, i_yaw=300.0)  # a body's: accepted
