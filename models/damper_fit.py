@@ -38,9 +38,8 @@ import numpy as np
 from scipy.optimize import least_squares, nnls
 from scipy.signal import savgol_filter
 
-from models.device import MAX_INPUT
 from models.errors import UserError
-from models.mr_damper import MRDamper, MRDamperParams, SpencerParams
+from models.mr_damper import MAX_INPUT, MRDamper, MRDamperParams, SpencerParams
 
 MODELS: tuple[str, ...] = ("algebraic", "bouc-wen")
 
@@ -71,7 +70,7 @@ differentiated from a displacement in mm, is 1000 times the m/s."""
 MAX_LEVEL = MAX_INPUT
 """Largest coil current (A) or input voltage (V). MR damper coils take a few A at
 12-24 V (Spencer et al.'s command, 0-2.25 V); 100 is the device file's bound on
-``i_max`` and ``u_max`` (:data:`models.device.MAX_INPUT`). A current in mA or a
+``i_max`` and ``u_max`` (:data:`models.mr_damper.MAX_INPUT`). A current in mA or a
 voltage in mV is 1000 times it."""
 MAX_FORCE = 1e5
 """Largest |force|, N (100 kN, ten times the largest car damper's force): a force in

@@ -38,13 +38,8 @@ from typing import Any, Literal
 import pydantic
 
 from models.errors import UserError
-from models.mr_damper import MRDamperParams, SpencerParams
+from models.mr_damper import MAX_INPUT, MRDamperParams, SpencerParams
 from models.schema import Schema, number, read_toml, validate
-
-MAX_INPUT = 100.0
-"""The largest input limit a device may have, A or V: the algebraic model's ``i_max``
-bound, and what ``fit-damper`` accepts in its data (:data:`models.damper_fit.MAX_LEVEL`),
-so that a rig of any valid device writes data a fit reads."""
 
 NonNeg = pydantic.NonNegativeFloat
 Pos = pydantic.PositiveFloat

@@ -31,6 +31,12 @@ import numpy as np
 from models.errors import UserError
 from models.schema import Schema, number
 
+MAX_INPUT = 100.0
+"""The largest input limit a device may have, A or V: the algebraic model's ``i_max``,
+a device file's ``u_max`` (:mod:`models.device`) and what ``fit-damper`` accepts in its
+data (:data:`models.damper_fit.MAX_LEVEL`), so that a rig of any valid device writes
+data a fit reads."""
+
 
 class MRDamperParams(Schema):
     """Algebraic MR damper, SI units. Defaults: sized for the paper's car.
@@ -65,7 +71,7 @@ class MRDamperParams(Schema):
     fy_off: float = number(20.0, unit="N", ge=0.0, le=1e6)
     fy_per_amp: float = number(490.0, unit="N/A", gt=0.0, le=1e6)
     v0: float = number(0.02, unit="m/s", gt=0.0, le=10.0)
-    i_max: float = number(2.0, unit="A", gt=0.0, le=100.0)
+    i_max: float = number(2.0, unit="A", gt=0.0, le=MAX_INPUT)
     tau: float = number(0.015, unit="s", ge=0.0, le=1.0)
 
     @property

@@ -115,11 +115,7 @@ class VehicleParams(Schema):
     stop_stage: float = number(0.010, unit="m", gt=0.0, le=0.5)
 
     @pydantic.model_validator(mode="after")
-    def _springs_hold_the_body(self) -> VehicleParams:
-        # The body's weight on each spring at rest, front and rear (the CG on the
-        # centreline: the static loads are statically determinate).
-        front = self.m_body * self.gravity * self.b / (2 * (self.a + self.b)) / self.k_front
-        rear = self.m_body * self.gravity * self.a / (2 * (self.a + self.b)) / self.k_rear
+    def _a_rigid_body_the_springs_hold(self) -> VehicleParams:
         roll, pitch, yaw = self.i_roll, self.i_pitch, self.i_yaw
         if roll + pitch < yaw or roll + yaw < pitch or pitch + yaw < roll:
             # What any rigid body's principal inertias satisfy (MuJoCo refuses the
@@ -129,6 +125,10 @@ class VehicleParams(Schema):
                 "body's: each must be at most the sum of the other two (a light car's "
                 "roll and pitch need a yaw inertia to match: set i_yaw)"
             )
+        # The body's weight on each spring at rest, front and rear (the CG on the
+        # centreline: the static loads are statically determinate).
+        front = self.m_body * self.gravity * self.b / (2 * (self.a + self.b)) / self.k_front
+        rear = self.m_body * self.gravity * self.a / (2 * (self.a + self.b)) / self.k_rear
         if max(front, rear) > MAX_STATIC_SPRING_DEFLECTION:
             raise ValueError(
                 f"the springs would be compressed {front:.3g} m (front) and {rear:.3g} m "

@@ -472,7 +472,8 @@ def test_a_device_s_input_bound_is_what_a_fit_reads() -> None:
     """A rig of any valid device writes data fit-damper accepts: the device file's
     u_max bound, the algebraic i_max bound and fit-damper's level bound are one number
     (a device with u_max = 150 V made a rig CSV that fit-damper then refused)."""
-    from models.device import MAX_INPUT, BoucWenParamsSchema
+    from models.device import BoucWenParamsSchema
+    from models.mr_damper import MAX_INPUT
 
     def upper(model, name):
         return next(c.le for c in model.model_fields[name].metadata if hasattr(c, "le"))
