@@ -137,14 +137,19 @@ def _count_calls(monkeypatch: pytest.MonkeyPatch, cls: type, name: str, calls: l
     monkeypatch.setattr(cls, name, counted)
 
 
-def test_linear_batch_equals_single_runs_bit_for_bit():
+@pytest.mark.parametrize("native", [True, False], ids=["dgemv", "no_dgemv"])
+def test_linear_batch_equals_single_runs_bit_for_bit(native, monkeypatch):
     # Each car's matrix-vector products go through the BLAS dgemv numpy's own
     # dot calls (sim.batch.kernels), the controllers and dampers through the
-    # scalar paths' arithmetic: bit for bit. Where that dgemv is not found the
-    # batch takes stacked products: rounding (measured 2e-13 of a field, 4.6e-11 of
-    # the MR current, whose (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's
-    # rounding near d' = 0), held to 1e-12 and 2e-10.
-    native = kernels.natives() is not None
+    # scalar paths' arithmetic: bit for bit. Where that dgemv is not found (run
+    # here too, natives() patched away) the batch takes stacked products:
+    # rounding (measured 2.0e-13 of a field, 4.6e-11 of the MR current, whose
+    # (demand - a0) / a1 with a1 ~ |d'| amplifies the rate's rounding near d' = 0),
+    # held to 1e-12 and 1.2e-10 (2.6x: how near a run's rate comes to zero moves it).
+    if native and kernels.natives() is None:
+        pytest.skip("this machine's BLAS has no dgemv the kernels can call")
+    if not native:
+        monkeypatch.setattr(kernels, "natives", lambda: None)
     scenarios = _mixed("linear", duration=2.0)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
         single = simulate(s)
@@ -153,15 +158,15 @@ def test_linear_batch_equals_single_runs_bit_for_bit():
             if native:
                 np.testing.assert_array_equal(got, want, err_msg=f"{s.name}: {name}")
             else:
-                _assert_rounding(got, want, name, current=2e-10)
+                _assert_rounding(got, want, name, current=1.2e-10)
 
 
 def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
     # Without the native calls (another BLAS): MuJoCo steps car by car in
     # Python (bit for bit still), the linear plant as one stacked product per
-    # vehicle: rounding, 1e-12 of each field (measured 7.2e-14), 5e-12 of the MR
-    # current (measured 4.9e-13 over these 1 s runs; 4.6e-11 over 2 s above, whose
-    # rates come nearer zero).
+    # vehicle: rounding, 1e-12 of each field (measured 7.2e-14), 1.5e-12 of the MR
+    # current (measured 4.9e-13 over these 1 s runs, 3x; 4.6e-11 over 2 s above,
+    # whose rates come nearer zero).
     scenarios = _mixed("mujoco", duration=0.3)[:6]
     compiled = simulate_batch(scenarios)
     linear = _mixed("linear", duration=1.0)
@@ -175,7 +180,7 @@ def test_plain_python_plants_equal_the_compiled_ones(monkeypatch):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     for a, b in zip(simulate_batch(linear), compiled_linear, strict=True):
         for name in FIELDS:
-            _assert_rounding(getattr(a, name), getattr(b, name), name, current=5e-12)
+            _assert_rounding(getattr(a, name), getattr(b, name), name, current=1.5e-12)
     assert {"_advance_python", "_advance_numpy"} <= set(fallbacks)
 
 

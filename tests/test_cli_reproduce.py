@@ -150,6 +150,6 @@ def test_an_interrupted_reproduce_exits_as_signalled_and_leaves_no_process(
     assert _group(proc.pid) == []
     left = sorted(p.name for p in out.iterdir())
     if how == "kill_parent":
-        assert all(name.startswith(".") and ".tmp" in name for name in left), left
+        assert left and all(name.startswith(".") and ".tmp" in name for name in left), left
     else:
         assert left == [], left

@@ -88,7 +88,7 @@ def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
     study = {
         "passive": passive,
         "clear/mr/replace": _runs({0: 0.45, 1: 0.54, 2: 0.50}),  # ~9-10 % lower on each road
-        "noisy/mr/replace": _runs({0: 0.40, 1: 0.66, 2: 0.55}),  # mean 3 % lower, +-30
+        "noisy/mr/replace": _runs({0: 0.40, 1: 0.66, 2: 0.55}),  # 3.3 % lower, +-38
         "worse/mr/replace": _runs({0: 0.55, 1: 0.66, 2: 0.61}),
     }
     paired = {key: paired_gain(runs, passive) for key, runs in study.items()}

@@ -110,8 +110,9 @@ def test_in_replace_an_action_means_what_the_env_says_whatever_the_scenario(cont
     scenario's own controller (which does not act) changes nothing. A controller of
     the kind the env takes, through :meth:`policy`, is ``simulate``'s run but for
     the action's round trip ``(u / scale) * scale``, a rounding of the force: body
-    acceleration to 1e-14 m/s^2 (measured 8.9e-16), force to 2e-12 N (measured
-    4.0e-13 of a few hundred N); one of the other kind is refused in one line."""
+    acceleration to 3e-15 m/s^2 (measured 8.9e-16, 4 ulp of 1.4 m/s^2), force to
+    1e-12 N (measured 4.0e-13 of a few hundred N, 2.5x); one of the other kind is
+    refused in one line."""
     base = {"engine": "linear", "duration": 1.0, "settle": 0.2,
             "damper": {"mode": "ideal", "topology": "replace"}}  # fmt: skip
     zero = []
@@ -125,8 +126,8 @@ def test_in_replace_an_action_means_what_the_env_says_whatever_the_scenario(cont
     env = MRSuspensionEnv(scenario, adds_to_passive=adds)
     _rollout(env, env.policy())
     got, ref = env.trajectory(), simulate(scenario)
-    np.testing.assert_allclose(got.body_acc, ref.body_acc, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(got.force, ref.force, rtol=0, atol=2e-12)
+    np.testing.assert_allclose(got.body_acc, ref.body_acc, rtol=0, atol=3e-15)
+    np.testing.assert_allclose(got.force, ref.force, rtol=0, atol=1e-12)
     with pytest.raises(UserError, match=f"{controller}'s force .* adds_to_passive={adds}"):
         MRSuspensionEnv(scenario, adds_to_passive=not adds).policy()
 

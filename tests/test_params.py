@@ -161,10 +161,12 @@ def test_a_body_the_springs_cannot_hold_is_refused() -> None:
     spring_load, _ = FullCarLinear(paper).static_loads()
     static = spring_load / paper.k_susp  # 0.22 m front, 0.10 m rear
     assert static.max() < MAX_STATIC_SPRING_DEFLECTION
-    # At the limit exactly (by the linear model's own static solution) it is accepted,
-    # a little past it refused.
+    # Within 1e-9 of the limit the linear model's own static solution puts: accepted
+    # below it, refused above it (the check's closed form is that solution).
     limit = paper.m_body * MAX_STATIC_SPRING_DEFLECTION / static.max()
-    assert VehicleParams(m_body=limit * (1 - 1e-9)).m_body < limit
+    VehicleParams(m_body=limit * (1 - 1e-9))
+    with pytest.raises(UserError, match="the springs would be compressed 1 m"):
+        VehicleParams(m_body=limit * (1 + 1e-9))
     with pytest.raises(UserError, match=r"^vehicle: the springs would be compressed 2.22 m"):
         VehicleParams(m_body=8760.0)
     with pytest.raises(UserError, match="check m_body against k_front and k_rear"):

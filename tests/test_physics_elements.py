@@ -64,16 +64,17 @@ def test_tyre_pushes_with_exactly_k_t_and_never_pulls(params: VehicleParams) -> 
 @pytest.mark.parametrize("radius", [0.30, 0.05])
 def test_tyre_stays_linear_past_the_wheel_radius(params: VehicleParams, radius: float) -> None:
     """Compressed by more than the (visual) wheel radius, the tyre still pushes the wheel
-    up by exactly k_t per metre (rel. 1e-9, as above): the tendon ends
+    up by exactly k_t per metre (rel. 1e-12: measured 1.4e-14, the round-off of a
+    10 m tendon's length; the old tendon was off by 6-81 %): the tendon ends
     TYRE_ANCHOR_DEPTH under the road, not at its surface, where its length would
     pass through zero at the wheel centre and the spring then pull the wheel into
     the road."""
     car = MujocoCar(params.replace(wheel_radius=radius))
     for corner in Corner:
         base = _wheel_passive(car, corner, 0.0, 0.0)
-        for rise in (radius, 1.5 * radius, 0.45, 0.5 * TYRE_ANCHOR_DEPTH):
+        for rise in (radius, 1.5 * radius, 3.0 * radius, 0.5 * TYRE_ANCHOR_DEPTH):
             change = _wheel_passive(car, corner, 0.0, rise) - base
-            assert change == pytest.approx(params.k_tyre * rise, rel=1e-9), (corner, rise)
+            assert change == pytest.approx(params.k_tyre * rise, rel=1e-12), (corner, rise)
 
 
 @pytest.mark.parametrize("side", ["bump", "rebound"])
@@ -230,13 +231,13 @@ CASES = {
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None:
-    """MuJoCo against the lumped engine, NRMSE <= 1 % on every recorded signal (0.01 %
+    """MuJoCo against the lumped engine, NRMSE <= 1 % on every recorded signal (1e-5
     on the pothole).
 
     The two share the elements' laws, the integrator, timestep and road
     sampling; what differs is MuJoCo's exact 3-D geometry (sin against the
     angle, the free body's rotation). Measured worst over 2 s: pothole 3.8e-6
-    (pitch; asked 1e-4), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.7e-3 (roll
+    (pitch), bump 2.9e-3 (RR extension), ISO D at 30 m/s 7.7e-3 (roll
     acceleration; the body rolls +-5 deg there, where sin differs from the
     angle by 0.4 %), and its sparse stop force 9.1e-3 (see below). Signals
     that are zero or rounding noise in both (roll on a left-right symmetric
@@ -257,13 +258,14 @@ def test_mujoco_agrees_with_the_lumped_engine_in_large_signal(case: str) -> None
     worst = _nrmse_by_signal(a, b, SIGNALS)
     sparse = {k: v for k, v in worst.items() if k.startswith("stop_force")}
     dense = {k: v for k, v in worst.items() if k not in sparse}
-    # The pothole barely turns the body, so the geometry's difference is tiny there.
-    bound = 1e-4 if case.startswith("pothole") else 1e-2
+    # The pothole barely turns the body, so the geometry's difference is tiny there
+    # (measured 3.8e-6: the bound is 2.6x; a deterministic difference, not noise).
+    bound = 1e-5 if case.startswith("pothole") else 1e-2
     assert max(dense.values()) <= bound, max(dense.items(), key=lambda kv: kv[1])
     # A stop touched for a few ms: its RMS is tiny, so its NRMSE measures when
-    # contact starts to the sample: 2 % on ISO D (measured 9.1e-3), 1 % on the bump
-    # (2.3e-3).
-    assert max(sparse.values(), default=0.0) <= (2e-2 if case == "iso_d_30" else 1e-2), sparse
+    # contact starts to the sample: 2 % on ISO D (measured 9.1e-3), 0.5 % on the bump
+    # (2.3e-3), about 2x: a sample's shift of the contact moves it that much.
+    assert max(sparse.values(), default=0.0) <= (2e-2 if case == "iso_d_30" else 5e-3), sparse
 
 
 def _nrmse_by_signal(a, b, names) -> dict[str, float]:
@@ -282,7 +284,8 @@ def _nrmse_by_signal(a, b, names) -> dict[str, float]:
 # case -> (controller, damper) -> the worst NRMSE allowed on the states and tyre
 # forces, and on the damper force, against the worst measured (states / force): the
 # pothole barely turns the body (skyhook 5.0e-6 / 1.1e-6, fuzzy-MR 1.2e-5 / 2.6e-5)
-# and the bump little (7.7e-4 / 1.9e-3, 3.3e-3 / 1.35e-2): about 3x. ISO D at 30 m/s
+# and the bump little (7.7e-4 / 1.9e-3, 3.3e-3 / 1.35e-2): about 3x (3-3.5x where
+# the measured value is a few 1e-6: a sample's timing moves it that much). ISO D at 30 m/s
 # rolls the body +-5 deg, where MuJoCo's exact geometry (sin against the angle)
 # differs from the lumped car's by 0.4 % (skyhook 1.3e-3 / 2.0e-2: its force feeds
 # back the body's corner velocities, which carry that difference most; fuzzy-MR
@@ -290,8 +293,11 @@ def _nrmse_by_signal(a, b, names) -> dict[str, float]:
 # trajectories there being the bouncing ball's. A plant that showed its controller
 # a stale or zero state is off by ~0.9.
 CONTROLLED = {
-    "pothole_lifts_a_wheel": {("skyhook", "ideal"): (2e-5, 5e-6), ("fuzzy", "mr"): (5e-5, 1e-4)},
-    "bump_reaches_the_stop": {("skyhook", "ideal"): (3e-3, 6e-3), ("fuzzy", "mr"): (1e-2, 4e-2)},
+    "pothole_lifts_a_wheel": {
+        ("skyhook", "ideal"): (1.5e-5, 3.5e-6),
+        ("fuzzy", "mr"): (4e-5, 8e-5),
+    },
+    "bump_reaches_the_stop": {("skyhook", "ideal"): (2.5e-3, 6e-3), ("fuzzy", "mr"): (1e-2, 4e-2)},
     "iso_d_30": {("skyhook", "ideal"): (4e-3, 4e-2), ("fuzzy", "mr"): (2e-2, 1e-1)},
 }
 
@@ -336,7 +342,8 @@ def test_a_controller_sees_the_extensions_of_the_state_stepped_to(params, plant)
         x, xdot = car.coords(), car.coord_rates()
         for got, want in ((obs.ext, t @ x), (obs.ext_rate, t @ xdot),
                           (floats[:4], t @ x), (floats[4:8], t @ xdot)):  # fmt: skip
-            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+            # measured 1.1e-15 (linear: the step product's sum order) and 0 (lumped)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-14 * np.abs(want).max())
     assert np.abs(t @ car.coords()).max() > 1e-3  # the bump moved the car
 
 
@@ -356,12 +363,12 @@ def test_a_bump_beyond_the_model_stops_both_engines_alike() -> None:
 
 def test_iso_d_statistics_agree_over_ten_seconds() -> None:
     """ISO D at 30 m/s, 8 s after a 2 s settle on each of four seeds, pooled: the wheels
-    are off the road 37-38 % of the time and the stops touched 5-19 %. The share of
+    are off the road 36-40 % of the time and the stops touched 4-21 %. The share of
     time each tyre is off the road and each stop is touched agree within 0.03
-    (absolute; measured 0.019 and 0.018), the standard deviation of every tyre force
-    and extension within 5 % (measured 3.3 %). The trajectories themselves part (the bouncing
-    ball); one seed's statistics scatter more (0.013-0.021 and 5-7 % on seeds 0-2:
-    the 1 % this test once asked held on its one seed only, 12 % on another)."""
+    (absolute; measured 0.020 and 0.018), the standard deviation of every tyre force
+    and extension within 5 % (measured 3.3 %). The trajectories themselves part (the
+    bouncing ball); one seed's statistics scatter more (0.010-0.057 and 6-10 % on
+    seeds 0-3, seed 3 the worst: the 1 % this test once asked held on one seed)."""
     pooled: dict[str, list[list[np.ndarray]]] = {"tyre_force": [[], []], "ext": [[], []],
                                                  "stop_force": [[], []]}  # fmt: skip
     for seed in range(4):

@@ -423,7 +423,8 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
     mode shows: at the 1 ms the mode check accepts, MuJoCo's RK4 diverges (|lambda| dt =
     17, past RK4's 2.8); at the step the message advises it runs and agrees with the
     linear engine's exact discretisation on a 2 mm sine (the paper's 2 cm lifts the
-    locked car's front tyres): NRMSE <= 1e-4 on every signal, measured 1.7e-6. A damped
+    locked car's front tyres): NRMSE <= 2e-5 on every signal, measured 6.2e-6 (body
+    acceleration; 3x, the RK4 step's own error at |lambda| dt = 1.7). A damped
     tyre on a light wheel (not in the linear model) is caught the same way; heavy but
     usual damping (2e4 N s/m, |lambda| dt = 0.33) still runs at 1 ms."""
     import re
@@ -433,7 +434,7 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
     check_timestep(params.replace(c_front=2e4, c_rear=2e4), 0.001)
     assert _fastest_decay(params)[0] * 0.001 < 0.1  # the paper's car: nothing near
     stiff = params.replace(c_front=1e6, c_rear=1e6)
-    assert _fastest_decay(stiff)[0] * 0.001 > 8 * MAX_DECAY_STEP
+    assert _fastest_decay(stiff)[0] * 0.001 > 8 * MAX_DECAY_STEP  # 16.7 > 16
     with pytest.raises(ValueError, match=r"too coarse for the damping of the suspension") as e:
         check_timestep(stiff, 0.001)
     advised = float(re.search(r"\(e\.g\. ([0-9.e-]+) s", str(e.value)).group(1))
@@ -451,4 +452,4 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
     a, b = (run(car, Constant([0] * 4), make_damper("ideal"), road, duration=0.3,
                 control_period=advised) for car in cars)  # fmt: skip
     assert (a.tyre_force > 0).all()
-    assert max(crosscheck(a, b, settle=0.0).values()) < 1e-4
+    assert max(crosscheck(a, b, settle=0.0).values()) < 2e-5
