@@ -138,8 +138,9 @@ def output_set() -> Iterator[None]:
     On an error or an interrupt inside the block the temporary files are
     removed and every old file stays. If a rename fails (a target that cannot
     be replaced), the files already renamed are put back from hard links made
-    beforehand, so the set is still the old one (where the file system has no
-    hard links, the files renamed before the failure stay new).
+    beforehand, and those that did not exist before are removed, so the set is
+    still the old one (where the file system has no hard links, the files
+    renamed before the failure over old ones stay new).
     """
     with staged_writes() as staged:
         yield
@@ -179,10 +180,13 @@ def adopt(pairs: Iterable[tuple[str | Path, str | Path]]) -> None:
 def _commit(staged: list[tuple[Path, Path]]) -> None:
     """Rename every staged temporary file over its target, or none (see :func:`output_set`)."""
     backups: dict[Path, Path] = {}
+    new: set[Path] = set()  # targets that did not exist: a roll-back removes them
     done: list[Path] = []
     try:
         for tmp, path in staged:
-            if path.exists():
+            if not path.exists():
+                new.add(path)
+            elif path not in backups:
                 backup = tmp.with_name(tmp.name + ".old")
                 with contextlib.suppress(OSError):
                     os.link(path, backup)
@@ -193,9 +197,11 @@ def _commit(staged: list[tuple[Path, Path]]) -> None:
             done.append(path)
     except BaseException:
         for path in done:
-            if path in backups:
-                with contextlib.suppress(OSError):
+            with contextlib.suppress(OSError):
+                if path in backups:
                     os.replace(backups.pop(path), path)
+                elif path in new:
+                    path.unlink()
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise

@@ -187,13 +187,6 @@ def _refuse_replacing(monkeypatch, name: str) -> None:
     monkeypatch.setattr(outputs.os, "replace", replace)
 
 
-def _write_set(folder: Path) -> None:
-    with output_set():
-        write_text(folder / "a.txt", "new a")
-        write_json(folder / "b.json", {"new": True})
-        write_text(folder / "c.txt", "new c")
-
-
 def test_an_output_set_is_all_new_or_all_old(tmp_path, monkeypatch) -> None:
     """The renames wait for the whole set: an error while writing it, or a rename that
     fails half way (a target that cannot be replaced), leaves every old file and no
@@ -207,10 +200,16 @@ def test_an_output_set_is_all_new_or_all_old(tmp_path, monkeypatch) -> None:
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
     with monkeypatch.context() as m:
         _refuse_replacing(m, "c.txt")
-        with pytest.raises(PermissionError):
-            _write_set(folder)  # a and b were renamed first, then put back
+        with pytest.raises(PermissionError), output_set():
+            write_text(folder / "new.txt", "a file the old set did not have")
+            write_text(folder / "a.txt", "new a")
+            write_text(folder / "c.txt", "new c")
+        # new.txt and a.txt were renamed first: a put back, new.txt removed
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == old
-    _write_set(folder)
+    with output_set():
+        write_text(folder / "a.txt", "new a")
+        write_json(folder / "b.json", {"new": True})
+        write_text(folder / "c.txt", "new c")
     assert sorted(p.name for p in folder.iterdir()) == ["a.txt", "b.json", "c.txt"]
     assert (folder / "c.txt").read_text() == "new c"
 

@@ -126,9 +126,11 @@ def folder_lock(out_dir: str | Path) -> Iterator[Path]:
         finally:
             os.ftruncate(fd, 0)
             if created and [p.name for p in out_dir.iterdir()] == [LOCK_NAME]:
-                # Nothing was written (an unreachable scheduler): leave no folder behind.
-                path.unlink()
-                out_dir.rmdir()
+                # Nothing was written (an unreachable scheduler): leave no folder behind;
+                # a failure here (another process writing in) must not hide the real one.
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                    out_dir.rmdir()
     finally:
         os.close(fd)  # releases the flock
 
