@@ -692,14 +692,8 @@ def _os_problem(exc: OSError) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     """The sub-command's exit status; user errors and failures as one line."""
-    import numpy as np  # every sub-command loads it
-
     try:
-        # numpy's overflow and invalid-value warnings would print before the one line
-        # that names the problem: a run that overflows is caught by the divergence
-        # checks (NaN or infinite state, a runaway), which say why.
-        with np.errstate(all="ignore"):
-            return int(args.func(args))
+        return int(args.func(args))
     except (SimulationDiverged, WorkerLost) as exc:  # a run blew up; a worker died
         print(f"suspension: error: {exc}", file=sys.stderr)
         return EXIT_FAILURE

@@ -744,10 +744,14 @@ def run(
     damper.reset()
     plant.begin_record(n, samples)
     loop = _corner_loop if _has_corner_path(plant, controller, damper) else _step_loop
-    force_cmd, force, currents = loop(
-        plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
-        report=_PROGRESS.get(),
-    )  # fmt: skip
+    # A state that overflows is what the runaway checks catch and name; numpy's own
+    # overflow and invalid-value warnings would print before that one line (as the
+    # batch loop, sim.batch.loop, has them off too).
+    with np.errstate(over="ignore", invalid="ignore"):
+        force_cmd, force, currents = loop(
+            plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
+            report=_PROGRESS.get(),
+        )  # fmt: skip
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
     return finished_trajectory(
         plant, plant.recorded(), q, force_cmd, force, currents,
