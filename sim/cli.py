@@ -295,7 +295,7 @@ SWEEP_FILES = ("results.parquet", "league.md", "league.png")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from sim.outputs import check_output_file, check_output_folder, terminate_as_exit
+    from sim.outputs import check_output_folder, terminate_as_exit
     from sim.sweep import (
         SchedulerLost,
         SweepInterrupted,
@@ -311,7 +311,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     check_scheduler(args.scheduler)
     check_output_folder(args.out, files=SWEEP_FILES)
     if args.league_md is not None:
-        check_output_file(args.league_md, what="--league-md file")
         check_league_target(args.league_md)
     sweep = load_sweep(args.sweep)  # every case is validated before any runs
     try:
@@ -454,12 +453,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from sim.sweep import check_scheduler
     from sim.sweep.league import check_league_target
     from sim.tune import TuneInterrupted, load_tune, run_tune
+    from sim.tune.docs import check_tuning_target
 
     check_scheduler(args.scheduler)
     check_output_folder(args.out, what="study folder")
-    for flag, path in (("--tuning-md", args.tuning_md), ("--league-md", args.league_md)):
-        if path is not None:  # before the study runs, not after
-            check_output_file(path, what=f"{flag} file")
+    if args.tuning_md is not None:  # before the study runs, not after
+        check_output_file(args.tuning_md, what="--tuning-md file")
+        check_tuning_target(args.tuning_md)
     if args.league_md is not None:
         check_league_target(args.league_md)
     tune = load_tune(args.tune)  # the whole file is checked before anything runs

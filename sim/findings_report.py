@@ -103,9 +103,8 @@ class Findings:
             ``iso_seed0``, % (empty unless ``mr_worse``).
         clipped_iso_gain: skyhook ``clipped`` Wk gain on that seed, %.
         iso_seed0: the seed of the ablation.
-        parallel_mr: per controller, Wk gain of its ``mr`` row (parallel), %.
-        replace_mr: the same with the MR damper replacing the passive one, %.
-        replace_clipped: the perfect semi-active damper replacing it, %.
+        replace_mr: per controller, Wk gain of its ``mr`` row with the MR damper
+            replacing the passive one, %.
     """
 
     paper_gain: dict[str, dict[str, Any]]
@@ -122,9 +121,7 @@ class Findings:
     ablation_gain: dict[str, float]
     clipped_iso_gain: float | None
     iso_seed0: int
-    parallel_mr: dict[str, float]
     replace_mr: dict[str, float]
-    replace_clipped: dict[str, float]
 
 
 def _gain(baseline: float, value: float) -> float:
@@ -167,11 +164,7 @@ def compute_findings(study: Study) -> Findings:
         ablation_gain=ablation,
         clipped_iso_gain=clipped_iso,
         iso_seed0=seed0,
-        parallel_mr={k.split("/")[0]: g for k, g in gains.items() if k.endswith("/mr")},
         replace_mr={k.split("/")[0]: g for k, g in gains.items() if k.endswith("/mr/replace")},
-        replace_clipped={
-            k.split("/")[0]: g for k, g in gains.items() if k.endswith("/clipped/replace")
-        },
     )
 
 

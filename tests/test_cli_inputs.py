@@ -337,12 +337,14 @@ TINY_TUNE = (
          "device file '{f}/d.toml'"),
         (("tune", "{tune}", "--out", "{f}"), "study folder '{f}' exists and is not a folder"),
         (("tune", "{tune}", "--out", "{d}/t", "--tuning-md", "{d}"), "--tuning-md file"),
+        (("tune", "{tune}", "--out", "{d}/t", "--tuning-md", "{m}"), "markers are broken"),
         (("tune", "{tune}", "--out", "{d}/t", "--scheduler", "nohost"), "not a Dask scheduler"),
         (("sweep", "{sweep}", "--out", "{d}/s", "--scheduler", "tcp://h:99999"),
          "[PROTOCOL://]HOST:PORT"),
     ],
     ids=["rig_folder", "rig_under_file", "rig_too_many", "rig_aliased", "fit_under_file",
-         "tune_out_file", "tune_md_folder", "tune_scheduler", "sweep_scheduler"],
+         "tune_out_file", "tune_md_folder", "tune_md_markers", "tune_scheduler",
+         "sweep_scheduler"],
 )  # fmt: skip
 def test_outputs_and_addresses_are_checked_before_any_work(run_cli, tmp_path, args, fragment):
     d, f = tmp_path / "d", tmp_path / "afile"
@@ -350,7 +352,11 @@ def test_outputs_and_addresses_are_checked_before_any_work(run_cli, tmp_path, ar
     f.write_text("x")
     (tmp_path / "t.toml").write_text(TINY_TUNE)
     (tmp_path / "w.toml").write_text('[grid]\ncontroller = ["passive"]\nroad_class = ["B"]\n')
-    names = {"d": d, "f": f, "tune": tmp_path / "t.toml", "sweep": tmp_path / "w.toml"}
+    from sim.tune.docs import BEGIN
+
+    (tmp_path / "m.md").write_text(f"# Tuning\n\n{BEGIN}\n(its end marker lost)\n")
+    names = {"d": d, "f": f, "tune": tmp_path / "t.toml", "sweep": tmp_path / "w.toml",
+             "m": tmp_path / "m.md"}  # fmt: skip
     line = one_line(run_cli(*(a.format(**names) for a in args)))
     assert fragment.format(**names) in line
     assert list(d.iterdir()) == [] and f.read_text() == "x"  # nothing written

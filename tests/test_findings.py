@@ -96,9 +96,8 @@ def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
         paper_gain={}, clipped_gain=0.0, passive_acc=0.0, project_acc=0.0, flipped_acc=0.0,
         flipped_mr_acc=0.0, iso_means={}, iso_gain={k: g for k, (g, _) in paired.items()},
         iso_ci={k: ci for k, (_, ci) in paired.items()}, ranking=(), mr_worse=(),
-        ablation_gain={}, clipped_iso_gain=None, iso_seed0=0, parallel_mr={},
+        ablation_gain={}, clipped_iso_gain=None, iso_seed0=0,
         replace_mr={k.split("/")[0]: paired[k][0] for k in study if k.endswith("/replace")},
-        replace_clipped={},
     )  # fmt: skip
     assert paired["noisy/mr/replace"][0] > 0  # lower on the mean, and yet:
     text = "\n".join(_replace_lines(found))

@@ -145,10 +145,12 @@ def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
     the heading is no difference.
 
     Raises:
-        UserError: ``path`` exists, is not blank and does not begin with
-            :data:`LEAGUE_HEADING`.
+        UserError: ``path`` cannot be written (:func:`sim.outputs.check_output_file`),
+            or exists, is not blank and does not begin with :data:`LEAGUE_HEADING`.
     """
-    path = Path(path)
+    from sim.outputs import check_output_file
+
+    path = check_output_file(path, what=f"{flag} file")
     if not path.is_file():
         return
     with open(path, encoding="utf-8-sig", errors="replace") as f:

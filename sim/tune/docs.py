@@ -40,6 +40,18 @@ def splice(document: str, generated: str) -> str:
     return head + block + tail
 
 
+def check_tuning_target(path: str | Path) -> None:
+    """Refuse, before a study runs, a ``--tuning-md`` document whose markers are broken
+    (what :func:`splice` would refuse after it).
+
+    Raises:
+        UserError: one marker, or the end before the begin.
+    """
+    path = Path(path)
+    if path.is_file():
+        splice(path.read_text("utf-8", errors="replace"), "")
+
+
 def write_docs(
     out_dir: str | Path, *, tuning_md: str | Path | None = None, league_md: str | Path | None = None
 ) -> list[Path]:
@@ -71,4 +83,4 @@ def write_docs(
     return written
 
 
-__all__ = ["BEGIN", "END", "splice", "write_docs"]
+__all__ = ["BEGIN", "END", "check_tuning_target", "splice", "write_docs"]
