@@ -225,12 +225,6 @@ def _meta_speed(meta: Any) -> float:
     return float(speed) if ok else math.nan
 
 
-@functools.lru_cache(maxsize=64)
-def _fastest_mode(params: VehicleParams) -> Any:
-    """The linear model's fastest mode (an eigenproblem: once per vehicle)."""
-    return max(FullCarLinear(params).modes(), key=lambda m: m.freq_hz)
-
-
 MAX_DECAY_STEP = 2.0
 """The largest ``|lambda| dt`` a run accepts for a real (overdamped) root. RK4 is
 stable to 2.8 on the negative real axis, and at 2 such a root still decays by a third
@@ -256,20 +250,24 @@ def _down(value: float) -> str:
 
 
 @functools.lru_cache(maxsize=64)
-def _fastest_decay(params: VehicleParams) -> tuple[float, str]:
-    """The fastest real decay rate of the car, 1/s, and what damping sets it.
+def _fastest(params: VehicleParams) -> tuple[Any, float, str]:
+    """What sets the coarsest timestep a vehicle takes (once per vehicle): the linear
+    model's fastest mode; the fastest real decay rate, 1/s, and what damping sets it.
 
-    The largest real eigenvalue magnitude of the linear model's state matrix
-    (the suspension dampers), or ``(c_s + c_tyre) / m_wheel`` of a corner where
-    the tyre is damped (which the linear model leaves out), whichever is faster.
+    The decay rate is the largest real eigenvalue magnitude of the linear model's
+    state matrix (the suspension dampers: modes() keeps only an overdamped pair's
+    slow root), or ``(c_s + c_tyre) / m_wheel`` of a corner where the tyre is
+    damped (which the linear model leaves out), whichever is faster.
     """
-    eig = np.linalg.eigvals(FullCarLinear(params).state_space[0])
+    linear = FullCarLinear(params)
+    mode = max(linear.modes(), key=lambda m: m.freq_hz)
+    eig = np.linalg.eigvals(linear.state_space[0])
     real = eig[np.abs(eig.imag) <= 1e-9 * np.abs(eig)]
     rate, source = float(np.abs(real).max(initial=0.0)), "the suspension (c_front, c_rear)"
     wheel = float(((params.c_susp + params.c_tyre) / params.wheel_mass).max())
     if params.c_tyre > 0 and wheel > rate:
         rate, source = wheel, "the wheels (c_tyre with c_front, c_rear, on m_wheel)"
-    return rate, source
+    return mode, rate, source
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
@@ -278,12 +276,12 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
 
     Raises:
         UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
-            the fastest mode or per ``2 pi / |lambda|`` of the fastest root, or a
-            non-positive timestep.
+            the fastest mode, ``|lambda| dt`` above :data:`MAX_DECAY_STEP` for the
+            fastest real root, or a non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
-    fastest = _fastest_mode(params)
+    fastest, rate, source = _fastest(params)
     limit = 1.0 / (STEPS_PER_PERIOD * fastest.freq_hz)
     if timestep > limit * (1 + 1e-9):
         raise UserError(
@@ -294,8 +292,7 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
     # A heavily damped wheel decays with a fast real root that no mode shows
     # (modes() keeps an overdamped pair's slow root), and the tyre's damping is
     # not in the linear model at all: an explicit RK4 step diverges past
-    # |lambda| dt = 2.8 (MAX_DECAY_STEP).
-    rate, source = _fastest_decay(params)
+    # |lambda| dt = 2.8, and the bound is MAX_DECAY_STEP = 2.
     if rate * timestep > MAX_DECAY_STEP * (1 + 1e-9):  # rate 0: no real root
         limit = MAX_DECAY_STEP / rate
         raise UserError(

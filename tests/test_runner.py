@@ -429,12 +429,12 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
     usual damping (2e4 N s/m, |lambda| dt = 0.33) still runs at 1 ms."""
     import re
 
-    from sim.runner import MAX_DECAY_STEP, _fastest_decay
+    from sim.runner import MAX_DECAY_STEP, _fastest
 
     check_timestep(params.replace(c_front=2e4, c_rear=2e4), 0.001)
-    assert _fastest_decay(params)[0] * 0.001 < 0.1  # the paper's car: nothing near
+    assert _fastest(params)[1] * 0.001 < 0.1  # the paper's car: nothing near
     stiff = params.replace(c_front=1e6, c_rear=1e6)
-    assert _fastest_decay(stiff)[0] * 0.001 > 8 * MAX_DECAY_STEP  # 16.7 > 16
+    assert _fastest(stiff)[1] * 0.001 > 8 * MAX_DECAY_STEP  # 16.7 > 16
     with pytest.raises(ValueError, match=r"too coarse for the damping of the suspension") as e:
         check_timestep(stiff, 0.001)
     advised = float(re.search(r"\(e\.g\. ([0-9.e-]+) s", str(e.value)).group(1))
