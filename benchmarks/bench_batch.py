@@ -265,7 +265,7 @@ def main() -> dict:
     singles = _single_us(car, 2000)
     throughput, setup = _throughput()
     turns = _mujoco_turns(car)
-    median_turn = turns["ratio"].index(statistics.median(turns["ratio"]))  # 3 turns: odd
+    median_turn = turns["ratio"].index(statistics.median_low(turns["ratio"]))
     mujoco_us = turns["batch_us"][median_turn]
     throughput["mujoco"][1024], setup["mujoco"][1024] = 1e6 / mujoco_us, turns["setup_s"]
     bare = min(*singles["bare_us"], *turns["bare_us"], _bare_us(car, 2000))

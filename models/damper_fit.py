@@ -39,7 +39,7 @@ from scipy.optimize import least_squares, nnls
 from scipy.signal import savgol_filter
 
 from models.errors import UserError
-from models.mr_damper import MAX_INPUT, MRDamper, MRDamperParams, SpencerParams
+from models.mr_damper import MAX_INPUT, MAX_VELOCITY, MRDamper, MRDamperParams, SpencerParams
 
 MODELS: tuple[str, ...] = ("algebraic", "bouc-wen")
 
@@ -63,10 +63,6 @@ the fit time for an error ten times below a 2 % sensor noise."""
 MAX_DISPLACEMENT = 0.5
 """Largest |displacement| (extension), m. A car damper's whole stroke is under about
 0.3 m; 0.5 m is past any of them, and 10 mm written in mm is 10."""
-MAX_VELOCITY = 10.0
-"""Largest |velocity|, m/s. Damper rigs test to about 1.5 m/s (race dampers to about
-5 m/s); the algebraic model's ``v0`` is bounded here too. A velocity in mm/s, or
-differentiated from a displacement in mm, is 1000 times the m/s."""
 MAX_LEVEL = MAX_INPUT
 """Largest coil current (A) or input voltage (V). MR damper coils take a few A at
 12-24 V (Spencer et al.'s command, 0-2.25 V); 100 is the device file's bound on

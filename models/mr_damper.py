@@ -37,6 +37,12 @@ a device file's ``u_max`` (:mod:`models.device`) and what ``fit-damper`` accepts
 data (:data:`models.damper_fit.MAX_LEVEL`), so that a rig of any valid device writes
 data a fit reads."""
 
+MAX_VELOCITY = 10.0
+"""Largest damper velocity, m/s: the algebraic model's ``v0``, and what a rig drives and
+``fit-damper`` reads (:mod:`models.damper_fit`). Damper rigs test to about 1.5 m/s
+(race dampers to about 5 m/s); a velocity in mm/s, or differentiated from a
+displacement in mm, is 1000 times the m/s."""
+
 
 class MRDamperParams(Schema):
     """Algebraic MR damper, SI units. Defaults: sized for the paper's car.
@@ -70,7 +76,7 @@ class MRDamperParams(Schema):
     c0_per_amp: float = number(250.0, unit="N s/(m A)", ge=0.0, le=1e6)
     fy_off: float = number(20.0, unit="N", ge=0.0, le=1e6)
     fy_per_amp: float = number(490.0, unit="N/A", gt=0.0, le=1e6)
-    v0: float = number(0.02, unit="m/s", gt=0.0, le=10.0)
+    v0: float = number(0.02, unit="m/s", gt=0.0, le=MAX_VELOCITY)
     i_max: float = number(2.0, unit="A", gt=0.0, le=MAX_INPUT)
     tau: float = number(0.015, unit="s", ge=0.0, le=1.0)
 
