@@ -57,6 +57,14 @@ class Schema(pydantic.BaseModel):
                 _VALIDATING.reset(token)
 
 
+class StrictSchema(Schema):
+    """A :class:`Schema` that coerces nothing: ``"1.0"`` is not a number, ``2.0`` not
+    an integer, ``true`` not 1 (an integer is a float); the sweep and tune files'
+    schemas, whose fields are plain annotations rather than :func:`number`'s."""
+
+    model_config = pydantic.ConfigDict(strict=True)  # merged with Schema's
+
+
 def number(
     default: float,
     *,

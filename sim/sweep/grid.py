@@ -23,7 +23,7 @@ from controllers.registry import CONTROLLER_NAMES, ignores_damper
 from models.damper import DAMPER_MODES, TOPOLOGIES
 from models.errors import UserError
 from models.params import VehicleParams
-from models.schema import Schema, read_toml, validate
+from models.schema import Schema, StrictSchema, read_toml, validate
 from sim.resources import one_blas_thread
 from sim.road import ISO8608_CLASSES
 from sim.scenario import Scenario
@@ -72,8 +72,6 @@ INPUT_COLUMNS: tuple[str, ...] = ("controller", "damper", "topology", *ROAD_COLU
 
 # --------------------------------------------------------------------------- the schema
 
-_STRICT = pydantic.ConfigDict(strict=True)  # "1.0" is not a number
-
 
 def _is_number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
@@ -109,10 +107,9 @@ def _number_or_axis(value: Any) -> Any:
     raise ValueError("must be a number or a non-empty list of numbers")
 
 
-class SweepSettings(Schema):
+class SweepSettings(StrictSchema):
     """``[sweep]``: what every case shares (defaults: those of :class:`Scenario`)."""
 
-    model_config = _STRICT
     duration: float | None = None
     engine: str | None = None
     timestep: float | None = None
@@ -122,10 +119,9 @@ class SweepSettings(Schema):
     device: str | None = None
 
 
-class GridTable(Schema):
+class GridTable(StrictSchema):
     """``[grid]``: lists, every combination is one case."""
 
-    model_config = _STRICT
     controller: _axis("controller names", _is_str, CONTROLLER_NAMES)
     road_class: _axis("ISO 8608 classes", _is_str, tuple(ISO8608_CLASSES))
     damper: _axis("damper modes", _is_str, DAMPER_MODES) = GRID_DEFAULTS["damper"]
@@ -149,10 +145,9 @@ VehicleTable = pydantic.create_model(
 """``[vehicle]``: VehicleParams overrides, a number or a list (which joins the grid)."""
 
 
-class SweepFile(Schema):
+class SweepFile(StrictSchema):
     """A sweep file: ``[sweep]``, ``[grid]``, optional ``[vehicle]``."""
 
-    model_config = _STRICT
     sweep: SweepSettings = SweepSettings()
     grid: GridTable
     vehicle: VehicleTable = VehicleTable()  # type: ignore[valid-type]

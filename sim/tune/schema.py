@@ -44,7 +44,7 @@ import pydantic
 
 from models.damper import DAMPER_MODES, TOPOLOGIES
 from models.errors import UserError
-from models.schema import Schema, read_toml, validate
+from models.schema import StrictSchema, read_toml, validate
 from sim.road import ISO8608_CLASSES, MAX_SPEED
 from sim.tune.spaces import TUNABLE, Space, space_for
 
@@ -59,19 +59,13 @@ Speed = Annotated[float, pydantic.Field(gt=0, le=MAX_SPEED)]
 NonEmpty = pydantic.Field(min_length=1)
 
 
-STRICT = pydantic.ConfigDict(**Schema.model_config, strict=True)
-"""Every tune schema's config: no coercion, as the scenario and sweep fields have it
-(``duration = "1.0"``, ``trials = 2.0``, ``seed = [true]`` and ``log = "yes"`` are
-wrong types, never read as 1.0, 2, 1 and true); an integer is a float."""
-
-
 def _unique(values: list[Any]) -> list[Any]:
     if len(set(values)) != len(values):
         raise ValueError("lists a value twice")  # the message appends the list
     return values
 
 
-class TuneSettings(Schema):
+class TuneSettings(StrictSchema):
     """``[tune]``: the settings of the study.
 
     Attributes:
@@ -97,8 +91,6 @@ class TuneSettings(Schema):
             is reproducible for any worker count because every trial of a
             batch is told before the next batch is asked.
     """
-
-    model_config = STRICT
 
     controllers: Annotated[list[Literal[TUNABLE]], NonEmpty]  # type: ignore[valid-type]
     damper: Literal[DAMPER_MODES] = "mr"  # type: ignore[valid-type]
@@ -132,7 +124,7 @@ class TuneSettings(Schema):
         return list(OBJECTIVES)
 
 
-class RoadGrid(Schema):
+class RoadGrid(StrictSchema):
     """``[train]`` or ``[holdout]``: ISO 8608 roads, the cartesian product of the lists.
 
     Attributes:
@@ -141,8 +133,6 @@ class RoadGrid(Schema):
         seed: road seeds.
         correlation: left/right track coherence, 0..1.
     """
-
-    model_config = STRICT
 
     road_class: Annotated[list[Literal[tuple(ISO8608_CLASSES)]], NonEmpty]  # type: ignore[valid-type]
     speed: Annotated[list[Speed], NonEmpty] = pydantic.Field(default_factory=lambda: [20.0])
@@ -164,20 +154,16 @@ class RoadGrid(Schema):
         )
 
 
-class Range(Schema):
+class Range(StrictSchema):
     """One parameter's range under ``[space.<controller>]`` (a key left out keeps the default)."""
-
-    model_config = STRICT
 
     low: float | None = None
     high: float | None = None
     log: bool | None = None
 
 
-class TuneFile(Schema):
+class TuneFile(StrictSchema):
     """The whole file: ``[tune]``, ``[train]``, ``[holdout]`` and optional ``[space.*]``."""
-
-    model_config = STRICT
 
     tune: TuneSettings
     train: RoadGrid
