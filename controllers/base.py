@@ -139,15 +139,22 @@ class Controller(Protocol):
     LQR): studies and sweeps run it once, in ``ideal`` mode, not per damper mode."""
     Options: ClassVar[type[Schema]]
     """The schema of its keyword options (what a scenario's ``[controller]`` table may set)."""
-    # Optional ``adds_to_passive: ClassVar[bool]`` (default False): its output is a
-    # force added to the passive damper (the paper's fuzzy law, passive itself), so
-    # topology ``replace`` adds the passive force it removes (models.damper).
+    # Optional ``adds_to_passive: ClassVar[bool]`` (default False, read through
+    # adds_to_passive()): its output is a force added to the passive damper (the
+    # paper's fuzzy law, passive itself, LQR), so topology ``replace`` adds the
+    # passive force it removes (models.damper).
 
     def reset(self) -> None:
         """Forget any internal state (filters, last commands)."""
 
     def command(self, obs: Observation) -> np.ndarray:
         """Desired damper forces, shape (4,), N; positive pushes body up, wheel down."""
+
+
+def adds_to_passive(controller: Any) -> bool:
+    """Whether a controller (an instance or its class) asks for a force on top of the
+    passive damper (its ``adds_to_passive``), not a whole damper force (the default)."""
+    return bool(getattr(controller, "adds_to_passive", False))
 
 
 @runtime_checkable

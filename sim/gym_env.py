@@ -68,6 +68,7 @@ import numpy as np
 import pydantic
 
 from controllers.base import Controller, Observation
+from controllers.base import adds_to_passive as controller_adds
 from models.conventions import WHEEL_COORDS
 from models.damper import Damper
 from models.errors import UserError
@@ -575,7 +576,7 @@ class MRSuspensionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 be :func:`sim.simulate`'s.
         """
         controller = self.scenario.make_controller() if controller is None else controller
-        adds = bool(getattr(controller, "adds_to_passive", False))
+        adds = controller_adds(controller)
         if self.scenario.topology == "replace" and adds != self.adds_to_passive:
             kind = "adds to the passive damper" if adds else "is the whole damper force"
             raise UserError(

@@ -47,6 +47,7 @@ from typing import Any, ClassVar, Literal
 
 import pydantic
 
+from controllers.base import adds_to_passive as controller_adds
 from controllers.registry import CONTROLLER_NAMES, check_options, controller_class, make_controller
 from models.damper import DamperSpec
 from models.errors import UserError
@@ -299,7 +300,7 @@ class Scenario:
                 removes); default: the scenario's controller class says.
         """
         if adds_to_passive is None:
-            adds_to_passive = getattr(controller_class(self.controller), "adds_to_passive", False)
+            adds_to_passive = controller_adds(controller_class(self.controller))
         spec = DamperSpec(mode=self.damper, topology=self.topology, device=self.damper_device)
         return spec.build(c_passive=self.vehicle.c_susp, adds_to_passive=adds_to_passive)
 
@@ -401,7 +402,7 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
     if damper is not None:
         meta["damper"] = getattr(damper, "mode", type(damper).__name__)
     if damper is None:
-        damper = scenario.make_damper(adds_to_passive=getattr(controller, "adds_to_passive", False))
+        damper = scenario.make_damper(adds_to_passive=controller_adds(controller))
     return run(
         plant,
         controller,

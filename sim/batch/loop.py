@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.base import adds_to_passive as controller_adds
 from models.conventions import WHEEL_COORDS, Coord
 from sim.batch.plants import _make_plant
 from sim.batch.running import _RunningMetrics
@@ -120,7 +121,7 @@ def _run(
     plant = _make_plant(engine, plants, dt, shared["templates"], shared["datas"])
     controllers = _controllers(scenarios)
     dampers = [  # as sim.scenario.simulate makes them (topology, device, demand)
-        s.make_damper(adds_to_passive=getattr(c, "adds_to_passive", False))
+        s.make_damper(adds_to_passive=controller_adds(c))
         for s, c in zip(scenarios, controllers, strict=True)
     ]
     if hasattr(plant, "observe_body"):
@@ -376,7 +377,7 @@ def _single(
         if key not in plants:
             plants[key] = make_plant(scenario, engine)
         controller = scenario.make_controller()
-        damper = scenario.make_damper(adds_to_passive=getattr(controller, "adds_to_passive", False))
+        damper = scenario.make_damper(adds_to_passive=controller_adds(controller))
         traj = run(
             plants[key],
             controller,
