@@ -651,6 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--league-md", metavar="PATH", help="also write the tuned league here")
     tune.add_argument("--quiet", action="store_true", help="no progress bar")
     tune.set_defaults(func=_cmd_tune)
+    parser.sub_commands = sub.choices  # name -> its parser (errors in its name)
     return parser
 
 
@@ -666,11 +667,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if extra:  # argparse reports these against the top-level parser: name the sub-command
-        sub = f"suspension {args.command}"
-        parser.exit(
-            EXIT_USAGE,
-            f"{sub}: error: unrecognized arguments: {' '.join(extra)} (see {sub} --help)\n",
-        )
+        parser.sub_commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     code = _run(args)
     if as_program:
         # The process exits next: out of the collector's reach, the objects of the

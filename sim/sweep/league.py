@@ -237,9 +237,13 @@ def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
 def league_figure(rows: Sequence[Mapping[str, Any]], path: str | Path, *, title: str) -> Path:
     """Three heatmaps, variants x road classes: comfort gain, travel, tyre load
     (:func:`league_plot`), saved atomically to ``path`` (PNG); returns ``path``."""
+    return _save_plot(league_frame(rows), path, title=title)
+
+
+def _save_plot(table: Any, path: str | Path, *, title: str) -> Path:
     from sim.outputs import save_figure
 
-    return save_figure(_plot(league_frame(rows), title=title), path, dpi=110)
+    return save_figure(_plot(table, title=title), path, dpi=110)
 
 
 def league_plot(rows: Sequence[Mapping[str, Any]], *, title: str) -> Any:
@@ -309,7 +313,7 @@ def write_league(
     Returns:
         The Markdown text.
     """
-    from sim.outputs import save_figure, write_text
+    from sim.outputs import write_text
 
     out_dir = Path(out_dir)
     # The rows scored and ranked once for both (they were scored three times, 25 ms each).
@@ -320,5 +324,5 @@ def write_league(
     write_text(out_dir / "league.md", markdown)
     if league_md is not None:
         write_text(league_md, markdown)
-    save_figure(_plot(table, title=title), out_dir / "league.png", dpi=110)
+    _save_plot(table, out_dir / "league.png", title=title)
     return markdown
