@@ -95,6 +95,16 @@ class SineRoadSpec(Schema):
         """The road for ``params`` (``duration`` unused: the sine never ends)."""
         return SineRoad(params, self.amplitude, self.omega, self.speed, self.antisymmetric)
 
+    def check(self, params: VehicleParams, *, duration: float, timestep: float) -> None:
+        """Refuse a sine the timestep aliases (at or above its Nyquist frequency)."""
+        del params, duration
+        if self.omega * timestep >= np.pi:
+            raise UserError(
+                f"[road] omega {self.omega:g} rad/s is at or above the timestep's Nyquist "
+                f"frequency pi/timestep = {np.pi / timestep:.4g} rad/s: the car would "
+                "see an aliased road"
+            )
+
 
 class _OneEventSpec(Schema):
     """What a bump and a pothole share: the event's length, the speed and when it starts."""
@@ -104,6 +114,15 @@ class _OneEventSpec(Schema):
     length: float = number(0.5, unit="m", gt=0.0)
     speed: float = number(10.0, unit="m/s", gt=0.0, le=MAX_SPEED)
     start: float = number(0.5, unit="s", ge=0.0)
+
+    def check(self, params: VehicleParams, *, duration: float, timestep: float) -> None:
+        """Refuse an event that reaches the car only after the run ends."""
+        del params, timestep
+        if self.start >= duration:
+            raise UserError(
+                f"[road] start {self.start:g} s: the {self.type} reaches the front wheels "
+                f"after the run ends (duration {duration:g} s)"
+            )
 
 
 class BumpRoadSpec(_OneEventSpec):
@@ -146,6 +165,11 @@ class ISO8608RoadSpec(Schema):
     seed: int = pydantic.Field(0, strict=True, ge=0)
     correlation: float = number(0.0, unit="-", ge=0.0, le=1.0)
     dx: float = number(0.05, unit="m", ge=MIN_DX, lt=0.5 / ISO8608_BAND[1])
+
+    def check(self, params: VehicleParams, *, duration: float, timestep: float) -> None:
+        """Refuse a road too long to draw (:func:`iso8608_lengths`)."""
+        del timestep
+        iso8608_lengths(params, speed=self.speed, duration=duration, dx=self.dx)
 
     def build(self, params: VehicleParams, *, duration: float) -> Road:
         """A profile long enough for ``duration`` at the spec's speed."""

@@ -40,7 +40,6 @@ the scenario file; ``suspension fit-damper`` writes one)::
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -54,7 +53,7 @@ from models.errors import UserError
 from models.mr_damper import MRDamperParams
 from models.params import VehicleParams
 from models.schema import Schema, number, read_toml, validate
-from sim.road import Road, RoadSpec, SineRoadSpec, iso8608_lengths, road_spec
+from sim.road import Road, RoadSpec, SineRoadSpec, road_spec
 
 ENGINES = ("mujoco", "linear", "lumped")
 DEFAULT_CONTROLLER = "passive"
@@ -267,20 +266,7 @@ class Scenario:
             raise UserError(
                 f"settle ({self.settle:g} s) must be shorter than duration ({self.duration:g} s)"
             )
-        road = spec.road
-        if road.type == "sine" and road.omega * self.timestep >= math.pi:
-            raise UserError(
-                f"[road] omega {road.omega:g} rad/s is at or above the timestep's Nyquist "
-                f"frequency pi/timestep = {math.pi / self.timestep:.4g} rad/s: the car would "
-                "see an aliased road"
-            )
-        if road.type == "iso8608":
-            iso8608_lengths(self.vehicle, speed=road.speed, duration=self.duration, dx=road.dx)
-        if road.type in ("bump", "pothole") and road.start >= self.duration:
-            raise UserError(
-                f"[road] start {road.start:g} s: the {road.type} reaches the front wheels "
-                f"after the run ends (duration {self.duration:g} s)"
-            )
+        spec.road.check(self.vehicle, duration=self.duration, timestep=self.timestep)
 
     def make_road(self) -> Road:
         """The road object for this scenario."""
