@@ -95,8 +95,6 @@ class DamperSpec(Schema):
         if isinstance(device, str):
             from models.device import load_device
 
-            if not device.strip():
-                raise ValueError("the path is empty")
             try:
                 load_device(device)
             except UserError as exc:

@@ -39,7 +39,7 @@ import pydantic
 
 from models.errors import UserError
 from models.mr_damper import MAX_INPUT, MRDamperParams, SpencerParams
-from models.schema import Schema, number, read_toml, validate
+from models.schema import Schema, given_path, number, read_toml, validate
 
 NonNeg = pydantic.NonNegativeFloat
 Pos = pydantic.PositiveFloat
@@ -175,9 +175,10 @@ def load_device(path: str | Path) -> Device:
         :class:`SpencerParams`, ``device.damper()`` a damper mode for the loop.
 
     Raises:
-        UserError: a missing or invalid file, unknown keys, bad values (one line).
+        UserError: an empty path, a missing or invalid file, unknown keys, bad values
+            (one line).
     """
-    path = Path(path)
+    path = given_path(path, what="device file")
     try:
         stat = path.stat()
     except OSError:  # read_toml names the problem

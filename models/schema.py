@@ -234,6 +234,24 @@ def validate(
         _VALIDATING.reset(token)
 
 
+def given_path(path: str | Path, *, what: str, example: str = "") -> Path:
+    """``path`` as a ``Path``, refusing an empty one (``Path("")`` is ``"."``, the
+    current folder, which every later check would misname).
+
+    Args:
+        path: what the user gave.
+        what: how the message names it (``"vehicle file"``).
+        example: a path to suggest (``"--out renders/run"``).
+
+    Raises:
+        UserError: ``"the <what> path is empty"``.
+    """
+    if not str(path).strip():
+        hint = f" (give one, e.g. {example})" if example else ""
+        raise UserError(f"the {what} path is empty{hint}")
+    return Path(path)
+
+
 def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
     """Parse a TOML file, every failure as one :class:`UserError` naming the file.
 
@@ -244,9 +262,7 @@ def read_toml(path: str | Path, *, kind: str) -> dict[str, Any]:
     Raises:
         UserError: missing, unreadable or invalid TOML.
     """
-    if isinstance(path, str) and not path.strip():  # Path("") is ".", the folder
-        raise UserError(f"{kind} file: the path is empty")
-    path = Path(path)
+    path = given_path(path, what=f"{kind} file")
     try:
         # utf-8-sig: a byte-order mark (some Windows editors write one) is not TOML's
         return tomllib.loads(path.read_text(encoding="utf-8-sig"))

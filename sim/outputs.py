@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import UserError
+from models.schema import given_path
 
 EXIT_TERMINATED = 143
 """Exit status after SIGTERM (128 + 15), as a shell reports it."""
@@ -324,9 +325,7 @@ def check_output_file(path: str | Path, *, what: str = "output file") -> Path:
         UserError: one line naming the path and the problem.
     """
     text = str(path)
-    if not text.strip():
-        raise UserError(f"the {what} path is empty")
-    path = Path(path)
+    path = given_path(path, what=what)
     if path.is_dir():
         raise UserError(f"{what} {text!r} is a folder")
     _check_parents(path, what=what)
@@ -343,9 +342,7 @@ def check_output_folder(
         UserError: one line naming the path and the problem.
     """
     text = str(path)
-    if not text.strip():
-        raise UserError(f"the {what} path is empty (give a folder, e.g. --out renders/run)")
-    path = Path(path)
+    path = given_path(path, what=what, example="--out renders/run")
     if path.exists() and not path.is_dir():
         raise UserError(f"{what} {text!r} exists and is not a folder")
     if path.is_dir():

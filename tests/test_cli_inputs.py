@@ -144,7 +144,7 @@ def test_an_empty_out_is_refused(run_cli, scenario, tmp_path) -> None:
     assert "empty" in line
     assert not (ROOT / "trajectory.npz").exists()
     line = one_line(run_cli("render", str(scenario), "--out", ""))
-    assert line.endswith("the video path is empty (give a file, e.g. --out renders/run.mp4)")
+    assert line.endswith("the video path is empty (give one, e.g. --out renders/run.mp4)")
 
 
 # --------------------------------------------------------------------------- item 10

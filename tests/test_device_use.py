@@ -70,7 +70,7 @@ def test_a_device_needs_mode_mr_and_a_file_that_loads(tmp_path, device_file) -> 
     assert str(info.value).endswith(
         "empty.toml': model: missing (required: one of 'algebraic', 'bouc-wen')"
     ), info.value
-    with pytest.raises(UserError, match=r"\[damper\] device: the path is empty"):
+    with pytest.raises(UserError, match=r"\[damper\] device: the device file path is empty"):
         Scenario.from_toml(_scenario_file(tmp_path, ""))  # was "'<folder>' is a directory"
 
 

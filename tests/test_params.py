@@ -106,7 +106,7 @@ def test_toml_subset_overrides_the_paper(tmp_path) -> None:
 
 def test_an_empty_path_is_named_as_empty() -> None:
     """Path("") is the current folder: the message said "'.' is a directory"."""
-    with pytest.raises(UserError, match="vehicle file: the path is empty"):
+    with pytest.raises(UserError, match="the vehicle file path is empty"):
         VehicleParams.from_toml("")
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from models.conventions import N_COORDS, N_CORNERS
 from models.errors import UserError
 from models.params import VehicleParams
+from models.schema import given_path
 from sim.outputs import (
     FILE_MODE,
     fsync_directory,
@@ -182,13 +183,9 @@ def check_video_path(path: str | Path) -> Path:
     """
     from sim.outputs import check_output_file
 
-    if isinstance(path, str) and not path.strip():  # Path("") is ".", the folder
-        raise UserError("the video path is empty (give a file, e.g. --out renders/run.mp4)")
-    path = Path(path)
+    path = given_path(path, what="video", example="--out renders/run.mp4")
     if path.suffix.lower() != ".mp4":
         raise UserError(f"the video must be an .mp4 file, got {str(path)!r}")
-    if path.is_dir():
-        raise UserError(f"{str(path)!r} is a folder, not a video file")
     return check_output_file(path, what="video")
 
 
