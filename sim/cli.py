@@ -17,7 +17,7 @@ import gc
 import json
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -356,28 +356,30 @@ def _float_list(text: str) -> list[float]:
         ) from None
 
 
-def _check_refit(out: Path, *, force: bool) -> None:
-    """Refuse to replace a device file that no fit wrote (without ``--force``).
-
-    A refit replaces the file a fit wrote (its ``[fit]`` table says so); a
-    hand-written device file, or any other file, is not replaced unless asked.
+def _refuse_replacing(
+    out: Path, *, force: bool, what: str, why: str, ours: Callable[[Path], bool] | None = None
+) -> None:
+    """Refuse to replace an existing ``--out`` file this command did not write (by
+    ``ours``; any file without it) unless ``--force``.
 
     Raises:
-        UserError: ``out`` exists and holds no device file with a ``[fit]`` table.
+        UserError: ``"<what> '<out>' exists (<why>): give another --out, or --force ..."``.
     """
+    if force or not (out.exists() or out.is_symlink()) or (ours is not None and ours(out)):
+        return
+    raise UserError(
+        f"{what} {str(out)!r} exists ({why}): give another --out, or --force to replace it"
+    )
+
+
+def _fitted_device(path: Path) -> bool:
+    """Whether ``path`` is a device file a fit wrote (it has a ``[fit]`` table)."""
     from models.device import load_device
 
-    if force or not (out.exists() or out.is_symlink()):
-        return
     try:
-        fitted = load_device(out).fit is not None
+        return load_device(path).fit is not None
     except UserError:
-        fitted = False
-    if not fitted:
-        raise UserError(
-            f"device file {str(out)!r} exists and was not written by fit-damper (no [fit] "
-            "table): give another --out, or --force to replace it"
-        )
+        return False
 
 
 def _cmd_fit_damper(args: argparse.Namespace) -> int:
@@ -386,7 +388,9 @@ def _cmd_fit_damper(args: argparse.Namespace) -> int:
     from sim.outputs import check_output_file
 
     check_output_file(args.out, what="device file")  # and its plots beside it
-    _check_refit(Path(args.out), force=args.force)
+    why = "not written by fit-damper: no [fit] table"
+    _refuse_replacing(Path(args.out), force=args.force, what="device file", why=why,
+                      ours=_fitted_device)  # fmt: skip
     summary = fit_damper(
         args.data, model=args.model, out=args.out, validate=args.validate, lag=args.lag
     )
@@ -415,13 +419,9 @@ def _cmd_rig(args: argparse.Namespace) -> int:
     from sim.rig import DEFAULT_AMPLITUDES, DEFAULT_FREQUENCIES, rig_records, write_csv
 
     check_output_file(args.out, what="rig CSV file")
-    out = Path(args.out)
-    if (out.exists() or out.is_symlink()) and not args.force:
-        # A CSV in this format may be measured rig data, which nothing could bring back.
-        raise UserError(
-            f"rig CSV file {args.out!r} exists (it may be measured data): give another --out, "
-            "or --force to replace it"
-        )
+    # A CSV in this format may be measured rig data, which nothing could bring back.
+    _refuse_replacing(Path(args.out), force=args.force, what="rig CSV file",
+                      why="it may be measured data")  # fmt: skip
     level_max = None  # the device's own (rig_records)
     if args.device is not None:
         device = load_device(args.device)

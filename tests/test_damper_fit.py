@@ -461,7 +461,7 @@ def test_fit_damper_replaces_a_fitted_device_file_only(tmp_path, capsys) -> None
         capsys.readouterr()
         assert main([*fit, "--out", str(path)]) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "was not written by fit-damper" in err, err
+        assert err.count("\n") == 1 and "not written by fit-damper" in err, err
         assert path.read_bytes() == before
     assert main([*fit, "--out", str(hand), "--force"]) == 0
     assert load_device(hand).fit is not None  # now a fit's file: a refit replaces it
