@@ -26,7 +26,14 @@ from models.conventions import CORNERS
 from models.errors import UserError
 from sim.forked import Forked, can_fork, signals_held
 from sim.metrics import TrajectoryMetrics, crosscheck, improvement, trajectory_metrics
-from sim.outputs import adopt, output_set, staged_writes, write_json, write_text
+from sim.outputs import (
+    adopt,
+    output_set,
+    remove_stale_temporaries,
+    staged_writes,
+    write_json,
+    write_text,
+)
 from sim.progress import Progress
 from sim.resources import cores
 from sim.runner import Trajectory
@@ -287,37 +294,45 @@ def _run_plans(
     figures and trajectories written. Any error stops every worker."""
     _import_engines()  # once, before the fork: the workers inherit them
     names = list(VARIANTS)
-    with contextlib.ExitStack() as stack:
-        stack.enter_context(_gc_frozen())
-        workers = [
-            stack.enter_context(Forked(functools.partial(_worker_runs, base, plan, out)))
-            for plan in plans[1:]
-        ]
-        owner = {
-            run: worker for worker, plan in zip(workers, plans[1:], strict=True) for run in plan
-        }
-        mine = {}
-        for run in plans[0]:
-            mine[run] = run_one(base, run)
-            progress.advance(f"{run[0]} on {run[1]}")
-        _save_mujoco_runs(mine, out)
-        _import_readers()  # while the workers run (if any: --jobs 1 has none)
+    try:
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(_gc_frozen())
+            workers = [
+                stack.enter_context(Forked(functools.partial(_worker_runs, base, plan, out)))
+                for plan in plans[1:]
+            ]
+            owner = {
+                run: worker for worker, plan in zip(workers, plans[1:], strict=True) for run in plan
+            }
+            mine = {}
+            for run in plans[0]:
+                mine[run] = run_one(base, run)
+                progress.advance(f"{run[0]} on {run[1]}")
+            _save_mujoco_runs(mine, out)
+            _import_readers()  # while the workers run (if any: --jobs 1 has none)
 
-        def fetch(run: Run) -> Trajectory:
-            if run in mine:
-                return mine[run]
-            traj = owner[run].get(run)
-            progress.advance(f"{run[0]} on {run[1]}")
-            return traj
+            def fetch(run: Run) -> Trajectory:
+                if run in mine:
+                    return mine[run]
+                traj = owner[run].get(run)
+                progress.advance(f"{run[0]} on {run[1]}")
+                return traj
 
-        mujoco_runs = {name: fetch((name, "mujoco")) for name in names}
-        from sim.plots import paper_figures  # imported above, with the readers
+            mujoco_runs = {name: fetch((name, "mujoco")) for name in names}
+            from sim.plots import paper_figures  # imported above, with the readers
 
-        paper_figures(mujoco_runs, out)
-        linear_runs = {name: fetch((name, "linear")) for name in names}
-        for worker in workers:
-            adopt(worker.get(STAGED))  # its trajectories, written, renamed with the set
-            worker.wait()
+            paper_figures(mujoco_runs, out)
+            linear_runs = {name: fetch((name, "linear")) for name in names}
+            for worker in workers:
+                adopt(worker.get(STAGED))  # its trajectories, written, renamed with the set
+                worker.wait()
+    except BaseException:
+        # A worker that staged its trajectories before this process failed (they are
+        # adopted only at the end) has been reaped by now: its temporaries are a dead
+        # process's, removed here rather than at the next write of those files.
+        for name in names:
+            remove_stale_temporaries(out / f"{name}.npz")
+        raise
     return mujoco_runs, linear_runs
 
 

@@ -162,13 +162,14 @@ def test_every_run_is_planned_once_and_the_figures_wait_on_few(jobs) -> None:
             assert engines == sorted(engines, key=ENGINES.index)
 
 
-@pytest.mark.parametrize("jobs", [1, 2])
-def test_a_rerun_that_fails_leaves_the_earlier_run_whole(tmp_path, monkeypatch, jobs) -> None:
+@pytest.mark.parametrize(("jobs", "failing"), [(1, "metrics"), (2, "metrics"), (2, "adopt")])
+def test_a_rerun_that_fails_leaves_the_earlier_run_whole(tmp_path, monkeypatch, jobs, failing):
     """Trajectories, figures and metrics are one output set: a rerun that fails after
     every trajectory and figure is written (here: its metrics) leaves the earlier run's
     files, all of them, and no temporary. With two jobs the worker's trajectories are
     staged in the worker and renamed by the parent with the rest. (A rerun killed half
-    way used to leave the new passive.npz beside the old metrics.)"""
+    way used to leave the new passive.npz beside the old metrics.) Failing as the
+    worker's staged files are taken over (they are complete then) leaves none of them."""
     import sim.reproduce as rep
 
     out = tmp_path / "paper"
@@ -179,7 +180,10 @@ def test_a_rerun_that_fails_leaves_the_earlier_run_whole(tmp_path, monkeypatch, 
     def fail(*args, **kwargs):
         raise RuntimeError("metrics failed")
 
-    monkeypatch.setattr(rep, "collect_metrics", fail)
+    if failing == "metrics":
+        monkeypatch.setattr(rep, "collect_metrics", fail)
+    else:
+        monkeypatch.setattr(rep, "adopt", fail)
     with pytest.raises(RuntimeError, match="metrics failed"):
         reproduce(out, duration=1.5, show_progress=False, jobs=jobs)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
