@@ -430,10 +430,18 @@ def validity_warning(traj: Any, metrics: Mapping[str, Any]) -> str:
     off = max(metrics["tyre_off_road"].values())
     stop = max(metrics["stop_contact"].values())
     return (
-        f"warning: outside the linear model's validity: a tyre pulls the wheel down "
-        f"{100 * off:.1f} % of the time and the suspension is beyond a stop's free travel "
-        f"{100 * stop:.1f} % (worst corners); run engine 'mujoco' or 'lumped' for a car that "
-        "lifts off and hits its stops"
+        f"warning: outside the linear model's validity: {validity_shares(off, stop)} (worst "
+        "corners); run engine 'mujoco' or 'lumped' for a car that lifts off and hits its stops"
+    )
+
+
+def validity_shares(off: float, stop: float, *, up_to: bool = False) -> str:
+    """How far a ``linear`` run left its validity, in words: the shares of the window
+    (0-1) with a tyre pulling its wheel down and with the suspension beyond a stop."""
+    most = "up to " if up_to else ""
+    return (
+        f"a tyre pulls the wheel down {most}{100 * off:.1f} % of the time and the "
+        f"suspension is beyond a stop's free travel {most}{100 * stop:.1f} %"
     )
 
 

@@ -25,6 +25,7 @@ import pydantic
 from controllers.registry import CONTROLLER_NAMES
 from models.conventions import CORNERS
 from models.schema import Schema, read_toml, validate
+from sim.metrics import validity_shares
 from sim.tune.objective import EvalTask, Scores, damper_of, make_task, score
 from sim.tune.schema import Tune
 
@@ -338,9 +339,8 @@ def validity_note(tune: Tune, evaluations: Mapping[tuple[Any, ...], Mapping[str,
     if not any(worst.values()):
         return ""
     return (
-        "**Outside the linear model's validity.** On these roads a tyre pulls its wheel "
-        f"down up to {100 * worst['tyre_off_road']:.1f} % of the time and the suspension "
-        f"is beyond a stop's free travel up to {100 * worst['stop_contact']:.1f} % (worst "
+        "**Outside the linear model's validity.** On these roads "
+        f"{validity_shares(worst['tyre_off_road'], worst['stop_contact'], up_to=True)} (worst "
         "evaluation and corner): the analytic model's numbers there describe no real car. "
         "Tune on engine `mujoco` or `lumped`, which lift off and hit their stops."
     )
