@@ -27,14 +27,14 @@ import itertools
 import json
 import math
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from controllers.base import FLOAT_LAYOUT, Controller, CornerLaw, Observation
-from models.conventions import WHEEL_COORDS, Coord
+from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS, Coord
 from models.damper import CornerDamper, Damper
 from models.errors import UserError
 from models.linear import FullCarLinear
@@ -89,20 +89,12 @@ class Plant(Protocol):
     ) -> tuple[np.ndarray, np.ndarray]: ...  # fmt: skip
 
 
-_ARRAYS = (
-    "t",
-    "x",
-    "xdot",
-    "xddot",
-    "ext",
-    "ext_rate",
-    "road",
-    "force_cmd",
-    "force",
-    "current",
-    "tyre_force",
-    "stop_force",
+_COLUMNS = dict.fromkeys(("x", "xdot", "xddot"), N_COORDS) | dict.fromkeys(
+    ("ext", "ext_rate", "road", "force_cmd", "force", "current", "tyre_force", "stop_force"),
+    N_CORNERS,
 )
+"""Columns of each recorded array of a :class:`Trajectory` but ``t`` (1-D)."""
+_ARRAYS = ("t", *_COLUMNS)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -203,8 +195,50 @@ class Trajectory:
             raise UserError(
                 f"{str(path)!r} is not a saved trajectory (no array {', '.join(missing)})"
             )
+        _check_arrays(repr(str(path)), arrays)
+        if not isinstance(meta, dict):
+            raise UserError(
+                f"{str(path)!r}: meta_json must be a JSON object, got a {type(meta).__name__}"
+            )
         return cls(
             **arrays, params=params, meta=meta, road_speed=None if math.isnan(speed) else speed
+        )
+
+
+def _check_arrays(name: str, arrays: Mapping[str, np.ndarray]) -> None:
+    """Refuse recorded arrays no run writes: not real numbers, ``t`` not a strictly
+    increasing series of two times or more, another array not (len(t), its columns).
+
+    Raises:
+        UserError: naming the file (``name``) and the array.
+    """
+    for field, array in arrays.items():
+        if array.dtype.kind not in "iuf":  # bool, complex, text, bytes: no coordinates
+            raise UserError(
+                f"{name}: array {field!r} must hold real numbers, got dtype {array.dtype}"
+            )
+    t = arrays["t"]
+    if t.ndim != 1 or len(t) < 2:
+        got = f"shape {t.shape}" if t.ndim != 1 else f"{len(t)} sample(s)"
+        raise UserError(f"{name}: array 't' must be a 1-D series of at least 2 times, got {got}")
+    n = len(t)
+    for field, array in arrays.items():
+        if field == "t":
+            continue
+        if array.ndim == 0 or array.shape[0] != n:
+            got = "a scalar" if array.ndim == 0 else f"{array.shape[0]} samples"
+            raise UserError(f"{name}: array {field!r} has {got}, but t has {n}")
+        if array.shape != (n, _COLUMNS[field]):
+            raise UserError(
+                f"{name}: array {field!r} must have shape ({n}, {_COLUMNS[field]}), "
+                f"got {array.shape}"
+            )
+    steps = np.diff(t)
+    if not (steps > 0).all():  # NaN fails it too
+        k = int(np.argmax(~(steps > 0)))
+        raise UserError(
+            f"{name}: array 't' must increase strictly, but t[{k + 1}] = {t[k + 1]:g} s "
+            f"follows t[{k}] = {t[k]:g} s"
         )
 
 

@@ -453,3 +453,24 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
                 control_period=advised) for car in cars)  # fmt: skip
     assert (a.tyre_force > 0).all()
     assert max(crosscheck(a, b, settle=0.0).values()) < 2e-5
+
+
+def test_trajectory_load_refuses_arrays_no_run_writes(params, tmp_path) -> None:
+    """Every reader of a saved run (simulate's metrics, render, view) gets the shapes a
+    run writes: an x cut to 3 columns, text, or a time that runs back is one line."""
+    from models.errors import UserError
+
+    traj = simulate(Scenario(engine="linear", duration=0.5, settle=0.1))
+    path = traj.save(tmp_path / "run.npz")
+    with np.load(path) as data:
+        good = dict(data)
+    bad = (
+        ({"x": good["x"][:, :3]}, "array 'x' must have shape"),
+        ({"ext": good["ext"].astype(str)}, "must hold real numbers"),
+        ({"t": good["t"][::-1].copy()}, "must increase strictly"),
+    )
+    for change, fragment in bad:
+        np.savez(tmp_path / "bad.npz", **(good | change))
+        with pytest.raises(UserError, match=fragment):
+            Trajectory.load(tmp_path / "bad.npz")
+    assert Trajectory.load(path).x.shape == traj.x.shape

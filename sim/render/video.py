@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from models.conventions import N_COORDS, N_CORNERS
 from models.errors import UserError
 from models.params import VehicleParams
 from models.schema import given_path
@@ -205,11 +204,6 @@ def comparison_runs(runs: dict[str, Trajectory]) -> list[tuple[str, Trajectory]]
     return [(VARIANT_LABELS.get(name, name), runs[name]) for name in ordered]
 
 
-_COLUMNS = dict.fromkeys(("x", "xdot", "xddot"), N_COORDS) | dict.fromkeys(
-    ("ext", "ext_rate", "road", "force_cmd", "force", "current", "tyre_force", "stop_force"),
-    N_CORNERS,
-)
-"""Columns of each recorded array of a :class:`sim.runner.Trajectory` but ``t`` (1-D)."""
 MAX_POSITION = 10.0
 """Largest magnitude of a coordinate or road height a render accepts, m or rad. The
 runner stops a run whose body, wheels, roll or pitch pass 0.5 m or rad, or whose
@@ -227,12 +221,11 @@ others need only their shape and a numeric type (``current`` is NaN outside ``mr
 def load_trajectory(path: str | Path) -> Trajectory:
     """A saved trajectory, checked for what rendering reads.
 
-    Every recorded array must be real numbers (not text, not complex) of shape
-    (N,) for ``t`` and (N, columns) for the others (7 coordinates or 4 corners,
-    :data:`_COLUMNS`); ``t`` must hold at least two times, strictly increasing,
-    ending after 0 s; what the video draws (``t``, ``x``, ``road``, ``xddot``)
-    must be finite and within :data:`MAX_POSITION` or :data:`MAX_ACCELERATION`;
-    the road speed and ``meta``'s ``settle``, where given, finite numbers.
+    What :meth:`Trajectory.load` checks (real numbers, the shapes a run writes, a
+    strictly increasing ``t``), and for rendering: ``t`` ending after 0 s; what the
+    video draws (``t``, ``x``, ``road``, ``xddot``) finite and within
+    :data:`MAX_POSITION` or :data:`MAX_ACCELERATION`; the road speed and ``meta``'s
+    ``settle``, where given, finite numbers.
 
     Raises:
         UserError: not a saved trajectory, ``meta_json`` not a JSON object, or
@@ -246,37 +239,8 @@ def load_trajectory(path: str | Path) -> Trajectory:
         if "pickle" in text:  # numpy's advice to unpickle an untrusted file: never repeat it
             text = f"{name} is not a saved trajectory (not an .npz archive of arrays)"
         raise UserError(text) from None
-    if not isinstance(traj.meta, dict):
-        kind = type(traj.meta).__name__
-        raise UserError(f"{name}: meta_json must be a JSON object, got a {kind}")
-    arrays = {
-        f.name: getattr(traj, f.name)
-        for f in dataclasses.fields(traj)
-        if isinstance(getattr(traj, f.name), np.ndarray)
-    }
-    for field, array in arrays.items():
-        if array.dtype.kind not in "iuf":  # bool, complex, text, bytes: no coordinates
-            raise UserError(
-                f"{name}: array {field!r} must hold real numbers, got dtype {array.dtype}"
-            )
-    t = traj.t
-    if t.ndim != 1 or len(t) < 2:
-        got = f"shape {t.shape}" if t.ndim != 1 else f"{len(t)} sample(s)"
-        raise UserError(f"{name}: array 't' must be a 1-D series of at least 2 times, got {got}")
-    n = len(t)
-    for field, array in arrays.items():
-        if field == "t":
-            continue
-        if array.ndim == 0 or array.shape[0] != n:
-            got = "a scalar" if array.ndim == 0 else f"{array.shape[0]} samples"
-            raise UserError(f"{name}: array {field!r} has {got}, but t has {n}")
-        if field in _COLUMNS and array.shape != (n, _COLUMNS[field]):
-            raise UserError(
-                f"{name}: array {field!r} must have shape ({n}, {_COLUMNS[field]}), "
-                f"got {array.shape}"
-            )
     for field, bound in _BOUNDED.items():
-        array = arrays[field]
+        array = getattr(traj, field)
         bad = ~np.isfinite(array) | (np.abs(array) > bound)
         if bad.any():
             index = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -286,15 +250,8 @@ def load_trajectory(path: str | Path) -> Trajectory:
                 f"{name}: array {field!r} holds {float(array[index]):g} at {at}: "
                 f"each value must be {must}"
             )
-    steps = np.diff(t)
-    if not (steps > 0).all():
-        k = int(np.argmax(steps <= 0))
-        raise UserError(
-            f"{name}: array 't' must increase strictly, but t[{k + 1}] = {t[k + 1]:g} s "
-            f"follows t[{k}] = {t[k]:g} s"
-        )
-    if not t[-1] > 0:
-        raise UserError(f"{name}: array 't' ends at {t[-1]:g} s: a video starts at 0 s")
+    if not traj.t[-1] > 0:
+        raise UserError(f"{name}: array 't' ends at {traj.t[-1]:g} s: a video starts at 0 s")
     speed = traj.road_speed
     if speed is not None and not (math.isfinite(speed) and speed > 0):
         raise UserError(f"{name}: road_speed must be a positive number of m/s, got {speed:g}")
