@@ -56,7 +56,13 @@ from sim.gym_env import (
     plant_step,
 )
 from sim.road import RoadSamples
-from sim.runner import RUNAWAY_ANGLE, RUNAWAY_EXTENSION, control_steps, step_count
+from sim.runner import (
+    RUNAWAY_ANGLE,
+    RUNAWAY_EXTENSION,
+    control_steps,
+    road_relative,
+    step_count,
+)
 from sim.scenario import Scenario, make_plant
 
 
@@ -375,9 +381,9 @@ class MRSuspensionVectorEnv(VectorEnv):
             obs = batch.observe(np.broadcast_to(times[k], (self.num_envs,)), q[cars, k])
             cost += self.costs.terms(obs)
             force_sum += force
-            bad |= ~(
+            bad |= ~(  # the runner's limits, the heave and the wheels from the road
                 (np.abs(obs[:, self._ext]).max(axis=1) < RUNAWAY_EXTENSION)
-                & (np.abs(obs[:, self._x]).max(axis=1) < RUNAWAY_ANGLE)
+                & (np.abs(road_relative(obs[:, self._x], q[cars, k])).max(axis=1) < RUNAWAY_ANGLE)
                 & np.isfinite(force).all(axis=1)
             )
         bad |= batch.diverged()

@@ -68,10 +68,10 @@ not)."""
 
 MAX_FEATURE = 10.0
 """The largest sine amplitude, bump height or pothole depth, m (a 5 m bump is a test of
-the tyre far past the stops; more is a slip of units). A run over a feature above
-0.5 m, however gentle, ends at the runaway check, which bounds the body's and the
-wheels' displacement from the static position (:data:`sim.runner.RUNAWAY_ANGLE`), not
-from the road: a 0.6 m hill the car would follow is reported as a divergence."""
+the tyre far past the stops; more is a slip of units). A gentle hill of any height
+up to it runs: the runaway check measures the body and the wheels from the road
+under them (:func:`sim.runner.road_relative`), so only a feature the car cannot
+follow (travel, tyre or attitude past the limits) ends as a divergence."""
 
 MIN_DX = 1e-3
 """The finest ISO 8608 sample spacing, m (1 mm: below the tyre's contact patch)."""

@@ -52,8 +52,12 @@ STEPS_PER_PERIOD = 20
 RUNAWAY_EXTENSION = 0.5
 """Suspension extension or tyre deflection beyond which a run is diverging, m."""
 RUNAWAY_ANGLE = 0.5
-"""Roll or pitch beyond which a run is diverging, rad (also heave or a wheel, m)."""
+"""Roll or pitch beyond which a run is diverging, rad (also heave or a wheel, m, from
+its static height over the road: :func:`road_relative`)."""
 ANGLES = slice(Coord.ROLL, Coord.PITCH + 1)
+FOLLOWS_ROAD = (Coord.HEAVE, *range(WHEEL_COORDS.start, WHEEL_COORDS.stop))
+"""The coordinates the runaway check measures from the road, not from the static
+position: the heave and the four wheels (a car on a hill is where the hill puts it)."""
 CHECK_EVERY = 10  # steps between divergence checks: cheap, and within 10 ms of onset
 
 
@@ -368,6 +372,25 @@ def control_steps(timestep: float, control_period: float) -> int:
     return every
 
 
+def road_level(road: Any) -> Any:
+    """The road's mean height under the four wheels, m: ``road`` (..., 4) to (...).
+
+    Summed in corner order, one term after the other, as every loop's runaway
+    test sums it (the kernels' and :func:`within_limits`'), so that all of them
+    draw the line at the same state.
+    """
+    return (road[..., 0] + road[..., 1] + road[..., 2] + road[..., 3]) * 0.25
+
+
+def road_relative(x: np.ndarray, road: np.ndarray) -> np.ndarray:
+    """The coordinates ``x`` (..., 7) with the heave and the wheels
+    (:data:`FOLLOWS_ROAD`) measured from :func:`road_level` of ``road`` (..., 4), m;
+    roll and pitch as they are. A new array: what the runaway limits bound."""
+    rel = np.array(x, dtype=float)
+    rel[..., FOLLOWS_ROAD] -= np.asarray(road_level(np.asarray(road, dtype=float)))[..., None]
+    return rel
+
+
 def _divergence(
     t: float, x: np.ndarray, ext: np.ndarray, road: np.ndarray, force: Any, damper: str
 ) -> str:
@@ -380,6 +403,7 @@ def _divergence(
     """
     tyre = road - x[WHEEL_COORDS]
     force = np.asarray(force)
+    rel = road_relative(x, road)
     if not (np.isfinite(x).all() and np.isfinite(ext).all()):
         what = "the state became NaN or infinite"
     elif not np.isfinite(force).all():
@@ -390,8 +414,11 @@ def _divergence(
         what = f"a tyre deflection reached {np.abs(tyre).max():.3g} m"
     elif np.abs(x[ANGLES]).max() >= RUNAWAY_ANGLE:
         what = f"roll or pitch reached {np.abs(x[ANGLES]).max():.3g} rad"
-    elif np.abs(x).max() >= RUNAWAY_ANGLE:
-        what = f"the body or a wheel moved {np.abs(x).max():.3g} m from its static position"
+    elif np.abs(rel).max() >= RUNAWAY_ANGLE:
+        what = (
+            f"the body or a wheel moved {np.abs(rel).max():.3g} m from its static height "
+            "over the road"
+        )
     else:
         return ""
     if damper == "passive":  # nothing feeds energy in: the input or the integration
@@ -459,17 +486,24 @@ def check_record_memory(n: int, *, available: int | None = None) -> None:
         )
 
 
-def within_limits(ext: list[float], x: list[float], force: list[float]) -> bool:
+def within_limits(ext: list[float], x: list[float], force: list[float], road: list[float]) -> bool:
     """Whether extensions, coordinates and forces are all inside the runaway limits
-    (:data:`RUNAWAY_EXTENSION`, :data:`RUNAWAY_ANGLE`, finite); NaN is not.
+    (:data:`RUNAWAY_EXTENSION`, :data:`RUNAWAY_ANGLE`, finite); NaN is not. The
+    heave and the wheels are measured from the road under the wheels (``road``, 4
+    floats, m: :func:`road_relative`), roll and pitch as they are.
 
     Chained comparisons on plain floats: a third of the cost of numpy's abs-max
     on arrays this small, and NaN fails them just as it fails those.
     """
     e, a, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
+    level = (road[0] + road[1] + road[2] + road[3]) * 0.25  # road_level's sum
+    heave, roll, pitch, *wheels = x
     return (
         all(-e < v < e for v in ext)
-        and all(-a < v < a for v in x)
+        and -a < heave - level < a
+        and -a < roll < a
+        and -a < pitch < a
+        and all(-a < v - level < a for v in wheels)
         and all(-inf < v < inf for v in force)
     )
 
@@ -506,7 +540,7 @@ def runaway_floats(
         The message, or ``""`` inside every limit.
     """
     warned = plant.diverged()
-    if not warned and within_limits(ext, x, force):
+    if not warned and within_limits(ext, x, force, road.tolist()):
         return ""
     return runaway_problem(t, np.array(x), np.array(ext), road, force, damper_mode, warned)
 

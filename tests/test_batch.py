@@ -284,6 +284,47 @@ def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
             np.testing.assert_array_equal(a.x, b.x)
 
 
+HILL = {"type": "bump", "height": 0.6, "length": 40.0, "speed": 20.0, "start": 0.1}
+"""A 0.6 m hill over 2 s: the car follows it, its suspension travel stays under 10 cm
+(MuJoCo), yet heave and wheels pass 0.5 m from their static heights."""
+
+
+@needs_dgemv
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_the_runaway_test_measures_heave_and_wheels_from_the_road(monkeypatch, engine):
+    # Over the hill every car runs through, in every loop (the single runner, the
+    # lockstep loop and the compiled window): the check bounded these coordinates from
+    # the static position and stopped every run on the hill's flank. With the limit
+    # tightened to 3 cm a car lagging or leading the hill by more stops, in every
+    # loop at the same step with the same words: the three loops draw the same line.
+    hill = [s.replace(road=HILL, duration=1.2) for s in _fuzzy_mr(1.2, engine)[:4]]
+    single = [simulate(s) for s in hill]
+    assert all(float(t.x[:, 0].max()) > 0.5 for t in single)  # past the old bound
+    for a, b in zip(simulate_batch(hill), single, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+    monkeypatch.setattr(loop, "RUNAWAY_ANGLE", 0.03)
+    monkeypatch.setattr(runner, "RUNAWAY_ANGLE", 0.03)
+    fused = simulate_batch(hill, errors="return")
+    alone = []
+    for s in hill:
+        try:
+            alone.append(simulate(s))
+        except SimulationDiverged as exc:
+            alone.append(exc)
+    monkeypatch.setattr(_PLANTS[engine], "fusable", lambda self, c, d: False)
+    plain = simulate_batch(hill, errors="return")
+    assert any(isinstance(r, SimulationDiverged) for r in plain)
+    assert all("from its static height over the road" in str(r) for r in plain
+               if isinstance(r, SimulationDiverged))  # fmt: skip
+    for a, b, c in zip(fused, plain, alone, strict=True):
+        assert type(a) is type(b) is type(c)
+        if isinstance(b, Exception):
+            assert str(a) == str(b) == str(c)
+        else:
+            np.testing.assert_array_equal(a.x, b.x)
+            np.testing.assert_array_equal(c.x, b.x)
+
+
 def test_compiled_fold_equals_numpy_reference():
     # The compiled fold against the plain numpy/scipy one, window by window,
     # with the metric window starting inside the second one: the same terms

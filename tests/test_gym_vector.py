@@ -122,6 +122,25 @@ def test_a_diverged_car_restarts_alone_and_the_others_go_on():
     assert obs[0, t_col] == pytest.approx(0.005)
 
 
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_a_car_over_a_hill_runs_on_in_both_environments(engine):
+    """A 0.6 m hill lifts body and wheels past 0.5 m from their static heights: both
+    environments measure them from the road, as the runner does, and run on."""
+    hill = {"type": "bump", "height": 0.6, "length": 40.0, "speed": 20.0, "start": 0.1}
+    options = {"engine": engine, "road": hill, "duration": 1.2, "settle": 0.0}
+    venv, single = _make_vec(2, **options), MRSuspensionEnv(**options)
+    venv.reset(seed=0)
+    single.reset(seed=0)
+    x = venv.unwrapped.layout.slices["x"]
+    highest = 0.0
+    for _ in range(1199):
+        obs, _, terminated, truncated, _ = venv.step(np.zeros((2, 4)))
+        _, _, ended, _, _ = single.step(np.zeros(4))
+        assert not (terminated.any() or ended or truncated.any())
+        highest = max(highest, float(obs[0, x.start]))
+    assert highest > 0.5
+
+
 def test_the_vector_env_refuses_what_it_does_not_model() -> None:
     """The stacked damper has no ``replace`` topology or device files: refused in one line,
     not silently run as the parallel car."""

@@ -270,6 +270,35 @@ def test_runaway_trips_on_a_limit_nan_or_infinity_and_names_the_cause(field, ind
         assert problem.startswith(f"simulation diverged at t = 0.250 s: {cause}"), problem
 
 
+@pytest.mark.parametrize(
+    ("coord", "value", "road", "tripped"),
+    [(Coord.HEAVE, 0.6, [0.6] * 4, False),  # on a 0.6 m hill: where the hill puts it
+     (Coord.HEAVE, 0.6, [0.0] * 4, True),  # 0.6 m above a flat road
+     (Coord.HEAVE, 0.6, [0.2, 0.2, 0.0, 0.0], True),  # 0.5 above the mean: the limit is out
+     (Coord.WHEEL_FL, 0.45, [0.0, -0.2, -0.2, -0.2], True),  # 0.6 m above the mean
+     (Coord.WHEEL_RR, -0.3, [-0.7] * 4, False),  # in a 0.7 m dip, 0.4 m above its floor
+     (Coord.PITCH, 0.45, [3.0] * 4, False),  # angles are not measured from the road
+     (Coord.ROLL, 0.55, [0.55] * 4, True)],
+)  # fmt: skip
+def test_runaway_measures_heave_and_wheels_from_the_road(coord, value, road, tripped):
+    """Heave and wheels are bounded from their static heights over the road (the mean
+    under the four wheels), roll and pitch as they are; the float test and the
+    diagnosis agree, and the message says where the coordinate was measured from."""
+    from sim.runner import road_relative, runaway
+
+    car = LinearCar(Scenario().vehicle)
+    obs = car.observe(0.0, np.zeros(4))
+    road = np.array(road)
+    x = np.zeros(7)
+    x[Coord.HEAVE], x[3:] = road.mean(), road  # the body and each wheel on the road
+    x[coord] = value
+    ext = np.zeros(4)  # the tyres' deflections stay under 0.5 m in every case
+    problem = runaway(car, obs._replace(x=x, ext=ext), np.zeros(4), road, 0.5, "ideal")
+    assert bool(problem) == tripped == bool(np.abs(road_relative(x, road)).max() >= _LIMIT)
+    if tripped and coord not in (Coord.ROLL, Coord.PITCH):
+        assert "from its static height over the road" in problem, problem
+
+
 class ArraysOnly:
     """A controller seen through ``command`` alone: the runner takes its reference loop."""
 

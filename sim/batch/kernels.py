@@ -467,6 +467,7 @@ def mujoco_fuzzy_mr_window(
     fuzzy: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int],
     mr: np.ndarray,
     timing: tuple[int, int, int, float, float],
+    q: np.ndarray,
     q_mid: np.ndarray,
     alive: np.ndarray,
     u_cmd: np.ndarray,
@@ -497,6 +498,8 @@ def mujoco_fuzzy_mr_window(
         mr: the dampers' parameters, (N, 7) (:func:`mr_deliver`).
         timing: the window's first step index, the control and check periods in
             steps, and the runaway limits of the extension (m) and the angles (rad).
+        q: the road at the window's step ends, (m + 1, N, 4), m: what the runaway
+            test measures the heave and the wheels from (:func:`_coords_within`).
         q_mid: the road at each step's middle, (m, N, 4), m.
         alive: the cars to step, (N,).
         u_cmd, current: the held command (N) and the coil currents (A), (N, 4) (carried on).
@@ -542,8 +545,7 @@ def mujoco_fuzzy_mr_window(
             if test:
                 for i in range(N_CORNERS):
                     ok &= abs(o[_EXT + i]) < limit_ext
-                for i in range(_X, _X + N_COORDS):
-                    ok &= abs(o[i]) < limit_angle
+                ok &= _coords_within(o, q[j, c], limit_angle)
                 before[c] = o
             for i in range(N_CORNERS):
                 mocap[i] = q_mid[j, c, i] if flat[c] else q_mid[j, c, i] + base[c, i]
@@ -621,8 +623,7 @@ def linear_fuzzy_mr_window(
             if test:
                 for i in range(N_CORNERS):
                     ok &= abs(o[_EXT + i]) < limit_ext
-                for i in range(_X, _X + N_COORDS):
-                    ok &= abs(o[i]) < limit_angle
+                ok &= _coords_within(o, q[j, c], limit_angle)
                 before[c] = o
             g = group[c]
             _linear_step(gemv, ilp64, rows[j, c], logs[1, j, c], q[j, c], q[j + 1, c],
@@ -632,6 +633,21 @@ def linear_fuzzy_mr_window(
     for c in range(alive.shape[0]):
         if stopped[c, 1] < 0:  # not alive: ran nothing
             stopped[c, 1] = 0
+
+
+@numba.njit(cache=True, inline="always")
+def _coords_within(o: np.ndarray, road: np.ndarray, limit: float) -> bool:
+    """Whether the observation's coordinates are inside the runaway limit: roll and
+    pitch as they are, the heave and the wheels from the road's mean height under
+    the wheels (``road``, (4,)), as :func:`sim.runner.within_limits` tests them (the
+    same sum, in the same order: the same line between a run and a runaway)."""
+    level = (road[0] + road[1] + road[2] + road[3]) * 0.25
+    ok = abs(o[_X] - level) < limit
+    ok &= abs(o[_X + 1]) < limit
+    ok &= abs(o[_X + 2]) < limit
+    for i in range(_X + 3, _X + N_COORDS):
+        ok &= abs(o[i] - level) < limit
+    return ok
 
 
 @numba.njit(cache=True)

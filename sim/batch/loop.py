@@ -38,6 +38,7 @@ from sim.runner import (
     check_timestep,
     control_steps,
     finished_trajectory,
+    road_relative,
     runaway_problem,
     step_count,
 )
@@ -236,16 +237,18 @@ def _run(
                 if check:  # as the single runner: the state before the step, warnings after
                     # One test of all cars first (NaN fails it too); car by car only if it
                     # trips, or always where the plant may warn (MuJoCo: its state is kept).
+                    # The heave and the wheels from the road under them (road_relative).
                     ok = ext = x = None
+                    rel = road_relative(obs[:, _OBS["x"]], q[j])
                     if not plant.quiet or not (
                         np.abs(obs[:, _OBS["ext"]]).max() < RUNAWAY_EXTENSION
-                        and np.abs(obs[:, _OBS["x"]]).max() < RUNAWAY_ANGLE
+                        and np.abs(rel).max() < RUNAWAY_ANGLE
                         and np.abs(force).max() < math.inf
                     ):
                         ext, x = obs[:, _OBS["ext"]].copy(), obs[:, _OBS["x"]].copy()
                         ok = (
                             (np.abs(ext).max(axis=1) < RUNAWAY_EXTENSION)
-                            & (np.abs(x).max(axis=1) < RUNAWAY_ANGLE)
+                            & (np.abs(rel).max(axis=1) < RUNAWAY_ANGLE)
                             & (np.abs(force).max(axis=1) < math.inf)
                         )
                 plant.advance(j, force, q[j], q_mid[j], q[j + 1])

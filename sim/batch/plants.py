@@ -198,8 +198,8 @@ class _MujocoBatch:
             every, check: the control and runaway-test periods, steps.
             limits: the runaway limits of the extension (m) and the angles (rad).
             dt: the timestep, s.
-            q: the road at the step ends, (m + 1, N, 4), m (unused: MuJoCo's road
-                enters at each step's middle).
+            q: the road at the step ends, (m + 1, N, 4), m (the runaway test's
+                reference; MuJoCo's road enters at each step's middle).
             q_mid: the road at each step's middle, (m, N, 4), m.
             u_cmd: the held commands, (N, 4), N (carried on).
             logs: command, force, current per step, (3, m, N, 4) (written).
@@ -216,7 +216,7 @@ class _MujocoBatch:
             self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
             self._flat, self._base, self._obs_maps, self._template, self._counters,
             self._kind_ids, controller._args, damper.params,
-            (first, every, check, *limits), q_mid, self.alive, u_cmd, damper.current,
+            (first, every, check, *limits), q, q_mid, self.alive, u_cmd, damper.current,
             self.rows, self.obs, logs, stopped, before,
         )  # fmt: skip
         return stopped, before

@@ -43,6 +43,7 @@ from sim.render import VIDEO_NAME as VIDEO_NAME  # its name, kept here too
 from sim.render.gl import make_renderer
 from sim.render.overlay import RUN_COLOURS, Clock, Stamp, label_stamp, strip_chart
 from sim.render.scene import CAMERAS, RenderScene, frame_poses, frame_times, road_speed
+from sim.road import MAX_FEATURE
 from sim.runner import Trajectory
 from sim.variants import VARIANTS
 
@@ -204,11 +205,13 @@ def comparison_runs(runs: dict[str, Trajectory]) -> list[tuple[str, Trajectory]]
     return [(VARIANT_LABELS.get(name, name), runs[name]) for name in ordered]
 
 
-MAX_POSITION = 10.0
-"""Largest magnitude of a coordinate or road height a render accepts, m or rad. The
-runner stops a run whose body, wheels, roll or pitch pass 0.5 m or rad, or whose
-tyres deflect 0.5 m (:data:`sim.runner.RUNAWAY_ANGLE`, ``RUNAWAY_EXTENSION``), so a
-finished run stays under 1 m everywhere: 10 refuses only what no run can record."""
+MAX_POSITION = 2 * MAX_FEATURE
+"""Largest magnitude of a coordinate or road height a render accepts, m or rad. A
+road rises or falls at most :data:`~sim.road.MAX_FEATURE` (10 m), and the runner
+stops a run whose roll or pitch pass 0.5 rad, or whose body or wheels pass 0.5 m from
+their static heights over the road (:data:`sim.runner.RUNAWAY_ANGLE`,
+:func:`sim.runner.road_relative`), so a finished run stays within 10.5 m: 20
+refuses only what no run can record."""
 MAX_ACCELERATION = 1e6
 """Largest magnitude of a recorded acceleration a render accepts, m/s^2 or rad/s^2:
 a 10 cm bump at 20 m/s peaks at 270 m/s^2 on the wheels, 4 m/s^2 on the body."""
