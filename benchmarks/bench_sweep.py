@@ -12,15 +12,16 @@ process, one after the other:
   waits on the row files, the table and the figure, and what the shared
   machine took from it);
 * ``parallel``: a ``LocalCluster`` of 2 worker processes, one thread each,
-  each Dask task one such batch (the same batches as the serial run), the
-  whole sweep :data:`PARALLEL_RUNS` times on the one cluster
-  (``parallel_runs_s``). ``startup_s`` is starting the cluster
-  (``distributed``'s import included; its workers forked from this process,
-  see :func:`sim.sweep.dask_client`) and a warm-up call on each. ``speedup``
-  is end to end, the first run after the start: ``serial_s / (startup_s +
-  parallel_s)`` with ``parallel_s`` that run's time; ``speedup_warm`` is the
-  last run's, on the cluster already up (the last, not the best: the serial
-  side has one run).
+  each Dask task one such batch (the same batches as the serial run).
+  ``startup_s`` is starting the cluster (``distributed``'s import included;
+  its workers forked from this process, see :func:`sim.sweep.dask_client`)
+  and a warm-up call on each. ``speedup`` is end to end, the first run after
+  the start: ``serial_s / (startup_s + parallel_s)`` with ``parallel_s`` that
+  run's time. With ``--warm`` the whole sweep runs once more on the same
+  cluster (``parallel_runs_s``), and ``speedup_warm`` is that run's, on the
+  cluster already up (one run, not the best of several: the serial side has
+  one run); it adds 10 s, and is off by default to keep the benchmark under a
+  minute.
 
 The metrics of the serial run and of every parallel run are compared bit for
 bit (``identical``). Prints
@@ -35,14 +36,17 @@ start-up measured is the cluster's own).
 machine over what one gets, read where the speedup's two clocks ran: the loop
 alone :data:`SPINS` times just before and just after the serial run, two at
 once as often just before and just after the end-to-end parallel run
-(``spin_s``), ``2 alone / together`` of their medians. On two free cores of a
-steady machine it is 2.0 and no sweep beats it. The development VM's host
-moves between fast and slow spells (a bare ``mj_step`` loop reads 26 us, then
-42 us for a while, with no steal time shown), so the serial and the parallel
-run may meet different spells, and the ceiling read around each moves with
-the speedup (above 2 where the parallel run met the faster spell); the
-medians leave out a spin that a passing disturbance slowed (with one spin a
-side, one once read 1.5 times the other). A ceiling read in turns
+(``spin_s``), ``2 alone / together`` of their fastest (a pair's time is its
+slower loop's). On two free cores of a steady machine it is 2.0 and no sweep
+beats it. The development VM's host moves between fast and slow spells (a
+bare ``mj_step`` loop reads 26 us, then 42 us for a while, with no steal time
+shown), so the serial and the parallel run may meet different spells, and the
+ceiling read around each moves with the speedup (above 2 where the parallel
+run met the faster spell). A disturbance only ever slows a loop, so the
+fastest of each side is the machine's own figure: the medians used before
+(``cpu_ceiling_median``, still printed) read 2.54 once, when three of the six
+lone loops ran 1.7 times slower than the other three and every pair, which no
+two cores give. A ceiling read in turns
 of its own, apart from the sweep, compared the speedup with a third state of
 the host (0.78-1.27 of it in one run). Where the host changes spells inside
 a phase the spins around it miss part of that, and no reading of the ceiling
@@ -62,7 +66,8 @@ same spell of the host as nearly as they can:
 Dask and the sweep's bookkeeping cost against the best two processes do with
 the same work.
 
-Run: ``python benchmarks/bench_sweep.py`` (about 50 s on 2 cores).
+Run: ``python benchmarks/bench_sweep.py [--warm]`` (50-60 s on 2 cores; 10 s
+more with ``--warm``).
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ import os
 import statistics
 import tempfile
 import time
+from typing import Any
 
 import pandas as pd
 
@@ -82,7 +88,6 @@ from sim.sweep.league import write_league
 
 WORKERS = 2
 SPINS = 3  # spin loops on each side of a phase
-PARALLEL_RUNS = 2  # on the one cluster: the first is end to end, the last the warm figure
 SWEEP = {
     "sweep": {"engine": "mujoco", "duration": 8.0, "settle": 2.0},
     "grid": {
@@ -125,13 +130,14 @@ def _spin(_: object = None) -> float:
 
 
 class Spins:
-    """Two spawned processes that time :func:`_spin`, one alone or both at once: what
+    """Two forked processes that time :func:`_spin`, one alone or both at once: what
     the machine gives one process, and each of two, at that moment."""
 
     def __enter__(self) -> Spins:
         import multiprocessing
 
-        self._pool = multiprocessing.get_context("spawn").Pool(WORKERS)
+        # forked: a spawned pair imported this file afresh, 1.5 s of the minute
+        self._pool = multiprocessing.get_context("fork").Pool(WORKERS)
         self._pool.map(_spin, range(WORKERS))  # start-up and a warm loop
         return self
 
@@ -170,8 +176,14 @@ def _rss_mib() -> float:
     return psutil.Process().memory_info().rss / 2**20
 
 
-def main() -> dict[str, float | int | bool]:
-    """Run the benchmark; return (and print) the result."""
+def main(*, warm: bool = False) -> dict[str, Any]:
+    """Run the benchmark; return (and print) the result.
+
+    Args:
+        warm: also run the sweep a second time on the cluster already up
+            (``speedup_warm``, ``cases_per_s_warm``).
+    """
+    runs_on_cluster = 2 if warm else 1  # the first is end to end
     sweep = sweep_from_mapping(SWEEP, source="bench_sweep")
     _warm()
     # The serial process pays no first-call cost either: every kind of case once,
@@ -202,7 +214,7 @@ def main() -> dict[str, float | int | bool]:
             client.run(_warm)
             startup_s = time.perf_counter() - t0
             reports, parallel_runs = [], []
-            for k in range(PARALLEL_RUNS):
+            for k in range(runs_on_cluster):
                 t1 = time.perf_counter()
                 reports.append(
                     run_sweep(sweep, f"{tmp}/parallel{k}", client=client, show_progress=False)
@@ -214,11 +226,13 @@ def main() -> dict[str, float | int | bool]:
             rss = sorted(client.run(_rss_mib).values())
             fuzzy_s = max(client.run(_fuzzy_table_s).values())
         a = pd.read_parquet(f"{tmp}/serial/results.parquet")
-        runs = [pd.read_parquet(f"{tmp}/parallel{k}/results.parquet") for k in range(PARALLEL_RUNS)]
+        runs = [
+            pd.read_parquet(f"{tmp}/parallel{k}/results.parquet") for k in range(runs_on_cluster)
+        ]
     metrics = [c for c in a.columns if a[c].dtype == float and c not in ("wall_s", "speed")]
     assert all(r.ok == len(sweep.cases) for r in (serial, *reports)), "a case failed"
     b = runs[0]
-    ceiling = WORKERS * statistics.median(alone) / statistics.median(together)
+    ceiling = WORKERS * min(alone) / min(together)
     speedup = serial_s / (startup_s + parallel_s)
     result = {
         "cases": len(sweep.cases),
@@ -230,26 +244,36 @@ def main() -> dict[str, float | int | bool]:
         "serial_cpu_s": round(serial_cpu_s, 2),
         "startup_s": round(startup_s, 2),
         "parallel_s": round(parallel_s, 2),
-        "parallel_runs_s": [round(t, 2) for t in parallel_runs],
         "speedup": round(speedup, 3),
-        "speedup_warm": round(serial_s / parallel_runs[-1], 3),
         "cases_per_s": round(len(sweep.cases) / (startup_s + parallel_s), 3),
-        "cases_per_s_warm": round(len(sweep.cases) / parallel_runs[-1], 3),
         "worker_rss_mib": [round(x) for x in rss],
         "fuzzy_table_s_per_worker": round(fuzzy_s, 2),
         "spin_s": {
             k: [round(t, 3) for t in v] for k, v in (("alone", alone), ("together", together))
         },
         "cpu_ceiling": round(ceiling, 3),
+        "cpu_ceiling_median": round(
+            WORKERS * statistics.median(alone) / statistics.median(together), 3
+        ),
         "speedup_of_ceiling": round(speedup / ceiling, 3),
         "plain_2_process_s": round(plain_s, 2),
         "plain_speedup": round(serial_s / plain_s, 3),
         "speedup_of_plain": round(plain_s / (startup_s + parallel_s), 3),
         "identical": all(bool(a[metrics].equals(r[metrics])) for r in runs),
     }
+    if warm:
+        result |= {
+            "parallel_runs_s": [round(t, 2) for t in parallel_runs],
+            "speedup_warm": round(serial_s / parallel_runs[-1], 3),
+            "cases_per_s_warm": round(len(sweep.cases) / parallel_runs[-1], 3),
+        }
     print(json.dumps(result))
     return result
 
 
 if __name__ == "__main__":  # the local cluster's worker processes import this file
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--warm", action="store_true", help="also time a second run on the cluster")
+    main(warm=parser.parse_args().warm)
