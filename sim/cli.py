@@ -384,10 +384,11 @@ def _fitted_device(path: Path) -> bool:
 
 def _cmd_fit_damper(args: argparse.Namespace) -> int:
     """Fit a device model to rig CSV; write the device file and loop plots."""
-    from sim.fit_damper import fit_damper
+    from sim.fit_damper import check_device_target, fit_damper
     from sim.outputs import check_output_file
 
     check_output_file(args.out, what="device file")  # and its plots beside it
+    check_device_target(args.out)  # a CSV given as --out: its suffix, before "exists"
     why = "not written by fit-damper: no [fit] table"
     _refuse_replacing(Path(args.out), force=args.force, what="device file", why=why,
                       ours=_fitted_device)  # fmt: skip

@@ -257,6 +257,21 @@ def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -
     return path
 
 
+def check_device_target(out: str | Path) -> Path:
+    """The device file a fit writes, refused where it cannot be one: a name not ending
+    in ``.toml``, or a directory (checked before anything else about ``out``).
+
+    Raises:
+        UserError: one line naming ``out``.
+    """
+    out = Path(out)
+    if out.suffix != ".toml":
+        raise UserError(f"--out {str(out)!r}: the device file must end in .toml")
+    if out.is_dir():
+        raise UserError(f"--out {str(out)!r} is a directory")
+    return out
+
+
 def fit_damper(
     data: str | Path,
     *,
@@ -290,11 +305,7 @@ def fit_damper(
     """
     if model not in MODELS:
         raise UserError(f"unknown damper model {model!r} (valid: {', '.join(MODELS)})")
-    out = Path(out)
-    if out.suffix != ".toml":
-        raise UserError(f"--out {str(out)!r}: the device file must end in .toml")
-    if out.is_dir():
-        raise UserError(f"--out {str(out)!r} is a directory")
+    out = check_device_target(out)
     if lag is not None:
         # The range is the device file's (the schema's), so --lag and the file agree.
         schema, name, what = {
@@ -375,4 +386,4 @@ def _beside(data: str | Path, out: Path) -> str:
     return Path(os.path.relpath(Path(data).absolute(), out.absolute().parent)).as_posix()
 
 
-__all__ = ["KNOWN", "fit_damper", "loops_figure", "read_records"]
+__all__ = ["KNOWN", "check_device_target", "fit_damper", "loops_figure", "read_records"]

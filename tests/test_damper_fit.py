@@ -466,6 +466,14 @@ def test_fit_damper_replaces_a_fitted_device_file_only(tmp_path, capsys) -> None
     assert main([*fit, "--out", str(hand), "--force"]) == 0
     assert load_device(hand).fit is not None  # now a fit's file: a refit replaces it
     assert main([*fit, "--out", str(hand)]) == 0
+    # The data given as --out: refused for its suffix, not offered --force (which
+    # would then fail on the suffix)
+    before = data.read_bytes()
+    capsys.readouterr()
+    assert main([*fit, "--out", str(data)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "must end in .toml" in err and "--force" not in err, err
+    assert data.read_bytes() == before
 
 
 def test_a_device_s_input_bound_is_what_a_fit_reads() -> None:
