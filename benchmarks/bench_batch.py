@@ -72,6 +72,7 @@ from models.damper import make_damper
 from models.params import VehicleParams
 from sim.batch import batch_metrics, simulate_batch
 from sim.mujoco_engine import MujocoCar
+from sim.resources import software_versions
 from sim.road import SineRoad
 from sim.runner import run
 from sim.scenario import Scenario, simulate
@@ -295,7 +296,7 @@ def main() -> dict:
         "peak_mib": _peak_mib(),
     }
     result["wall_s"] = round(time.perf_counter() - start, 1)
-    print(json.dumps(result))
+    print(json.dumps(result | {"software": software_versions()}))
     return result
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from models.damper import make_damper
 from models.params import VehicleParams
 from sim.mujoco_engine import MujocoCar
+from sim.resources import software_versions
 from sim.road import SineRoad
 from sim.runner import run
 from sim.scenario import Scenario
@@ -116,7 +117,7 @@ def main() -> None:
             start = time.perf_counter()
             reproduce(out, show_progress=False)
             result["reproduce_in_process_s"] = round(time.perf_counter() - start, 2)
-    print(json.dumps(result))
+    print(json.dumps(result | {"software": software_versions()}))
 
 
 if __name__ == "__main__":

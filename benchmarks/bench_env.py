@@ -21,6 +21,7 @@ import gymnasium
 import numpy as np
 
 import sim  # noqa: F401  (registers MRSuspension-v0)
+from sim.resources import software_versions
 
 SCENARIO = {"damper": "mr", "duration": 10.0, "settle": 1.0}
 
@@ -70,7 +71,7 @@ def main() -> None:
             steps = args.steps if engine == "linear" or n == 1 else max(args.steps // 16, 50)
             rate = vector_rate(engine, n, steps, args.repeats)
             out[f"{engine}_vec{n}_steps_per_s"] = round(rate)
-    print(json.dumps(out))
+    print(json.dumps(out | {"software": software_versions()}))
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ import numpy as np
 
 from models import damper_fit as df
 from models.mr_damper import MRDamperParams, SpencerParams
+from sim.resources import software_versions
 from sim.rig import rig_records
 
 CASES = {
@@ -47,7 +48,7 @@ def main() -> None:
             "validate_rms_rel": df.rms_error(pred, val)[1],
             "validate_vs_noise_free_rel": float(np.sqrt(np.mean(err**2)) / truth_rms),
             "fit_seconds": result.seconds, "fit_cpu_seconds": result.cpu_seconds,
-            "nfev": result.nfev,
+            "nfev": result.nfev, "software": software_versions(),
         }))  # fmt: skip
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from controllers.fuzzy import FRONT_DOMAIN, REAR_DOMAIN, FuzzyController, skfuzzy_simulation
 from models.conventions import IS_FRONT
+from sim.resources import software_versions
 
 OURS_CALLS = 20_000
 SKFUZZY_CALLS = 6
@@ -115,7 +116,7 @@ def main() -> dict[str, float | int | str]:
         "ours_calls": OURS_CALLS,
         "skfuzzy_calls": SKFUZZY_CALLS,
     }
-    print(json.dumps(result))
+    print(json.dumps(result | {"software": software_versions()}))
     return result
 
 

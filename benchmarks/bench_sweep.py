@@ -82,6 +82,7 @@ from typing import Any
 
 import pandas as pd
 
+from sim.resources import software_versions
 from sim.sweep import Sweep, dask_client, run_sweep, sweep_from_mapping
 from sim.sweep.case import BATCH_CASES, run_cases, sweep_tasks
 from sim.sweep.league import write_league
@@ -267,7 +268,7 @@ def main(*, warm: bool = False) -> dict[str, Any]:
             "speedup_warm": round(serial_s / parallel_runs[-1], 3),
             "cases_per_s_warm": round(len(sweep.cases) / parallel_runs[-1], 3),
         }
-    print(json.dumps(result))
+    print(json.dumps(result | {"software": software_versions()}))
     return result
 
 

@@ -2,7 +2,9 @@
 
 Usage: ``python benchmarks/compare_reproduce.py REF_DIR NEW_DIR [--tol 1e-9]``. Prints
 the largest relative difference over every number in ``metrics.json`` (except
-the wall time) and exits 1 when it exceeds the tolerance, or when the keys differ.
+the wall time) and exits 1 when it exceeds the tolerance, or when the keys differ;
+says first where the two were made with other software (``metrics.json``'s
+``software``: Python, MuJoCo, numpy, SciPy).
 """
 
 from __future__ import annotations
@@ -36,8 +38,11 @@ def main() -> int:
     parser.add_argument("new", type=Path)
     parser.add_argument("--tol", type=float, default=1e-9)
     args = parser.parse_args()
-    ref = numbers(json.loads((args.ref / "metrics.json").read_text()))
-    new = numbers(json.loads((args.new / "metrics.json").read_text()))
+    docs = [json.loads((d / "metrics.json").read_text()) for d in (args.ref, args.new)]
+    software = [doc.get("software") for doc in docs]  # absent in outputs written before it
+    if software[0] != software[1]:
+        print(f"made with other software: ref {software[0]}, new {software[1]}")
+    ref, new = (numbers(doc) for doc in docs)
     if set(ref) != set(new):
         print(f"keys differ: only ref {sorted(set(ref) - set(new))}, only new "
               f"{sorted(set(new) - set(ref))}")  # fmt: skip

@@ -27,6 +27,7 @@ from models.linear import FullCarLinear
 from models.params import VehicleParams
 from sim.metrics import nrmse
 from sim.mujoco_engine import MujocoCar, mujoco_modes
+from sim.resources import software_versions
 from sim.road import SineRoad
 
 
@@ -81,6 +82,7 @@ def main() -> None:
     print(
         json.dumps(
             {
+                "software": software_versions(),
                 "static_sag_rel": max(abs(sag[i] / xs[i] - 1) for i in (0, 2, 3, 4, 5, 6)),
                 "constant_force_rel": float(
                     np.abs(shift - expected).max() / np.abs(expected).max()

@@ -225,6 +225,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from sim.metrics import trajectory_metrics, validity_warning
     from sim.outputs import check_output_folder, output_set, terminate_as_exit, write_json
     from sim.plots import overview_figure
+    from sim.resources import software_versions
     from sim.scenario import Scenario, simulate
 
     terminate_as_exit()
@@ -240,9 +241,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     flag = f" [{note}]" if note else ""
     with output_set():  # the three files of this run, or the old ones: never a mix
         traj.save(out / "trajectory.npz")
-        write_json(
-            out / "metrics.json", {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
-        )
+        doc = {"scenario": scenario.describe(), "metrics": metrics.as_dict()}
+        write_json(out / "metrics.json", doc | {"software": software_versions()})
         overview_figure(traj, out / "overview.png", note=note)
     print(
         f"{scenario.name}: body acc RMS {metrics['body_acc_rms']:.3f} m/s², "

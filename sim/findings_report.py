@@ -182,6 +182,18 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _software_line() -> str:
+    """Which Python and numerical libraries made the numbers
+    (:func:`sim.resources.software_versions`)."""
+    from sim.resources import software_versions
+
+    v = software_versions()
+    return (
+        f"Made with Python {v['python']}, MuJoCo {v['mujoco']}, numpy {v['numpy']} and "
+        f"SciPy {v['scipy']}."
+    )
+
+
 def _paper_section(study: Study, found: Findings) -> list[str]:
     p = study.paper
     imp = found.paper_gain
@@ -192,6 +204,7 @@ def _paper_section(study: Study, found: Findings) -> list[str]:
         "verdict below comes from runs made by that command (`sim/findings.py`): MuJoCo",
         "runs, except the small-signal rows of section 2 (the linear model's eigenvalues).",
         "Metrics: RMS over the settled window; comfort is the ISO 2631-1 Wk-weighted RMS.",
+        _software_line(),
         "",
         "## 1. The paper's road: passive against fuzzy",
         "",

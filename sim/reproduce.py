@@ -35,7 +35,7 @@ from sim.outputs import (
     write_text,
 )
 from sim.progress import Progress
-from sim.resources import cores
+from sim.resources import cores, software_versions
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS
@@ -101,7 +101,8 @@ def collect_metrics(
         ``scenario``, ``metric_window_s``, ``variants`` (name -> the metrics of
         :func:`sim.metrics.trajectory_metrics`), ``crosscheck`` (name ->
         signal -> NRMSE of MuJoCo against the linear model over the whole
-        run), ``crosscheck_floor`` and ``improvement_vs_passive``.
+        run), ``crosscheck_floor``, ``improvement_vs_passive`` and ``software``
+        (:func:`sim.resources.software_versions`).
     """
     variants = {
         name: trajectory_metrics(t, settle=settle).as_dict() for name, t in mujoco_runs.items()
@@ -121,6 +122,7 @@ def collect_metrics(
         }
         if passive
         else {},
+        "software": software_versions(),
     }
 
 

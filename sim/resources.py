@@ -1,10 +1,11 @@
 """What this machine can hold and how it is used: cores, available memory (for up-front
-refusals), one BLAS thread."""
+refusals), one BLAS thread; and the software its numbers came from."""
 
 from __future__ import annotations
 
 import functools
 import os
+import platform
 import sys
 from typing import Any
 
@@ -62,3 +63,21 @@ def _blas_controller(modules: int) -> Any:
     from threadpoolctl import ThreadpoolController
 
     return ThreadpoolController()
+
+
+NUMERICAL_PACKAGES = ("mujoco", "numpy", "scipy")
+"""The packages a run's numbers depend on, beside Python (MuJoCo steps the car, numpy
+and SciPy do the linear model, the filters and the metrics)."""
+
+
+@functools.cache
+def software_versions() -> dict[str, str]:
+    """Python's and :data:`NUMERICAL_PACKAGES`' versions, as installed: what a result's
+    bits hold for (``metrics.json``'s ``software``, ``docs/results.md``, every
+    benchmark's line). Unpinned dependencies move: MuJoCo 4.2 steps the paper's car
+    in 0.6 of 3.17's time, so a figure from another release is not comparable."""
+    from importlib.metadata import version
+
+    return {"python": platform.python_version()} | {
+        name: version(name) for name in NUMERICAL_PACKAGES
+    }

@@ -72,7 +72,8 @@ def test_metrics_json_is_strict_json(run_cli, tmp_path, scenario) -> None:
     def refuse(token):
         raise ValueError(token)
 
-    json.loads((tmp_path / "o" / "metrics.json").read_text(), parse_constant=refuse)
+    doc = json.loads((tmp_path / "o" / "metrics.json").read_text(), parse_constant=refuse)
+    assert set(doc["software"]) == {"python", "mujoco", "numpy", "scipy"}
 
 
 # --------------------------------------------------------------------------- item 7

@@ -12,6 +12,7 @@ import pytest
 from models.conventions import CORNERS
 from sim.metrics import CROSSCHECK_SIGNALS
 from sim.reproduce import CROSSCHECK_FLOOR, ENGINES, VARIANTS, plan_runs, reproduce
+from sim.resources import software_versions
 from sim.runner import Trajectory
 
 
@@ -58,6 +59,7 @@ def test_metrics_document_has_the_issue_schema(reproduced) -> None:
             assert set(m[key]) == set(CORNERS)
         assert set(doc["crosscheck"][name]) == set(CROSSCHECK_SIGNALS)
     assert set(doc["improvement_vs_passive"]) == {"fuzzy_ideal", "fuzzy_mr"}
+    assert doc["software"] == software_versions()  # what the numbers were made with
 
 
 def test_mujoco_agrees_with_the_linear_model_within_the_floors(reproduced) -> None:

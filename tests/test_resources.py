@@ -68,3 +68,20 @@ def test_the_limit_is_lifted_on_exit() -> None:
     after = {p["filepath"]: p["num_threads"] for p in threadpool_info()}
     assert set(during.values()) == {1}
     assert after == before
+
+
+def test_the_software_versions_are_the_ones_imported() -> None:
+    """What ``metrics.json``, ``docs/results.md`` and the benchmarks record is what
+    this process runs: Python's and each numerical package's own version string."""
+    import platform
+
+    import mujoco
+    import numpy
+    import scipy
+
+    assert resources.software_versions() == {
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+    }
