@@ -184,14 +184,10 @@ def render_markdown(study: Study, *, league_path: str | None = None) -> str:
 
 def _software_line() -> str:
     """Which Python and numerical libraries made the numbers
-    (:func:`sim.resources.software_versions`)."""
-    from sim.resources import software_versions
+    (:func:`sim.resources.software_label`)."""
+    from sim.resources import software_label
 
-    v = software_versions()
-    return (
-        f"Made with Python {v['python']}, MuJoCo {v['mujoco']}, numpy {v['numpy']} and "
-        f"SciPy {v['scipy']}."
-    )
+    return f"Made with {software_label()}."
 
 
 def _paper_section(study: Study, found: Findings) -> list[str]:

@@ -81,3 +81,10 @@ def software_versions() -> dict[str, str]:
     return {"python": platform.python_version()} | {
         name: version(name) for name in NUMERICAL_PACKAGES
     }
+
+
+def software_label() -> str:
+    """:func:`software_versions` in words: ``"Python 3.11.7, MuJoCo 4.2.0, numpy 2.4.6,
+    SciPy 1.17.1"`` (a sweep row's ``software``, the line in ``docs/results.md``)."""
+    v = software_versions()
+    return f"Python {v['python']}, MuJoCo {v['mujoco']}, numpy {v['numpy']}, SciPy {v['scipy']}"

@@ -10,6 +10,7 @@ import pytest
 
 from models.conventions import CORNERS
 from sim.metrics import trajectory_metrics
+from sim.resources import software_label
 from sim.scenario import simulate
 from sim.sweep import (
     load_sweep,
@@ -77,6 +78,7 @@ def test_a_batch_of_cases_gives_each_case_its_own_row() -> None:
             else:
                 assert row[key] == value, key
     assert rows[2]["status"] == "failed" and rows[0]["status"] == "ok"
+    assert {r["software"] for r in rows} == {software_label()}  # what made each row
 
 
 @pytest.mark.parametrize(

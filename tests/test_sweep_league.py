@@ -49,6 +49,38 @@ def test_league_takes_the_median_of_per_road_improvements_over_passive() -> None
     assert table.loc[("passive", "C"), "improvement_pct"] == 0.0
 
 
+def test_league_names_the_software_its_rows_were_made_with() -> None:
+    """One software set is named; rows of several (a cluster of mixed releases) are
+    flagged with their counts; rows written before the field say nothing."""
+    from sim.sweep.league import league_markdown
+
+    rows = [_league_row("passive", "none", "C", s, 1.0 + s) for s in range(3)]
+    assert "Made with" not in league_markdown(rows, title="t")  # rows before the field
+    same = [{**r, "software": "Python 3.11.7, MuJoCo 4.2.0"} for r in rows]
+    text = league_markdown(same, title="t")
+    assert "Made with Python 3.11.7, MuJoCo 4.2.0." in text and "different" not in text
+    mixed = [*same[:2], {**same[2], "software": "Python 3.11.7, MuJoCo 3.17.0"}]
+    text = league_markdown(mixed, title="t")
+    assert "**Made with 2 different software sets**" in text
+    assert "MuJoCo 3.17.0 (1 case)" in text and "MuJoCo 4.2.0 (2 cases)" in text
+
+
+def test_the_sweep_summary_warns_of_mixed_software_only() -> None:
+    from pathlib import Path
+
+    from sim.sweep.run import SweepReport
+
+    report = SweepReport(out_dir=Path("out"), total=2, ran=2, skipped=0, ok=2, failed=0,
+                         workers=2, startup_s=0.5, wall_s=1.0, league_markdown="",
+                         software=("a",))  # fmt: skip
+    assert "warning" not in report.summary()
+    mixed = SweepReport(**{**report.__dict__, "software": ("a", "b")})
+    assert mixed.summary().endswith(
+        "; warning: the rows were made with 2 different software sets (Python, MuJoCo, "
+        "numpy, SciPy: see league.md)"
+    )
+
+
 def test_league_without_passive_has_no_improvement() -> None:
     table = league_frame([_league_row("skyhook", "ideal", "B", 0, 1.0)])
     assert math.isnan(table.loc[("skyhook (ideal)", "B"), "improvement_pct"])

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from sim.resources import one_blas_thread
+from sim.resources import one_blas_thread, software_label
 from sim.sweep.grid import Case
 
 CaseFn = Callable[[Case], dict[str, Any]]
@@ -52,6 +52,7 @@ def _row(
         "error": error,
         "wall_s": wall_s,
         "worker": worker,
+        "software": software_label(),  # where it ran: a cluster may mix releases
     }
 
 

@@ -162,6 +162,30 @@ def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
         )
 
 
+def software_sets(frame: Any) -> dict[str, int]:
+    """The software each row was made with (its ``software``: Python, MuJoCo, numpy,
+    SciPy) -> how many rows; rows written before it was recorded are left out."""
+    if "software" not in frame:
+        return {}
+    counts = frame["software"].dropna().value_counts(sort=False)
+    return {str(k): int(v) for k, v in sorted(counts.items())}
+
+
+def _software_lines(frame: Any) -> list[str]:
+    """The league's line on what made its rows: one set named, several flagged."""
+    sets = software_sets(frame)
+    if not sets:
+        return []
+    if len(sets) == 1:
+        return ["", f"Made with {next(iter(sets))}."]
+    listed = "; ".join(f"{label} ({n} case{'s' * (n != 1)})" for label, n in sets.items())
+    return [
+        "",
+        f"**Made with {len(sets)} different software sets**: {listed}. Rows of different "
+        "releases need not agree to the last digit, and MuJoCo's speed differs between them.",
+    ]
+
+
 def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
     """:func:`league_markdown` of the rows' frame, its ``ok`` cases scored
     (:func:`scored_cases`) and their :func:`league_frame` (``table``)."""
@@ -178,6 +202,7 @@ def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
         f"{', '.join(sorted(set(ok['engine'])))}, {_fmt(ok['duration'].max(), 'g')} s each; "
         f"ISO 8608 roads, classes {', '.join(classes)}, speed {speeds} m/s, seeds {seeds}. "
         "Each cell is a median over the road cases of that class.",
+        *_software_lines(frame),
         "",
         "## Comfort improvement over passive [%]",
         "",

@@ -37,6 +37,9 @@ class SweepReport:
         startup_s: connecting to or starting the cluster, s.
         wall_s: running the cases, after start-up, s.
         league_markdown: the league table.
+        software: the software sets the rows were made with
+            (:func:`~sim.sweep.league.software_sets`; more than one: a cluster of
+            mixed releases).
     """
 
     out_dir: Path
@@ -49,11 +52,17 @@ class SweepReport:
     startup_s: float
     wall_s: float
     league_markdown: str
+    software: tuple[str, ...] = ()
 
     def summary(self) -> str:
         """One paragraph for the end of the command."""
         head = f"{self.total} cases: {self.ok} ok, {self.failed} failed; "
         tail = f"; wrote {self.out_dir}/results.parquet, league.md, league.png"
+        if len(self.software) > 1:
+            tail += (
+                f"; warning: the rows were made with {len(self.software)} different "
+                "software sets (Python, MuJoCo, numpy, SciPy: see league.md)"
+            )
         if self.ran == 0:
             return f"{head}nothing to run ({self.skipped} already done){tail}"
         where = "in-process" if self.workers == 0 else f"on {self.workers} workers"
@@ -207,6 +216,7 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
     final = [rows[cid] for cid in ids if cid in rows]
     store.write_table(final)
     markdown = write_league(final, store.out_dir, title=sweep.source, league_md=kw["league_md"])
+    software = tuple({r["software"]: None for r in final if isinstance(r.get("software"), str)})
     n_ok = sum(1 for r in final if r["status"] == "ok")
     return SweepReport(
         out_dir=store.out_dir,
@@ -219,6 +229,7 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
         startup_s=startup_s,
         wall_s=wall_s,
         league_markdown=markdown,
+        software=software,
     )
 
 
