@@ -21,6 +21,7 @@ import pytest
 
 from models.conventions import CORNERS
 from models.errors import UserError
+from sim.resources import software_label
 from sim.scenario import Scenario
 from sim.sweep import dask_client, scored_cases
 from sim.tune import TuneInterrupted, load_tuned_controller, run_tune, tune_from_mapping
@@ -236,6 +237,7 @@ def test_a_tiny_study_writes_every_output(reference) -> None:
     assert {"param_c_sky", "param_ke_front", "param_force_ref", "comfort", "road_holding"} <= set(
         frame.columns
     )
+    assert set(frame["software"]) == {software_label()}  # what each trial ran on
     for name in tune.settings.controllers:
         mine = frame[frame["controller"] == name]
         assert list(mine["number"]) == list(range(TRIALS))

@@ -72,6 +72,7 @@ class Runner:
                         "metrics": None,
                         "wall_s": float("nan"),
                         "worker": None,
+                        "software": None,
                     }
                 future.release()
                 yield result

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from models.conventions import CORNERS
-from sim.resources import one_blas_thread
+from sim.resources import one_blas_thread, software_label
 from sim.scenario import Scenario
 from sim.sweep import actuators, flatten_metrics
 from sim.sweep.grid import ROAD_DX
@@ -162,6 +162,7 @@ def run_task(task: EvalTask) -> dict[str, Any]:
         "metrics": metrics,
         "wall_s": time.perf_counter() - start,
         "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "software": software_label(),  # where it ran: a cluster may mix releases
     }
 
 

@@ -30,7 +30,8 @@ from sim.tune.objective import EvalTask, Scores, damper_of, make_task, score
 from sim.tune.schema import Tune
 
 STATES = {"COMPLETE": "complete", "FAIL": "failed", "RUNNING": "running", "WAITING": "waiting"}
-ATTRS = ("travel", "constraint", "wk_rms", "tyre_rel", "error", "wall_s", "worker")
+ATTRS = ("travel", "constraint", "wk_rms", "tyre_rel", "error", "wall_s", "worker", "software")
+_TEXT_ATTRS = ("error", "worker", "software")  # None where absent; the others NaN
 
 
 # --------------------------------------------------------------------------- the trials
@@ -47,7 +48,9 @@ def trials_frame(tune: Tune, storage: Any):
     ``feasible``, ``pareto`` (on its controller's feasible front),
     ``wk_rms`` (mean Wk RMS, m/s^2), ``tyre_rel`` (mean worst-corner dynamic
     tyre load / static), ``error`` (a failed trial's reason), ``wall_s``,
-    ``worker`` and ``options`` (the scenario ``[controller]`` table, JSON).
+    ``worker``, ``software`` (:func:`sim.resources.software_label` where the trial
+    ran; ``None`` in a trial recorded before it) and ``options`` (the scenario
+    ``[controller]`` table, JSON).
     """
     import optuna
     import pandas as pd
@@ -68,10 +71,7 @@ def trials_frame(tune: Tune, storage: Any):
             }
             row |= {f"param_{k}": float(v) for k, v in t.params.items()}
             row |= {"comfort": float(values[0]), "road_holding": float(values[1])}
-            row |= {
-                k: t.user_attrs.get(k, math.nan if k not in ("error", "worker") else None)
-                for k in ATTRS
-            }
+            row |= {k: t.user_attrs.get(k, None if k in _TEXT_ATTRS else math.nan) for k in ATTRS}
             row["feasible"] = bool(row["state"] == "complete" and row["constraint"] <= 0.0)
             whole = set(t.params) == set(space.names)  # a kill can leave a trial's params partial
             row["options"] = json.dumps(space.table(t.params)) if whole else None
