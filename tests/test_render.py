@@ -255,6 +255,37 @@ def test_tyres_roll_on_the_moving_ground_without_skidding(short_run) -> None:
     assert speed * dt < GROUND_PERIOD
 
 
+def test_the_ground_follows_a_hill_and_not_a_bump() -> None:
+    """The ground's height is the road's mean under the wheels over a 1 s window: on a
+    2 m hill over 6 s it stays within 4.51 cm of the road (the pads on it, not on 2 m
+    posts); on the paper's sine and on a 5 cm bump it moves by millimetres, and the
+    pads show the road as before. Checked against the road itself, sampled finely."""
+    from sim.render.scene import GROUND_FOLLOWS_S, ground_level
+
+    assert GROUND_FOLLOWS_S == 1.0  # the bounds below are for this window
+    t = np.linspace(0.0, 8.0, 8001)
+    hill = np.where((t > 0.5) & (t < 6.5), 1.0 - np.cos(2 * np.pi * (t - 0.5) / 6.0), 0.0)
+    road = np.repeat(hill[:, None], 4, axis=1)
+    times = frame_times(8.0, 30.0)
+    ground = ground_level(t, road, times)
+    gap = np.abs(ground - np.interp(times, t, hill))
+    # At the top a centred mean of 1 - cos(w t) over 2h falls short by sin(w h) / (w h)
+    # of the cosine: 4.51 cm here (the trapezoids on a 1 ms grid, to 0.1 %).
+    w, h = 2 * np.pi / 6.0, GROUND_FOLLOWS_S / 2
+    assert gap.max() == pytest.approx(1.0 - np.sin(w * h) / (w * h), rel=1e-3)
+    omega, delay = 13.0, 0.133  # the paper's sine, the rear wheels delayed
+    front = 0.02 * np.sin(omega * t)
+    rear = np.where(t >= delay, 0.02 * np.sin(omega * (t - delay)), 0.0)
+    sine = np.stack([front, rear, front, rear], axis=1)
+    # A centred mean of a wave cut by the run's start or end keeps part of a period:
+    # under 3 mm of the 20 mm within a second of either end, 0.6 mm between
+    assert np.abs(ground_level(t, sine, times)).max() < 3e-3
+    inside = times[(times > 1.0) & (times < 7.0)]
+    assert np.abs(ground_level(t, sine, inside)).max() < 6e-4
+    bump = np.where((t > 0.5) & (t < 0.55), 0.025 * (1 - np.cos(2 * np.pi * (t - 0.5) / 0.05)), 0)
+    assert np.abs(ground_level(t, np.stack([bump, 0 * t, bump, 0 * t], axis=1), times)).max() < 2e-3
+
+
 def test_frame_times_cover_the_run() -> None:
     np.testing.assert_allclose(frame_times(0.999, 30.0), np.arange(30) / 30.0)
     np.testing.assert_allclose(frame_times(1.0, 10.0), np.arange(11) / 10.0)

@@ -12,7 +12,9 @@ it deletes nothing), into a model that only draws:
 * the chassis gets a car body (wheel arches, glasshouse, lights);
 * the ground is a mocap body ``ground`` carrying grass, a two-lane road, lane
   marks and roadside posts; it slides backwards at the vehicle speed, modulo
-  :data:`GROUND_PERIOD` (every pattern on it repeats over that length);
+  :data:`GROUND_PERIOD` (every pattern on it repeats over that length), and
+  rises and falls with the road's long waves (:data:`GROUND_FOLLOWS_S`): a hill
+  lifts the road under the car, a bump or the paper's sine moves the pads;
 * the road pads of the four-post rig get posts under them;
 * lights, shadows, fog and the cameras ``chase`` (three-quarter from behind),
   ``side`` and ``rear``, all following the chassis.
@@ -42,6 +44,13 @@ import mujoco  # noqa: E402
 
 GROUND_PERIOD = 24.0
 """Length over which every pattern on the ground repeats, m: the ground shifts modulo it."""
+GROUND_FOLLOWS_S = 1.0
+"""The ground's height is the road's mean height under the four wheels averaged over
+this window, centred on the frame, s: it follows a hill (the top of
+``scenarios/hill_fuzzy_mr.toml``, 2 m over 6 s, to 4.5 cm) and not the paper's 2 Hz
+sine (under 3 mm of its 20 mm within a second of the run's start or end, where the
+window holds part of a period; 0.5 mm between) or a 5 cm bump (1.3 mm), which the
+pads show."""
 CAMERAS = NAMES.cameras
 """Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
 SHADOW_SIZE = 1024
@@ -362,6 +371,7 @@ class FramePoses:
         wheel_spin: wheel rotation about the axle, shape (n,).
         road: road pad heights (exaggerated), shape (n, 4).
         ground_x: ground offset along ``x`` (backwards, modulo the period), shape (n,).
+        ground_z: ground height (:data:`GROUND_FOLLOWS_S`, exaggerated), shape (n,).
     """
 
     times: np.ndarray
@@ -371,6 +381,7 @@ class FramePoses:
     wheel_spin: np.ndarray
     road: np.ndarray
     ground_x: np.ndarray
+    ground_z: np.ndarray
 
 
 def frame_times(duration: float, fps: float) -> np.ndarray:
@@ -424,7 +435,38 @@ def frame_poses(
         wheel_spin=distance / params.wheel_radius,
         road=qi * exaggerate,
         ground_x=-np.mod(distance, GROUND_PERIOD),
+        ground_z=ground_level(t, road, times) * exaggerate,
     )
+
+
+def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The ground's height at ``times``: the road's mean height under the four wheels,
+    averaged over :data:`GROUND_FOLLOWS_S` centred on each time, from the recorded
+    samples (trapezoids), m. Beyond the run the road counts at its mean over the
+    run's first or last window (its end sample would lift the ground by whatever
+    phase a wave ended in).
+
+    Args:
+        t: sample times, shape (N,), s.
+        road: road heights under the wheels, shape (N, 4), m.
+        times: where the ground is wanted, shape (n,), s.
+    """
+    width = GROUND_FOLLOWS_S
+    level = road.mean(axis=1)
+
+    def area_of(tt: np.ndarray, ll: np.ndarray) -> np.ndarray:
+        return np.concatenate(([0.0], np.cumsum(np.diff(tt) * (ll[1:] + ll[:-1]) / 2)))
+
+    area = area_of(t, level)
+    span = max(min(width, t[-1] - t[0]), 1e-300)
+    first = np.interp(t[0] + span, t, area) / span
+    last = (area[-1] - np.interp(t[-1] - span, t, area)) / span
+    # Flat padding, stepping to the held means at the run's ends (a repeated time:
+    # a trapezoid of no width, so the area stays continuous there).
+    t = np.concatenate(([t[0] - width, t[0]], t, [t[-1], t[-1] + width]))
+    level = np.concatenate(([first, first], level, [last, last]))
+    area = area_of(t, level)
+    return (np.interp(times + width / 2, t, area) - np.interp(times - width / 2, t, area)) / width
 
 
 class RenderScene:
@@ -461,7 +503,7 @@ class RenderScene:
         data.qpos[self._spin] = poses.wheel_spin[k]
         data.mocap_pos[self._road] = self._road_base
         data.mocap_pos[self._road, 2] += poses.road[k]
-        data.mocap_pos[self._ground] = (poses.ground_x[k], 0.0, 0.0)
+        data.mocap_pos[self._ground] = (poses.ground_x[k], 0.0, poses.ground_z[k])
         mujoco.mj_kinematics(self.model, data)
         mujoco.mj_comPos(self.model, data)  # subtree centres of mass: the trackcom cameras
         mujoco.mj_camlight(self.model, data)
