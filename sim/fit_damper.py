@@ -259,7 +259,9 @@ def loops_figure(params, records: Sequence[Record], path: Path, *, title: str) -
 
 def check_device_target(out: str | Path) -> Path:
     """The device file a fit writes, refused where it cannot be one: a name not ending
-    in ``.toml``, or a directory (checked before anything else about ``out``).
+    in ``.toml``, or a directory (the command line checks this before whether the
+    file exists, so a CSV given as ``--out`` is refused for its name, not offered
+    ``--force``).
 
     Raises:
         UserError: one line naming ``out``.

@@ -226,6 +226,8 @@ def test_render_pose_is_the_recorded_physics(short_run) -> None:
             np.testing.assert_allclose(wheel, exaggerate * traj.x[i, 3:], atol=1e-12)
             pads = data.mocap_pos[scene.model.body(NAMES.roads[0]).mocapid[0], 2]
             assert pads == pytest.approx(exaggerate * traj.road[i, 0], abs=1e-12)
+            ground = data.mocap_pos[scene.model.body("ground").mocapid[0], 2]
+            assert ground == poses.ground_z[k]  # the road's long waves lift the ground
 
 
 def test_tyres_roll_on_the_moving_ground_without_skidding(short_run) -> None:
@@ -282,6 +284,7 @@ def test_the_ground_follows_a_hill_and_not_a_bump() -> None:
     assert np.abs(ground_level(t, sine, times)).max() < 3e-3
     inside = times[(times > 1.0) & (times < 7.0)]
     assert np.abs(ground_level(t, sine, inside)).max() < 6e-4
+    assert ground_level(t[:1], road[:1] + 0.3, times[:3]).tolist() == [0.3] * 3  # one sample
     bump = np.where((t > 0.5) & (t < 0.55), 0.025 * (1 - np.cos(2 * np.pi * (t - 0.5) / 0.05)), 0)
     assert np.abs(ground_level(t, np.stack([bump, 0 * t, bump, 0 * t], axis=1), times)).max() < 2e-3
 

@@ -16,7 +16,7 @@ from sim.sweep import (
     load_sweep,
     run_case,
 )
-from sim.sweep.case import batches, run_cases
+from sim.sweep.case import batches, failed_row, run_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "sweeps" / "smoke.toml"
@@ -79,6 +79,8 @@ def test_a_batch_of_cases_gives_each_case_its_own_row() -> None:
                 assert row[key] == value, key
     assert rows[2]["status"] == "failed" and rows[0]["status"] == "ok"
     assert {r["software"] for r in rows} == {software_label()}  # what made each row
+    # A row the client writes for a task its workers lost says nothing of theirs
+    assert failed_row(cases[0], "KilledWorker: gone")["software"] is None
 
 
 @pytest.mark.parametrize(

@@ -25,6 +25,7 @@ def _league_row(controller, damper, road_class, seed, wk, travel=0.01, tyre=0.1)
         "engine": "linear",
         "duration": 1.0,
         "status": "ok",
+        "worker": "host:1",
         "body_acc_wk_rms": wk,
         **{f"susp_travel_peak_{c}": travel * (1 + (c == "RL")) for c in CORNERS},
         **{f"tyre_load_rel_rms_{c}": tyre * (1 + (c == "FR")) for c in CORNERS},
@@ -63,6 +64,15 @@ def test_league_names_the_software_its_rows_were_made_with() -> None:
     text = league_markdown(mixed, title="t")
     assert "**Made with 2 different software sets**" in text
     assert "MuJoCo 3.17.0 (1 case)" in text and "MuJoCo 4.2.0 (2 cases)" in text
+    # A folder begun before rows said, resumed: the silent rows are counted, not
+    # folded into the one set that is named
+    resumed = [rows[0], *same[1:]]
+    text = league_markdown(resumed, title="t")
+    assert "Made with Python 3.11.7, MuJoCo 4.2.0; 1 case does not say." in text
+    from sim.sweep.store import rows_frame
+
+    columns = list(rows_frame(resumed).columns)  # software beside worker, not after metrics
+    assert columns.index("software") < columns.index("body_acc_wk_rms")
 
 
 def test_the_sweep_summary_warns_of_mixed_software_only() -> None:

@@ -53,17 +53,30 @@ from numba import types
 from numba.extending import intrinsic
 
 from controllers.base import OBSERVATION_LAYOUT
-from models.conventions import N_COORDS, N_CORNERS, STATE_POSITIONS, STATE_RATES
+from models.conventions import (
+    N_COORDS,
+    N_CORNERS,
+    STATE_POSITIONS,
+    STATE_RATES,
+    WHEEL_COORDS,
+    Coord,
+)
 
 # Where each field lies in a packed observation, and the parts of a linear record row
 # [s, x''], written out: numba freezes globals into its cached machine code and would
 # not notice a change of the layouts they come from (editing these lines recompiles).
 _EXT, _EXT_RATE, _BODY_VEL, _WHEEL_VEL, _BODY_ACC, _X, _XDOT = 0, 4, 8, 12, 16, 20, 27
 _POS, _VEL, _ACC = 0, 7, 14
-_FROZEN = ((_EXT, _EXT_RATE, _BODY_VEL, _WHEEL_VEL, _BODY_ACC, _X, _XDOT), (_POS, _VEL, _ACC))
+_HEAVE, _ROLL, _PITCH, _WHEELS = 0, 1, 2, 3  # inside X (models.conventions.Coord)
+_FROZEN = (
+    (_EXT, _EXT_RATE, _BODY_VEL, _WHEEL_VEL, _BODY_ACC, _X, _XDOT),
+    (_POS, _VEL, _ACC),
+    (_HEAVE, _ROLL, _PITCH, _WHEELS),
+)
 _NOW = (
     tuple(part.start for part in OBSERVATION_LAYOUT.values()),
     (STATE_POSITIONS.start, STATE_RATES.start, STATE_RATES.stop),
+    (Coord.HEAVE, Coord.ROLL, Coord.PITCH, WHEEL_COORDS.start),
 )
 if _NOW != _FROZEN:
     raise ImportError("sim.batch.kernels: a packed layout changed; update the offsets above")
@@ -642,10 +655,10 @@ def _coords_within(o: np.ndarray, road: np.ndarray, limit: float) -> bool:
     the wheels (``road``, (4,)), as :func:`sim.runner.within_limits` tests them (the
     same sum, in the same order: the same line between a run and a runaway)."""
     level = (road[0] + road[1] + road[2] + road[3]) * 0.25
-    ok = abs(o[_X] - level) < limit
-    ok &= abs(o[_X + 1]) < limit
-    ok &= abs(o[_X + 2]) < limit
-    for i in range(_X + 3, _X + N_COORDS):
+    ok = abs(o[_X + _HEAVE] - level) < limit
+    ok &= abs(o[_X + _ROLL]) < limit
+    ok &= abs(o[_X + _PITCH]) < limit
+    for i in range(_X + _WHEELS, _X + N_COORDS):
         ok &= abs(o[i] - level) < limit
     return ok
 

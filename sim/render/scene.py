@@ -453,6 +453,8 @@ def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarr
     """
     width = GROUND_FOLLOWS_S
     level = road.mean(axis=1)
+    if len(t) < 2:  # one sample: no window to average over
+        return np.full(len(times), float(level[0]))
 
     def area_of(tt: np.ndarray, ll: np.ndarray) -> np.ndarray:
         return np.concatenate(([0.0], np.cumsum(np.diff(tt) * (ll[1:] + ll[:-1]) / 2)))

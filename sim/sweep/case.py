@@ -42,6 +42,8 @@ def _worker_name() -> str:
 def _row(
     case: Case, status: str, error: str | None, wall_s: float, worker: str | None
 ) -> dict[str, Any]:
+    """A case's row; ``software`` is this process's when it ran here (``worker`` given),
+    ``None`` for a row the client writes for a task its workers lost."""
     s = case.scenario
     return {
         "case_id": case.case_id,
@@ -52,7 +54,7 @@ def _row(
         "error": error,
         "wall_s": wall_s,
         "worker": worker,
-        "software": software_label(),  # where it ran: a cluster may mix releases
+        "software": software_label() if worker is not None else None,  # a cluster may mix
     }
 
 
@@ -66,7 +68,8 @@ def failed_row(
         error: ``"ExceptionType: message"``.
         wall_s: time it ran, s (NaN when unknown, e.g. its workers died; stored as
             JSON ``null``).
-        worker: ``host:pid`` where it failed (``None``: not on a worker).
+        worker: ``host:pid`` where it failed (``None``: not on a worker; the row's
+            ``software`` is then ``None`` too, as nothing says what it ran on).
     """
     return _row(case, "failed", error, wall_s, worker)
 

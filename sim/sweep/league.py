@@ -164,25 +164,34 @@ def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
 
 def software_sets(frame: Any) -> dict[str, int]:
     """The software each row was made with (its ``software``: Python, MuJoCo, numpy,
-    SciPy) -> how many rows; rows written before it was recorded are left out."""
+    SciPy) -> how many rows; rows that do not say (written before it was recorded,
+    or lost with their workers) are left out (:func:`_software_lines` counts them)."""
     if "software" not in frame:
         return {}
     counts = frame["software"].dropna().value_counts(sort=False)
     return {str(k): int(v) for k, v in sorted(counts.items())}
 
 
+def _cases(n: int) -> str:
+    return f"{n} case{'s' * (n != 1)}"
+
+
 def _software_lines(frame: Any) -> list[str]:
-    """The league's line on what made its rows: one set named, several flagged."""
+    """The league's line on what made its rows: one set named, several flagged, and
+    the rows that do not say counted (a folder begun before rows said, then resumed)."""
     sets = software_sets(frame)
     if not sets:
         return []
+    silent = len(frame) - sum(sets.values())
+    unknown = f"; {_cases(silent)} {'does' if silent == 1 else 'do'} not say" if silent else ""
     if len(sets) == 1:
-        return ["", f"Made with {next(iter(sets))}."]
-    listed = "; ".join(f"{label} ({n} case{'s' * (n != 1)})" for label, n in sets.items())
+        return ["", f"Made with {next(iter(sets))}{unknown}."]
+    listed = "; ".join(f"{label} ({_cases(n)})" for label, n in sets.items())
     return [
         "",
-        f"**Made with {len(sets)} different software sets**: {listed}. Rows of different "
-        "releases need not agree to the last digit, and MuJoCo's speed differs between them.",
+        f"**Made with {len(sets)} different software sets**: {listed}{unknown}. Rows of "
+        "different releases need not agree to the last digit, and MuJoCo's speed differs "
+        "between them.",
     ]
 
 

@@ -90,7 +90,11 @@ def rows_frame(rows: Sequence[Mapping[str, Any]]):
     columns: dict[str, None] = {}
     for row in rows:
         columns.update(dict.fromkeys(row))
-    return pd.DataFrame.from_records(list(rows), columns=list(columns))
+    order = list(columns)
+    if "software" in columns and "worker" in columns:  # first seen after the metrics
+        order.remove("software")  # in a folder begun before rows recorded it
+        order.insert(order.index("worker") + 1, "software")
+    return pd.DataFrame.from_records(list(rows), columns=order)
 
 
 @contextlib.contextmanager

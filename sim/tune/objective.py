@@ -146,7 +146,8 @@ def run_task(task: EvalTask) -> dict[str, Any]:
     Returns:
         ``key``, ``state`` (``complete`` or ``failed``), ``error`` (``None`` or
         ``"ExceptionType: message"``), ``metrics`` (one flat row per road, or
-        ``None``), ``wall_s`` (s) and ``worker`` (``host:pid``).
+        ``None``), ``wall_s`` (s), ``worker`` (``host:pid``) and ``software``
+        (:func:`sim.resources.software_label` of this process).
     """
     start = time.perf_counter()
     try:
