@@ -182,6 +182,29 @@ def test_time_domain_matches_the_linear_model(params, linear, antisymmetric: boo
         assert np.abs(x[:, 1]).max() < 1e-12  # a symmetric road excites no roll
 
 
+def test_a_hill_the_car_follows_matches_the_linear_model() -> None:
+    """The 2 m hill of ``scenarios/hill_fuzzy_mr.toml`` (100 times the paper road's
+    amplitude): MuJoCo's car, lifted 2 m, against the linear model, which is the same
+    at any height. Passive, NRMSE <= 0.5 % on every signal (measured 0.13 %: the
+    travel stays within 4.6 cm, the tyres on the road, so nothing non-linear acts;
+    the paper road's floor is 1 %); fuzzy through the MR damper <= 3 %, reproduce's
+    floor for a controlled run (measured 1.5 %)."""
+    from pathlib import Path
+
+    from sim.metrics import crosscheck
+    from sim.scenario import Scenario, simulate
+
+    hill = Scenario.from_toml(
+        Path(__file__).resolve().parent.parent / "scenarios/hill_fuzzy_mr.toml"
+    )
+    for scenario, floor in ((hill.replace(controller="passive", damper="ideal"), 5e-3),
+                            (hill, 3e-2)):  # fmt: skip
+        mujoco_run, linear_run = simulate(scenario, "mujoco"), simulate(scenario, "linear")
+        assert mujoco_run.x[:, 0].max() > 2.0  # the body over the top of the hill
+        errors = crosscheck(mujoco_run, linear_run, settle=0.0)
+        assert max(errors.values()) <= floor, errors
+
+
 def test_free_chassis_does_not_wander(params: VehicleParams) -> None:
     """10 s of the paper's road and an antisymmetric one: drift <= 0.1 mm, yaw <= 1e-6 rad.
 
