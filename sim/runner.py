@@ -387,7 +387,7 @@ def road_relative(x: np.ndarray, road: np.ndarray) -> np.ndarray:
     (:data:`FOLLOWS_ROAD`) measured from :func:`road_level` of ``road`` (..., 4), m;
     roll and pitch as they are. A new array: what the runaway limits bound."""
     rel = np.array(x, dtype=float)
-    rel[..., FOLLOWS_ROAD] -= np.asarray(road_level(np.asarray(road, dtype=float)))[..., None]
+    rel[..., FOLLOWS_ROAD] -= road_level(np.asarray(road, dtype=float))[..., None]
     return rel
 
 
@@ -496,8 +496,8 @@ def within_limits(ext: list[float], x: list[float], force: list[float], road: li
     on arrays this small, and NaN fails them just as it fails those.
     """
     e, a, inf = RUNAWAY_EXTENSION, RUNAWAY_ANGLE, math.inf
-    level = (road[0] + road[1] + road[2] + road[3]) * 0.25  # road_level's sum
-    heave, roll, pitch, *wheels = x
+    level = (road[0] + road[1] + road[2] + road[3]) * 0.25  # road_level's sum, on floats
+    heave, roll, pitch, *wheels = x  # Coord's order
     return (
         all(-e < v < e for v in ext)
         and -a < heave - level < a

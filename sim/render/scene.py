@@ -37,6 +37,7 @@ from models.errors import UserError
 from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 from sim.render.gl import select_backend
+from sim.runner import road_level  # imports no mujoco: the backend is still to choose
 
 select_backend()  # before the first ``import mujoco`` of the process, if this is it
 
@@ -452,7 +453,7 @@ def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarr
         times: where the ground is wanted, shape (n,), s.
     """
     width = GROUND_FOLLOWS_S
-    level = road.mean(axis=1)
+    level = road_level(road)
     if len(t) < 2:  # one sample: no window to average over
         return np.full(len(times), float(level[0]))
 
@@ -460,7 +461,7 @@ def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarr
         return np.concatenate(([0.0], np.cumsum(np.diff(tt) * (ll[1:] + ll[:-1]) / 2)))
 
     area = area_of(t, level)
-    span = max(min(width, t[-1] - t[0]), 1e-300)
+    span = min(width, t[-1] - t[0])  # > 0: a trajectory's t strictly increases
     first = np.interp(t[0] + span, t, area) / span
     last = (area[-1] - np.interp(t[-1] - span, t, area)) / span
     # Flat padding, stepping to the held means at the run's ends (a repeated time:

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -162,14 +163,12 @@ def check_league_target(path: str | Path, *, flag: str = "--league-md") -> None:
         )
 
 
-def software_sets(frame: Any) -> dict[str, int]:
-    """The software each row was made with (its ``software``: Python, MuJoCo, numpy,
-    SciPy) -> how many rows; rows that do not say (written before it was recorded,
-    or lost with their workers) are left out (:func:`_software_lines` counts them)."""
-    if "software" not in frame:
-        return {}
-    counts = frame["software"].dropna().value_counts(sort=False)
-    return {str(k): int(v) for k, v in sorted(counts.items())}
+def software_sets(labels: Iterable[Any]) -> dict[str, int]:
+    """The software rows were made with (their ``software`` values: Python, MuJoCo,
+    numpy, SciPy) -> how many rows, in label order; rows that do not say (``None`` or
+    NaN: written before it was recorded, or lost with their workers) are left out
+    (:func:`_software_lines` counts them)."""
+    return dict(sorted(Counter(v for v in labels if isinstance(v, str)).items()))
 
 
 def _cases(n: int) -> str:
@@ -179,7 +178,7 @@ def _cases(n: int) -> str:
 def _software_lines(frame: Any) -> list[str]:
     """The league's line on what made its rows: one set named, several flagged, and
     the rows that do not say counted (a folder begun before rows said, then resumed)."""
-    sets = software_sets(frame)
+    sets = software_sets(frame.get("software", ()))
     if not sets:
         return []
     silent = len(frame) - sum(sets.values())

@@ -14,7 +14,7 @@ from sim.outputs import sigint_handler
 from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases, sweep_tasks
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
-from sim.sweep.league import write_league
+from sim.sweep.league import software_sets, write_league
 from sim.sweep.store import ResultStore, folder_lock, prepare_writer
 
 
@@ -216,7 +216,7 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
     final = [rows[cid] for cid in ids if cid in rows]
     store.write_table(final)
     markdown = write_league(final, store.out_dir, title=sweep.source, league_md=kw["league_md"])
-    software = tuple({r["software"]: None for r in final if isinstance(r.get("software"), str)})
+    software = tuple(software_sets(r.get("software") for r in final))
     n_ok = sum(1 for r in final if r["status"] == "ok")
     return SweepReport(
         out_dir=store.out_dir,

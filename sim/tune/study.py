@@ -337,7 +337,7 @@ def _tell(
     handle = optuna.trial.Trial(study, trial_id)
     handle.set_user_attr("wall_s", result["wall_s"])
     handle.set_user_attr("worker", result["worker"])
-    handle.set_user_attr("software", result.get("software"))
+    handle.set_user_attr("software", result["software"])
     if result["state"] == "complete":
         try:
             s = score(result["metrics"], passive, max_travel=tune.settings.max_travel)
