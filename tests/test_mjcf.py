@@ -185,10 +185,12 @@ def test_time_domain_matches_the_linear_model(params, linear, antisymmetric: boo
 def test_a_hill_the_car_follows_matches_the_linear_model() -> None:
     """The 2 m hill of ``scenarios/hill_fuzzy_mr.toml`` (100 times the paper road's
     amplitude): MuJoCo's car, lifted 2 m, against the linear model, which is the same
-    at any height. Passive, NRMSE <= 0.5 % on every signal (measured 0.13 %: the
-    travel stays within 4.6 cm, the tyres on the road, so nothing non-linear acts;
-    the paper road's floor is 1 %); fuzzy through the MR damper <= 3 %, reproduce's
-    floor for a controlled run (measured 1.5 %)."""
+    at any height. Passive, NRMSE <= 0.25 % on every signal (measured 0.131 %, the
+    extensions: the travel stays within 4.6 cm and the tyres on the road, so only
+    MuJoCo's corner geometry differs from the linear model's; twice that leaves room
+    for another platform's rounding); fuzzy through the MR damper <= 2 % (measured
+    1.50 %: the switching command turns the same geometry into a larger difference;
+    reproduce's floor for a controlled run is 3 %)."""
     from pathlib import Path
 
     from sim.metrics import crosscheck
@@ -197,8 +199,8 @@ def test_a_hill_the_car_follows_matches_the_linear_model() -> None:
     hill = Scenario.from_toml(
         Path(__file__).resolve().parent.parent / "scenarios/hill_fuzzy_mr.toml"
     )
-    for scenario, floor in ((hill.replace(controller="passive", damper="ideal"), 5e-3),
-                            (hill, 3e-2)):  # fmt: skip
+    for scenario, floor in ((hill.replace(controller="passive", damper="ideal"), 2.5e-3),
+                            (hill, 2e-2)):  # fmt: skip
         mujoco_run, linear_run = simulate(scenario, "mujoco"), simulate(scenario, "linear")
         assert mujoco_run.x[:, 0].max() > 2.0  # the body over the top of the hill
         errors = crosscheck(mujoco_run, linear_run, settle=0.0)

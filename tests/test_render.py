@@ -280,13 +280,22 @@ def test_the_ground_follows_a_hill_and_not_a_bump() -> None:
     rear = np.where(t >= delay, 0.02 * np.sin(omega * (t - delay)), 0.0)
     sine = np.stack([front, rear, front, rear], axis=1)
     # A centred mean of a wave cut by the run's start or end keeps part of a period:
-    # under 3 mm of the 20 mm within a second of either end, 0.6 mm between
+    # 2.66 mm of the 20 mm within a second of either end, 0.43 mm between (measured)
     assert np.abs(ground_level(t, sine, times)).max() < 3e-3
     inside = times[(times > 1.0) & (times < 7.0)]
-    assert np.abs(ground_level(t, sine, inside)).max() < 6e-4
+    assert np.abs(ground_level(t, sine, inside)).max() < 5e-4
     assert ground_level(t[:1], road[:1] + 0.3, times[:3]).tolist() == [0.3] * 3  # one sample
-    bump = np.where((t > 0.5) & (t < 0.55), 0.025 * (1 - np.cos(2 * np.pi * (t - 0.5) / 0.05)), 0)
-    assert np.abs(ground_level(t, np.stack([bump, 0 * t, bump, 0 * t], axis=1), times)).max() < 2e-3
+
+    # A 5 cm, 50 ms raised cosine under the front wheels and 0.266 s later the rear:
+    # inside one window the mean is the bumps' area, 4 x 0.05 x 0.05 / 2 / 4 m s, over
+    # 1 s: 1.25 mm exactly (the trapezoids integrate a raised cosine on 1 ms exactly)
+    def bump(start: float) -> np.ndarray:
+        inside = (t > start) & (t < start + 0.05)
+        return np.where(inside, 0.025 * (1 - np.cos(2 * np.pi * (t - start) / 0.05)), 0.0)
+
+    front, rear = bump(3.0), bump(3.266)
+    bumps = ground_level(t, np.stack([front, rear, front, rear], axis=1), times)
+    assert bumps.max() == pytest.approx(1.25e-3, rel=1e-9)
 
 
 def test_frame_times_cover_the_run() -> None:

@@ -20,6 +20,7 @@ import pytest
 from test_sweep_case import _broken
 
 from models.conventions import CORNERS
+from sim.resources import software_label
 from sim.sweep import (
     ResultStore,
     SweepInterrupted,
@@ -101,11 +102,15 @@ def test_rerun_skips_completed_cases_and_force_recomputes_bit_identically(
 
 
 def test_in_process_and_on_workers_a_case_gives_the_same_bits(tmp_path, client, smoke) -> None:
-    run_sweep(smoke, tmp_path / "here", workers=0, show_progress=False)
-    run_sweep(smoke, tmp_path / "dask", client=client, show_progress=False)
+    reports = [run_sweep(smoke, tmp_path / "here", workers=0, show_progress=False)]
+    reports.append(run_sweep(smoke, tmp_path / "dask", client=client, show_progress=False))
     here = pd.read_parquet(tmp_path / "here" / "results.parquet")
     dask = pd.read_parquet(tmp_path / "dask" / "results.parquet")
     assert here["worker"].nunique() == 1 and set(dask["worker"]) != set(here["worker"])
+    # Workers forked from this process run its software: one set, named, no warning
+    for report, table in zip(reports, (here, dask), strict=True):
+        assert report.software == (software_label(),) == tuple(table["software"].unique())
+        assert "warning" not in report.summary()
     pd.testing.assert_frame_equal(
         here[_metric_columns(here)], dask[_metric_columns(dask)], check_exact=True
     )

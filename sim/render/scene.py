@@ -49,9 +49,9 @@ GROUND_FOLLOWS_S = 1.0
 """The ground's height is the road's mean height under the four wheels averaged over
 this window, centred on the frame, s: it follows a hill (the top of
 ``scenarios/hill_fuzzy_mr.toml``, 2 m over 6 s, to 4.5 cm) and not the paper's 2 Hz
-sine (under 3 mm of its 20 mm within a second of the run's start or end, where the
-window holds part of a period; 0.5 mm between) or a 5 cm bump (1.3 mm), which the
-pads show."""
+sine (2.7 mm of its 20 mm within a second of the run's start or end, where the
+window holds part of a period; 0.43 mm between) or a 5 cm bump (1.25 mm; 1.5 mm in
+the run's first second, whose mean the ground holds before it), which the pads show."""
 CAMERAS = NAMES.cameras
 """Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
 SHADOW_SIZE = 1024
