@@ -25,11 +25,15 @@ Figures (one JSON line):
   between it and a bare loop timed apart, and the best turn would count a bare
   loop the host slowed: 0.67 once); ``mujoco_us_per_car_step`` is the median
   turn's batch;
-* ``single_ratio``: one closed-loop run of 2 s (:func:`sim.runner.run`, its
-  set-up included) over the bare loop timed just before it, in seven turns,
-  the median turn counting (floor 1.5; every turn's ratio in
-  ``single_ratio_turns``, its two timings in ``single_turns_us``, the best run in
-  ``single_us_per_step``), as the MuJoCo batch's ratio. The host moves between
+* ``single_ratio``: one closed-loop run of 2 s (:func:`sim.scenario.simulate`,
+  its set-up included) in the compiled loop, which a process runs once the
+  kernels are loaded (this one has: the batch loaded them), over the bare loop
+  timed just before it, in seven turns, the median turn counting (floor 1.5;
+  every turn's ratio in ``single_ratio_turns``, its timings in
+  ``single_turns_us``, the best run in ``single_us_per_step``), as the MuJoCo
+  batch's ratio; ``single_interpreted_ratio`` the same run in the interpreted
+  loop (``compiled=False``: a process's runs before it loads the kernels,
+  :data:`sim.scenario.COMPILE_AFTER_STEPS`), timed in the same turns. The host moves between
   fast and slow spells (a bare loop of 26 us, then 45-64 us for a while): a
   ratio of timings taken apart compares two spells. Over the best bare loop
   of the whole run it read 1.70 once where ``bench_closed_loop.py`` read 1.28
@@ -42,7 +46,7 @@ Figures (one JSON line):
   no controller at all), 1 and 2 threads, beside the bare loop's figure;
 * ``max_rel_diff_batch_vs_single``: over a mixed batch (every controller,
   every damper mode, three roads, two vehicles), the largest difference of
-  any trajectory field from the single run over that field's largest
+  any trajectory field from the single run (interpreted) over that field's largest
   magnitude; per engine, and on ``linear`` without the MR coil current
   (0.0 everywhere where the batch's kernels call numpy's own BLAS ``dgemv``,
   ``sim.batch.kernels``; floors: 0.0 on MuJoCo, 1e-12 on linear);
@@ -68,13 +72,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from models.damper import make_damper
 from models.params import VehicleParams
 from sim.batch import batch_metrics, simulate_batch
 from sim.mujoco_engine import MujocoCar
 from sim.resources import software_versions
 from sim.road import SineRoad
-from sim.runner import run
 from sim.scenario import Scenario, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -116,23 +118,30 @@ def _bare_us(car: MujocoCar, steps: int, *, repeats: int = 3) -> float:
 
 
 def _single_us(car: MujocoCar, steps: int, turns: int = 7) -> dict[str, list[float]]:
-    """Microseconds per step of one closed-loop run and of the bare loop, timed in
-    ``turns`` turns (a disturbance of the shared machine hits both alike), and each
-    turn's ratio, as :func:`_mujoco_turns`."""
-    controller = Scenario(controller="fuzzy").make_controller()
-    road = SineRoad(car.params)
-    bare, single = [], []
+    """Microseconds per step of one closed-loop run in each of its loops (compiled and
+    interpreted, :func:`sim.scenario.simulate`) and of the bare loop, timed in
+    ``turns`` turns (a disturbance of the shared machine hits all three alike), and
+    each turn's ratios, as :func:`_mujoco_turns`."""
+    scenario = _paper("mujoco", steps * car.timestep)
+    bare, single, interpreted = [], [], []
     # An untimed turn first: the first bare loop of the process ran 20-30 % slow
     # (a first turn's ratio read 0.72-0.82 where the others read 1.3-1.5).
     _bare_us(car, steps, repeats=1)
-    run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
+    simulate(scenario, compiled=True)
+    simulate(scenario, compiled=False)
     for _ in range(turns):
         bare.append(_bare_us(car, steps, repeats=1))
-        t0 = _clock()
-        run(car, controller, make_damper("mr"), road, duration=steps * car.timestep)
-        single.append(1e6 * (_clock() - t0) / steps)
-    ratio = [u / b for u, b in zip(single, bare, strict=True)]
-    return {"bare_us": bare, "single_us": single, "ratio": ratio}
+        for out, compiled in ((single, True), (interpreted, False)):
+            t0 = _clock()
+            simulate(scenario, compiled=compiled)
+            out.append(1e6 * (_clock() - t0) / steps)
+    return {
+        "bare_us": bare,
+        "single_us": single,
+        "interpreted_us": interpreted,
+        "ratio": [u / b for u, b in zip(single, bare, strict=True)],
+        "interpreted_ratio": [u / b for u, b in zip(interpreted, bare, strict=True)],
+    }
 
 
 def _rollout_us(car: MujocoCar, n: int, steps: int, threads: int) -> float:
@@ -227,7 +236,7 @@ def _max_rel_diff() -> dict[str, float]:
         scenarios = _mixed(engine, duration=duration)
         worst: dict[str, float] = {}
         for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
-            single = simulate(s)
+            single = simulate(s, compiled=False)  # the reference: the interpreted loop
             for name in FIELDS:
                 a, b = getattr(traj, name), getattr(single, name)
                 if np.isnan(b).all():
@@ -290,7 +299,10 @@ def main() -> dict:
         "single_us_per_step": round(min(singles["single_us"]), 2),
         "single_ratio": round(statistics.median(singles["ratio"]), 3),
         "single_ratio_turns": [round(r, 3) for r in singles["ratio"]],
-        "single_turns_us": {k: [round(v, 2) for v in singles[k]] for k in ("bare_us", "single_us")},
+        "single_interpreted_ratio": round(statistics.median(singles["interpreted_ratio"]), 3),
+        "single_turns_us": {
+            k: [round(v, 2) for v in singles[k]] for k in ("bare_us", "single_us", "interpreted_us")
+        },
         "rollout_us_per_car_step": rollout_us,
         "max_rel_diff_batch_vs_single": _max_rel_diff(),
         "peak_mib": _peak_mib(),

@@ -454,7 +454,8 @@ _PROGRESS: contextvars.ContextVar[Callable[[int, int], None] | None] = contextva
 
 @contextlib.contextmanager
 def reporting_progress(callback: Callable[[int, int], None]) -> Iterator[None]:
-    """Within the block, :func:`run` calls ``callback(step, steps)`` ~200 times per run.
+    """Within the block, a run calls ``callback(step, steps)`` ~200 times (:func:`run`,
+    and the compiled loop of :func:`sim.scenario.simulate`).
 
     The callback (a terminal progress bar) is the caller's; the loop only counts.
     """
@@ -463,6 +464,11 @@ def reporting_progress(callback: Callable[[int, int], None]) -> Iterator[None]:
         yield
     finally:
         _PROGRESS.reset(token)
+
+
+def progress_reporter() -> Callable[[int, int], None] | None:
+    """The callback :func:`reporting_progress` set around this call, or ``None``."""
+    return _PROGRESS.get()
 
 
 def check_record_memory(n: int, *, available: int | None = None) -> None:
@@ -815,7 +821,7 @@ def run(
     with np.errstate(over="ignore", invalid="ignore"):
         force_cmd, force, currents = loop(
             plant, controller, damper, q, times, every=every, damper_mode=damper_mode,
-            report=_PROGRESS.get(),
+            report=progress_reporter(),
         )  # fmt: skip
     meta.update(timestep=dt, control_period=every * dt, duration=n * dt)
     return finished_trajectory(

@@ -40,20 +40,24 @@ the scenario file; ``suspension fit-damper`` writes one)::
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import pydantic
 
 from controllers.base import adds_to_passive as controller_adds
 from controllers.registry import CONTROLLER_NAMES, check_options, controller_class, make_controller
-from models.damper import DamperSpec
+from models.damper import DamperSpec, MRDamperMode
 from models.errors import UserError
 from models.mr_damper import MRDamperParams
 from models.params import VehicleParams
 from models.schema import Schema, number, read_toml, validate
 from sim.road import Road, RoadSpec, SineRoadSpec, road_spec
+
+if TYPE_CHECKING:
+    from sim.runner import Trajectory
 
 ENGINES = ("mujoco", "linear", "lumped")
 DEFAULT_CONTROLLER = "passive"
@@ -357,16 +361,80 @@ def make_plant(scenario: Scenario, engine: str | None = None):
     raise UserError(f"unknown engine {engine!r} (valid: {', '.join(ENGINES)})")
 
 
-def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, damper=None):
+COMPILE_AFTER_STEPS = 40_000
+"""Steps a process runs in the interpreted loop, of runs the compiled loop could take,
+before :func:`simulate` loads the compiled one (numba and its cached kernels:
+0.5-0.8 s, once a process). The compiled loop saves about 16 us a step on
+MuJoCo and 24 us on the linear model (``benchmarks/bench_closed_loop.py``), so
+40,000 steps (40 s of simulated time at 1 kHz) cost about that load."""
+
+_interpreted_steps = 0.0
+"""Steps of such runs this process has run interpreted so far (:func:`_compiled_pays`)."""
+
+
+def _compiled_pays(steps: float, engine: str) -> bool:
+    """Whether a run of ``steps`` steps that the compiled loop could run should take it.
+
+    Yes where the kernels are loaded already (a batch, or an earlier run, loaded
+    them), or where the interpreted steps of this process, this run's included,
+    would reach :data:`COMPILE_AFTER_STEPS` and the kernels' machine code is cached
+    (:func:`sim.batch.loop.compiled_loop_cached`: where it is not, the first load
+    compiles it, 2-7 s, once a machine): the ski-rental rule, which never costs
+    more than the load over the better choice made in hindsight. Otherwise the run
+    is interpreted, and counted.
+    """
+    global _interpreted_steps
+    if "sim.batch.kernels" in sys.modules:
+        return True
+    if _interpreted_steps + steps >= COMPILE_AFTER_STEPS:
+        from sim.batch.loop import compiled_loop_cached
+
+        if compiled_loop_cached(engine):
+            return True
+    _interpreted_steps += steps
+    return False
+
+
+def _has_compiled_loop(scenario: Scenario, engine: str, controller: Any, damper: Any) -> bool:
+    """Whether the batch's compiled window may run this (it checks the rest itself:
+    :func:`sim.batch.loop.simulate_compiled`): the fuzzy controller through the MR
+    damper, parallel to the passive one, on MuJoCo (without tyre damping) or the
+    linear model."""
+    from controllers.fuzzy import FuzzyController  # made already: no import cost
+
+    return (
+        type(controller) is FuzzyController and type(damper) is MRDamperMode
+        and (engine == "linear" or (engine == "mujoco" and scenario.vehicle.c_tyre == 0.0))
+    )  # fmt: skip
+
+
+def simulate(
+    scenario: Scenario,
+    engine: str | None = None,
+    *,
+    controller: Any = None,
+    damper: Any = None,
+    compiled: bool | None = None,
+) -> Trajectory:
     """Run a scenario.
+
+    The fuzzy controller through the MR damper (the paper's loop, as a scenario
+    makes them) runs interpreted (:func:`sim.runner.run`) or in the batch's
+    compiled window (:func:`sim.batch.loop.simulate_compiled`, 1.0-1.1 of a bare
+    ``mj_step`` loop, where the interpreted loop is 1.7-1.8): the same trajectory
+    bit for bit either way (tested). By default a process takes the compiled one
+    once it pays for its load (:data:`COMPILE_AFTER_STEPS`); every other run is
+    interpreted.
 
     Args:
         scenario: what to run.
         engine: ``"mujoco"``, ``"linear"`` or ``"lumped"``; default the scenario's.
         controller: a controller object to use instead of the scenario's
-            (for studies of controller variants that have no name).
+            (for studies of controller variants that have no name; interpreted).
         damper: a damper-mode object to use instead of the scenario's (for
-            example an MR damper with other device parameters).
+            example an MR damper with other device parameters; interpreted).
+        compiled: ``True``: the compiled loop from this run on where the run has
+            one; ``False``: the interpreted loop; ``None``: as above.
 
     Returns:
         A :class:`sim.runner.Trajectory`.
@@ -375,11 +443,11 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
         UserError: a bad engine name.
         SimulationDiverged: the run blew up.
     """
-    from sim.runner import run
+    from sim.runner import progress_reporter, run
 
     engine = scenario.engine if engine is None else engine
-    plant = make_plant(scenario, engine)
     meta = scenario.describe() | {"engine": engine}
+    own = controller is None and damper is None
     if controller is None:
         controller = scenario.make_controller()
     else:
@@ -389,8 +457,17 @@ def simulate(scenario: Scenario, engine: str | None = None, *, controller=None, 
         meta["damper"] = getattr(damper, "mode", type(damper).__name__)
     if damper is None:
         damper = scenario.make_damper(adds_to_passive=controller_adds(controller))
+    if (
+        own and compiled is not False and _has_compiled_loop(scenario, engine, controller, damper)
+        and (compiled or _compiled_pays(scenario.duration / scenario.timestep, engine))
+    ):  # fmt: skip
+        from sim.batch.loop import simulate_compiled
+
+        traj = simulate_compiled(scenario, engine, report=progress_reporter())
+        if traj is not None:
+            return traj
     return run(
-        plant,
+        make_plant(scenario, engine),
         controller,
         damper,
         scenario.make_road(),

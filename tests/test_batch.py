@@ -99,7 +99,7 @@ def test_mujoco_batch_equals_single_runs_bit_for_bit():
     assert any((traj.stop_force != 0.0).any() for traj in batch)
     assert sum(s.topology == "replace" for s in scenarios) >= 3
     for s, traj in zip(scenarios, batch, strict=True):
-        single = simulate(s)
+        single = simulate(s, compiled=False)
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
@@ -152,7 +152,7 @@ def test_linear_batch_equals_single_runs_bit_for_bit(native, monkeypatch):
         monkeypatch.setattr(kernels, "natives", lambda: None)
     scenarios = _mixed("linear", duration=2.0)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
-        single = simulate(s)
+        single = simulate(s, compiled=False)
         for name in FIELDS:
             got, want = getattr(traj, name), getattr(single, name)
             if native:
@@ -228,7 +228,7 @@ def test_one_scenario_many_times_equals_its_single_run(engine):
     # The same scenario object N times (one controller object shared where the
     # batch only reads its options): every car is the single run.
     fuzzy, lqr = _mixed(engine, duration=0.3)[0], _mixed(engine, duration=0.3)[8]
-    single = {s.name: simulate(s) for s in (fuzzy, lqr)}
+    single = {s.name: simulate(s, compiled=False) for s in (fuzzy, lqr)}
     for s, traj in zip([fuzzy, lqr] * 3, simulate_batch([fuzzy, lqr] * 3), strict=True):
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single[s.name], name))
@@ -248,7 +248,7 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
     _count_calls(monkeypatch, plant, "run_window", calls)
     scenarios = _fuzzy_mr(0.4, engine)
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
-        single = simulate(s)
+        single = simulate(s, compiled=False)
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
                                           err_msg=f"{s.name}: {name}")  # fmt: skip
@@ -298,7 +298,7 @@ def test_the_runaway_test_measures_heave_and_wheels_from_the_road(monkeypatch, e
     # tightened to 3 cm a car lagging or leading the hill by more stops, in every
     # loop at the same step with the same words: the three loops draw the same line.
     hill = [s.replace(road=HILL, duration=1.2) for s in _fuzzy_mr(1.2, engine)[:4]]
-    single = [simulate(s) for s in hill]
+    single = [simulate(s, compiled=False) for s in hill]
     assert all(float(t.x[:, 0].max()) > 0.5 for t in single)  # past the old bound
     for a, b in zip(simulate_batch(hill), single, strict=True):
         np.testing.assert_array_equal(a.x, b.x)
@@ -308,7 +308,7 @@ def test_the_runaway_test_measures_heave_and_wheels_from_the_road(monkeypatch, e
     alone = []
     for s in hill:
         try:
-            alone.append(simulate(s))
+            alone.append(simulate(s, compiled=False))
         except SimulationDiverged as exc:
             alone.append(exc)
     monkeypatch.setattr(_PLANTS[engine], "fusable", lambda self, c, d: False)
@@ -353,15 +353,136 @@ def test_compiled_fold_equals_numpy_reference():
 
 
 def test_numba_is_imported_by_the_batch_only():
-    # numba's import and its kernels' load cost about 0.45 s a process: the
-    # command line and single runs never pay it.
+    # numba's import and its kernels' load cost 0.5-0.8 s a process: the command
+    # line and short single runs never pay it.
     code = (
         "import sys, sim, sim.cli, controllers.fuzzy, models.damper, sim.batch\n"
         "from sim.scenario import Scenario, simulate\n"
         "simulate(Scenario(duration=0.05, settle=0.0))\n"
+        "simulate(Scenario(duration=0.05, settle=0.0, controller='fuzzy', damper='mr'))\n"
         "assert 'numba' not in sys.modules\n"
     )
     fresh_python(code)
+
+
+def _same_trajectory(a, b) -> None:
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.meta == b.meta
+    assert a.road_speed == b.road_speed
+    assert a.params == b.params
+
+
+@needs_dgemv
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_a_single_run_in_the_compiled_loop_is_the_interpreted_run(engine):
+    # The paper's loop on four roads and vehicles, at 1 kHz and at 250 Hz control:
+    # simulate's compiled loop (a batch of one) against its interpreted loop, every
+    # field bit for bit; and with progress reported (the window run in parts, about
+    # 200 of them, the last at the end of the run), still bit for bit.
+    for s in _fuzzy_mr(0.4, engine)[:3] + _fuzzy_mr(0.4, engine)[-1:]:
+        interpreted = simulate(s, compiled=False)
+        _same_trajectory(simulate(s, compiled=True), interpreted)
+        calls: list[tuple[int, int]] = []
+        with runner.reporting_progress(lambda k, n, calls=calls: calls.append((k, n))):
+            _same_trajectory(simulate(s, compiled=True), interpreted)
+        steps = len(interpreted.t)
+        assert 150 <= len(calls) <= 250
+        assert calls[-1] == (steps, steps)
+        assert [k for k, _ in calls] == sorted({k for k, _ in calls})  # forwards only
+
+
+@needs_dgemv
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_a_compiled_single_run_fails_as_the_interpreted_one(monkeypatch, engine):
+    # A runaway limit that stops the car on the hill's flank: the same error with
+    # the same words (time, coordinate, value) from both loops.
+    hill = _fuzzy_mr(1.2, engine)[0].replace(road=HILL, duration=1.2)
+    monkeypatch.setattr(loop, "RUNAWAY_ANGLE", 0.03)
+    monkeypatch.setattr(runner, "RUNAWAY_ANGLE", 0.03)
+    errors = []
+    for compiled in (True, False):
+        with pytest.raises(SimulationDiverged) as error:
+            simulate(hill, compiled=compiled)
+        errors.append(str(error.value))
+    assert errors[0] == errors[1]
+    assert "from its static height over the road" in errors[0]
+
+
+@needs_dgemv
+def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
+    # Once the kernels are loaded (here by importing them) every fuzzy + MR run of
+    # the scenario's own making takes the compiled loop; other controllers or
+    # dampers, objects passed in, compiled=False and a damped tyre on MuJoCo do not.
+    import sim.batch.kernels  # noqa: F401 (loaded: what a batch or an earlier run did)
+
+    taken = []
+    real = loop.simulate_compiled
+
+    def spy(scenario, engine, **kw):
+        out = real(scenario, engine, **kw)
+        taken.append((scenario.name, engine, out is not None))
+        return out
+
+    monkeypatch.setattr(loop, "simulate_compiled", spy)
+    base = Scenario(controller="fuzzy", damper="mr", duration=0.1, settle=0.0)
+    simulate(base.replace(name="mujoco"))
+    simulate(base.replace(name="linear"), "linear")
+    simulate(base.replace(name="lumped"), "lumped")
+    simulate(base.replace(name="ideal", damper="ideal"))
+    simulate(base.replace(name="sky", controller="skyhook"))
+    simulate(base.replace(name="replace", topology="replace"))
+    simulate(base.replace(name="off"), compiled=False)
+    simulate(base.replace(name="object"), damper=MRDamperMode())
+    damped = base.vehicle.replace(c_tyre=500.0)
+    simulate(base.replace(name="tyre", vehicle=damped))
+    simulate(base.replace(name="tyre-linear", vehicle=damped), "linear")
+    assert taken == [("mujoco", "mujoco", True), ("linear", "linear", True),
+                     ("tyre-linear", "linear", True)]  # fmt: skip
+
+
+@needs_dgemv
+def test_a_process_loads_the_compiled_loop_once_it_pays():
+    # The ski-rental rule in a fresh process, its threshold lowered to 2,500 steps:
+    # runs of 1,000 steps stay interpreted (numba not imported) until the third,
+    # which would bring the interpreted steps to 3,000; passive runs never count; a
+    # run as long as the threshold takes the compiled loop at once; where the
+    # kernels' machine code is not cached (its first load would compile it) none does.
+    base = Scenario(controller="fuzzy", damper="mr", duration=0.1, settle=0.0)
+    for engine in ("linear", "mujoco"):  # each window's machine code cached, as on any
+        simulate(base, engine, compiled=True)  # machine after its first compiled run
+        assert loop.compiled_loop_cached(engine)
+    code = (
+        "import sys\n"
+        "import sim.scenario as sc\n"
+        "sc.COMPILE_AFTER_STEPS = 2500\n"
+        "paper = sc.Scenario(controller='fuzzy', damper='mr', duration=1.0, settle=0.0)\n"
+        "for _ in range(4):\n"
+        "    sc.simulate(paper.replace(controller='passive'), 'linear')\n"
+        "seen = []\n"
+        "for _ in range(3):\n"
+        "    sc.simulate(paper, 'linear')\n"
+        "    seen.append('numba' in sys.modules)\n"
+        "print(seen, sc._interpreted_steps)\n"
+    )
+    assert fresh_python(code).split() == ["[False,", "False,", "True]", "2000.0"]
+    code = (
+        "import sys\n"
+        "import sim.scenario as sc\n"
+        "sc.COMPILE_AFTER_STEPS = 2500\n"
+        "sc.simulate(sc.Scenario(controller='fuzzy', damper='mr', duration=2.5, settle=0.0))\n"
+        "print('numba' in sys.modules)\n"
+    )
+    assert fresh_python(code).strip() == "True"
+    code = (
+        "import sys\n"
+        "import sim.batch.loop, sim.scenario as sc\n"
+        "sim.batch.loop.compiled_loop_cached = lambda engine: False\n"
+        "sc.COMPILE_AFTER_STEPS = 2500\n"
+        "sc.simulate(sc.Scenario(controller='fuzzy', damper='mr', duration=2.5, settle=0.0))\n"
+        "print('numba' in sys.modules, sc._interpreted_steps)\n"
+    )
+    assert fresh_python(code).split() == ["False", "2500.0"]
 
 
 @pytest.mark.parametrize("engine", ["linear", "mujoco", "lumped"])
@@ -374,7 +495,7 @@ def test_metrics_only_equals_trajectory_metrics(engine):
     scenarios = mixed[:4] + mixed[-4:]
     rows = batch_metrics(scenarios)
     for s, row in zip(scenarios, rows, strict=True):
-        ref = trajectory_metrics(simulate(s), settle=s.settle)
+        ref = trajectory_metrics(simulate(s, compiled=False), settle=s.settle)
         assert isinstance(row, TrajectoryMetrics)
         assert list(row.keys()) == list(ref.keys())
         for key, value in ref.items():
@@ -395,7 +516,7 @@ def test_lumped_batch_equals_single_runs():
     # the same code as the single run, so equal bit for bit.
     scenarios = _mixed("lumped", duration=0.5)[-4:]
     for s, traj in zip(scenarios, simulate_batch(scenarios), strict=True):
-        single = simulate(s)
+        single = simulate(s, compiled=False)
         for name in FIELDS:
             np.testing.assert_array_equal(getattr(traj, name), getattr(single, name))
         assert traj.meta == single.meta
@@ -466,7 +587,7 @@ def test_a_diverging_car_fails_alone():
     out = simulate_batch([wild, ok], errors="return")
     assert isinstance(out[0], SimulationDiverged)
     assert str(out[0]) == str(single_error.value)
-    np.testing.assert_array_equal(out[1].x, simulate(ok).x)
+    np.testing.assert_array_equal(out[1].x, simulate(ok, compiled=False).x)
     with pytest.raises(SimulationDiverged, match="scenario 'wild'"):
         simulate_batch([wild, ok])
 

@@ -41,7 +41,7 @@ How a batch is grouped:
   any other damper object (a Bouc-Wen device file) runs car by car.
 
 The compiled parts (:mod:`sim.batch.kernels`, numba, imported by the batch
-only: about 0.45 s a process) are each their reference's operations in the
+only: 0.5-0.8 s a process) are each their reference's operations in the
 same order: the fuzzy surface lookup and the MR damper (the C library's
 ``tanh``, which ``math.tanh`` is; ``numpy.tanh`` differs in the last bit),
 each car's step and observation through MuJoCo's ``mj_step`` and the BLAS
@@ -54,6 +54,9 @@ step is one ``dgemv``: its matrix also gives the extensions and their rates
 only fuzzy controllers and MR dampers runs each window in one compiled call:
 on MuJoCo car after car, so each ``MjData`` stays in cache over the window; on
 the linear plant step after step over all cars (no Python between the steps).
+
+:func:`simulate_compiled` runs one scenario as a batch of one, where its group
+is one compiled call a window: :func:`sim.scenario.simulate`'s compiled loop.
 
 Why MuJoCo steps in a loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves
@@ -71,7 +74,14 @@ its RK4 stages would then be (N, 14) products, equal to the single run's only
 to rounding. Until then it runs car by car (:data:`BATCH_ENGINES`).
 """
 
-from sim.batch.loop import BATCH_ENGINES, batch_metrics, lockstep_groups, simulate_batch
+from sim.batch.loop import (
+    BATCH_ENGINES,
+    batch_metrics,
+    compiled_loop_cached,
+    lockstep_groups,
+    simulate_batch,
+    simulate_compiled,
+)
 from sim.batch.stacked import CHUNK_CAR_STEPS, CHUNK_STEPS, STACKED_OPTIONS, StackedMR
 
 __all__ = [
@@ -81,6 +91,8 @@ __all__ = [
     "STACKED_OPTIONS",
     "StackedMR",
     "batch_metrics",
+    "compiled_loop_cached",
     "lockstep_groups",
     "simulate_batch",
+    "simulate_compiled",
 ]

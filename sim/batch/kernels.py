@@ -1,8 +1,10 @@
 """Compiled inner loops of the batch (numba), each the scalar reference's arithmetic.
 
-Imported only by the batch's hot path, never by ``sim``, the command line,
-the controllers or the models: importing numba and loading the cached
-machine code costs about 0.45 s a process, which single runs must not pay.
+Imported only by the batch's hot path (and a single run's compiled loop, which
+is a batch of one), never by ``sim``, the command line, the controllers or the
+models: importing numba and loading the cached machine code costs 0.5-0.8 s a
+process, which short single runs must not pay (:func:`sim.scenario.simulate`
+takes the compiled loop only once it pays for that).
 
 Every kernel spells out the operations of its scalar reference in the same
 order, compiled without ``fastmath`` (no fused multiply-add, no reordering),

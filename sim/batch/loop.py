@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from sim.runner import (
     SimulationDiverged,
     Trajectory,
     _divergence,
+    check_record_memory,
     check_timestep,
     control_steps,
     finished_trajectory,
@@ -104,11 +106,16 @@ def _run(
     metrics: bool,
     settle: Sequence[float] | None,
     shared: dict,
-) -> list[Any]:
+    fused_only: bool = False,
+    report: Callable[[int, int], None] | None = None,
+) -> list[Any] | None:
     """One lockstep group; a list of Trajectory (or metrics dict) or an exception per car.
 
     ``shared`` holds what the blocks of one group reuse, one block after the
-    other: MuJoCo models, their ``MjData`` and the roads.
+    other: MuJoCo models, their ``MjData`` and the roads. With ``fused_only``,
+    ``None`` (nothing run) where the group's windows are not one compiled call
+    each. ``report`` is called as ``report(step, steps)`` about 200 times, the
+    compiled calls then each a part of the window (the command line's progress).
     """
     first = scenarios[0]
     dt = first.timestep
@@ -166,6 +173,8 @@ def _run(
         and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
         and plant.fusable(ctl_groups[0][1], dmp_groups[0][1])
     )  # fmt: skip
+    if fused_only and not fused:
+        return None
     plant.reset(window)
     for _, c in ctl_groups:
         c.reset()
@@ -196,14 +205,26 @@ def _run(
                 if error is not None:
                     kill(i, error)
             obs = plant.obs
-            if fused:  # the whole window in one call
+            # The window in one compiled call, or in parts where progress is reported.
+            part = (hi - lo) if report is None else max(n // 200, 1)
+            for a in range(lo, hi if fused else lo, part):
+                b = min(hi, a + part)
+                r0 = a - lo  # the part's first row in the window
+                # A part of the logs is not contiguous: the kernel, compiled for
+                # contiguous logs, writes a buffer (compiling for both would take 7 s).
+                part_logs = logs[:, r0 : b - lo]
+                written = part_logs if part_logs.flags.c_contiguous else np.empty(part_logs.shape)
                 stopped, before = plant.run_window(
-                    ctl_groups[0][1], dmp_groups[0][1], first=lo, every=every, check=CHECK_EVERY,
-                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q, q_mid=q_mid,
-                    u_cmd=u_cmd, logs=logs,
+                    ctl_groups[0][1], dmp_groups[0][1], first=a, every=every, check=CHECK_EVERY,
+                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q[r0 : b - lo + 1],
+                    q_mid=q_mid[r0 : b - lo], u_cmd=u_cmd, logs=written,
+                    rows=plant.rows[r0 : b - lo + 1],
                 )  # fmt: skip
+                if written is not part_logs:
+                    part_logs[...] = written
                 for i in np.flatnonzero(stopped[:, 1]):
                     j, why = stopped[i]
+                    j += r0
                     o = obs[i] if why == 1 else before[i]
                     x, ext = o[_OBS["x"]], o[_OBS["ext"]]
                     if why == 1:  # not finite at a control step, as below
@@ -213,6 +234,10 @@ def _run(
                     problem = runaway_problem(times[lo + j], x, ext, q[j, i], logs[1, j, i],
                                               modes[i], plant.warnings(i))  # fmt: skip
                     kill(i, SimulationDiverged(problem))
+                if report is not None:
+                    report(b, n)
+                if not alive.any():
+                    break
             for k in range(lo, hi if not fused else lo):
                 j = k - lo
                 if k % every == 0:
@@ -436,6 +461,51 @@ def _dispatch(
     return results
 
 
+def compiled_loop_cached(engine: str) -> bool:
+    """Whether the machine code of ``engine``'s compiled window is cached beside the
+    kernels (numba's index file in ``sim/batch/__pycache__``): loading it then costs
+    0.5-0.8 s a process; compiling it where it is not, 2-7 s, once a machine."""
+    folder = Path(__file__).with_name("__pycache__")
+    return any(folder.glob(f"kernels.{engine}_fuzzy_mr_window-*.nbi"))
+
+
+def simulate_compiled(
+    scenario: Scenario, engine: str, *, report: Callable[[int, int], None] | None = None
+) -> Trajectory | None:
+    """One scenario as :func:`sim.scenario.simulate` runs it, through the batch's compiled
+    window (a batch of one): its trajectory, or ``None`` (nothing run) where its
+    loop is not one compiled call (:meth:`_MujocoBatch.fusable`: the fuzzy
+    controller through the MR damper, parallel to the passive one, without tyre
+    damping, where the kernels found numpy's ``dgemv``).
+
+    The same steps in the same order with the same arithmetic as the interpreted
+    loop (:func:`sim.runner.run`): the same trajectory bit for bit, and a run that
+    fails raises the same error with the same words (tested).
+
+    Args:
+        scenario: what to run.
+        engine: ``"mujoco"`` or ``"linear"``.
+        report: called as ``report(step, steps)`` about 200 times (progress).
+
+    Raises:
+        UserError: a bad timestep, or a record too large for memory.
+        SimulationDiverged: the run blew up.
+    """
+    dt = scenario.timestep  # the interpreted run's checks, in its order
+    check_timestep(scenario.vehicle, dt)
+    n = step_count(scenario.duration, dt)
+    control_steps(dt, 1.0 / scenario.control_rate)
+    check_record_memory(n)
+    shared: dict[str, dict] = {"templates": {}, "datas": {}, "roads": {}}
+    out = _run([scenario], engine, metrics=False, settle=None, shared=shared, fused_only=True,
+               report=report)  # fmt: skip
+    if out is None:
+        return None
+    if isinstance(out[0], Exception):
+        raise out[0]
+    return out[0]
+
+
 def simulate_batch(
     scenarios: Sequence[Scenario], *, engine: str | None = None, errors: str = "raise"
 ) -> list[Trajectory | Exception]:
@@ -506,4 +576,11 @@ def _raise_first(scenarios: Sequence[Scenario], results: list[Any]) -> list[Any]
     return results
 
 
-__all__ = ["BATCH_ENGINES", "batch_metrics", "lockstep_groups", "simulate_batch"]
+__all__ = [
+    "BATCH_ENGINES",
+    "batch_metrics",
+    "compiled_loop_cached",
+    "lockstep_groups",
+    "simulate_batch",
+    "simulate_compiled",
+]

@@ -187,7 +187,7 @@ class _MujocoBatch:
     def run_window(
         self, controller: Any, damper: Any, *, first: int, every: int, check: int,
         limits: tuple[float, float], dt: float, q: np.ndarray, q_mid: np.ndarray,
-        u_cmd: np.ndarray, logs: np.ndarray,
+        u_cmd: np.ndarray, logs: np.ndarray, rows: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """A window of the lockstep loop, car after car, in one compiled call
         (:func:`sim.batch.kernels.mujoco_fuzzy_mr_window`; :meth:`fusable` cases).
@@ -203,6 +203,8 @@ class _MujocoBatch:
             q_mid: the road at each step's middle, (m, N, 4), m.
             u_cmd: the held commands, (N, 4), N (carried on).
             logs: command, force, current per step, (3, m, N, 4) (written).
+            rows: the record's rows of the window, (m + 1, N, width): rows 1 .. m
+                written (a view of the plant's record).
 
         Returns:
             Per car ``(step in the window, why)`` (why: 0 ran through, 1 not finite
@@ -217,7 +219,7 @@ class _MujocoBatch:
             self._flat, self._base, self._obs_maps, self._template, self._counters,
             self._kind_ids, controller._args, damper.params,
             (first, every, check, *limits), q, q_mid, self.alive, u_cmd, damper.current,
-            self.rows, self.obs, logs, stopped, before,
+            rows, self.obs, logs, stopped, before,
         )  # fmt: skip
         return stopped, before
 
@@ -363,7 +365,7 @@ class _LinearBatch:
     def run_window(
         self, controller: Any, damper: Any, *, first: int, every: int, check: int,
         limits: tuple[float, float], dt: float, q: np.ndarray, q_mid: np.ndarray,
-        u_cmd: np.ndarray, logs: np.ndarray,
+        u_cmd: np.ndarray, logs: np.ndarray, rows: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """:meth:`_MujocoBatch.run_window` on this plant
         (:func:`sim.batch.kernels.linear_fuzzy_mr_window`): the road enters at the
@@ -374,7 +376,7 @@ class _LinearBatch:
         self._window_kernel(
             self._natives, self._group, *self._maps, self._wheels, controller._args,
             damper.params, (first, every, check, *limits), q, self.alive, u_cmd,
-            damper.current, self.rows, self.obs, logs, stopped, before,
+            damper.current, rows, self.obs, logs, stopped, before,
         )  # fmt: skip
         return stopped, before
 
