@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import gc
 import importlib
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -35,7 +34,7 @@ from sim.outputs import (
     write_text,
 )
 from sim.progress import Progress
-from sim.resources import cores, software_versions
+from sim.resources import cores, gc_frozen, software_versions
 from sim.runner import Trajectory
 from sim.scenario import Scenario, simulate
 from sim.variants import VARIANTS
@@ -298,7 +297,7 @@ def _run_plans(
     names = list(VARIANTS)
     try:
         with contextlib.ExitStack() as stack:
-            stack.enter_context(_gc_frozen())
+            stack.enter_context(gc_frozen())  # the workers fork inside
             workers = [
                 stack.enter_context(Forked(functools.partial(_worker_runs, base, plan, out)))
                 for plan in plans[1:]
@@ -336,21 +335,6 @@ def _run_plans(
             remove_stale_temporaries(out / f"{name}.npz")
         raise
     return mujoco_runs, linear_runs
-
-
-@contextlib.contextmanager
-def _gc_frozen() -> Iterator[None]:
-    """The objects alive now out of the garbage collector's reach for the block.
-
-    Python's advice before a fork: no collection in a worker writes to the
-    inherited objects (copying their pages), and every full collection here
-    skips the ~10^5 objects of the imports.
-    """
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
 
 
 def _worker_runs(

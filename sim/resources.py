@@ -1,12 +1,16 @@
 """What this machine can hold and how it is used: cores, available memory (for up-front
-refusals), one BLAS thread; and the software its numbers came from."""
+refusals), one BLAS thread, the garbage collector's reach; and the software its
+numbers came from."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gc
 import os
 import platform
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 
@@ -68,6 +72,29 @@ def _blas_controller(modules: int) -> Any:
 NUMERICAL_PACKAGES = ("mujoco", "numpy", "scipy")
 """The packages a run's numbers depend on, beside Python (MuJoCo steps the car, numpy
 and SciPy do the linear model, the filters and the metrics)."""
+
+
+@contextlib.contextmanager
+def gc_frozen() -> Iterator[None]:
+    """The objects alive now out of the garbage collector's reach for the block
+    (``gc.freeze``), and back within it after, where this is the outermost such block.
+
+    A full collection walks every object alive: after the imports of a sweep or a
+    study (pandas, matplotlib, MuJoCo, Dask: 0.1-0.26 million objects) one takes
+    0.11-0.16 s, measured, and lands where it lands (in the last step of a sweep,
+    in a worker's case). Frozen, the imports' objects are skipped. It is also
+    Python's advice before a fork: no collection in a child writes to the objects
+    it inherited (copying their pages). A block inside another freezes what was
+    made since (a cluster's objects before its workers fork) and leaves the
+    unfreezing to the outer block.
+    """
+    outermost = gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        yield
+    finally:
+        if outermost:
+            gc.unfreeze()
 
 
 @functools.cache

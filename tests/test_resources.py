@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 import types
+import weakref
 
 import pytest
 
 from helpers import fresh_python
 from sim import resources
-from sim.resources import one_blas_thread
+from sim.resources import gc_frozen, one_blas_thread
 
 LATE_BLAS = """
 import json, sys
 import numpy
 from threadpoolctl import threadpool_info
-from sim.resources import one_blas_thread
+from sim.resources import gc_frozen, one_blas_thread
 assert "scipy" not in sys.modules  # sim.resources loads no SciPy
 
 with one_blas_thread():  # inspects what is loaded now: numpy's BLAS only
@@ -85,3 +87,42 @@ def test_the_software_versions_are_the_ones_imported() -> None:
         "numpy": numpy.__version__,
         "scipy": scipy.__version__,
     }
+
+
+class _Node:
+    """A cycle's member: only the cyclic collector frees it."""
+
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_frozen_objects_are_skipped_until_the_outermost_block_ends() -> None:
+    # A cycle made garbage before the block and one made inside it: a collection
+    # inside frees the second only (what it skips is the point: the imports' 10^5
+    # objects); an inner block freezes what was made since and leaves the thawing
+    # to the outer one; after the outer block the first cycle is collected too and
+    # nothing stays frozen, an exception or not.
+    gc.collect()
+    assert gc.get_freeze_count() == 0
+    before = _Node()
+    old = weakref.ref(before)
+    del before
+    with gc_frozen():
+        frozen = gc.get_freeze_count()
+        assert frozen > 0
+        _Node()  # garbage made since the outer freeze
+        with gc_frozen():
+            assert gc.get_freeze_count() > frozen
+        assert gc.get_freeze_count() > frozen  # the inner block did not thaw
+        inside = _Node()
+        new = weakref.ref(inside)
+        del inside
+        gc.collect()
+        assert old() is not None  # frozen: out of the collector's reach
+        assert new() is None  # made after the freezes: collected
+    gc.collect()
+    assert old() is None
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError), gc_frozen():
+        raise RuntimeError("a failure inside")
+    assert gc.get_freeze_count() == 0

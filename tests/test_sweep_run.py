@@ -7,6 +7,7 @@ and 1.5 s runs (``sweeps/smoke.toml``) so the whole module stays fast.
 from __future__ import annotations
 
 import functools
+import gc
 import os
 import signal
 import subprocess
@@ -104,6 +105,9 @@ def test_rerun_skips_completed_cases_and_force_recomputes_bit_identically(
 def test_in_process_and_on_workers_a_case_gives_the_same_bits(tmp_path, client, smoke) -> None:
     reports = [run_sweep(smoke, tmp_path / "here", workers=0, show_progress=False)]
     reports.append(run_sweep(smoke, tmp_path / "dask", client=client, show_progress=False))
+    assert gc.get_freeze_count() == 0  # the sweep froze the imports' objects, then thawed them
+    # The workers forked with them frozen, and keep them so (sim.resources.gc_frozen)
+    assert all(count > 10_000 for count in client.run(gc.get_freeze_count).values())
     here = pd.read_parquet(tmp_path / "here" / "results.parquet")
     dask = pd.read_parquet(tmp_path / "dask" / "results.parquet")
     assert here["worker"].nunique() == 1 and set(dask["worker"]) != set(here["worker"])

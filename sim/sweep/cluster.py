@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from models.errors import UserError
-from sim.resources import available_memory, cores
+from sim.resources import available_memory, cores, gc_frozen
 from sim.sweep.case import CaseFn, failed_row, run_cases, sweep_tasks
 from sim.sweep.grid import Case
 
@@ -135,23 +135,25 @@ def local_client(workers: int | None = None) -> Iterator[Any]:
             else "fork",
         }
     )
-    with (
-        settings,
-        LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,
-            # no dashboard; the scheduler's small HTTP server takes a free port
-            dashboard_address=":0",
-            scheduler_kwargs={"dashboard": False},
-            # Workers report failures through their tasks (recorded as failed rows);
-            # their own log lines would break the one-line output.
-            silence_logs=logging.CRITICAL,
-            preload=["sim.sweep.cluster"],  # imports the simulator at start; runs dask_setup
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    with settings, contextlib.ExitStack() as stack:
+        # The workers fork while the imports' objects (distributed's included) are
+        # frozen, and stay so in each worker: its collections skip them for good.
+        with gc_frozen():
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    # no dashboard; the scheduler's small HTTP server takes a free port
+                    dashboard_address=":0",
+                    scheduler_kwargs={"dashboard": False},
+                    # Workers report failures through their tasks (recorded as failed
+                    # rows); their own log lines would break the one-line output.
+                    silence_logs=logging.CRITICAL,
+                    preload=["sim.sweep.cluster"],  # imports the simulator; runs dask_setup
+                )
+            )
+        yield stack.enter_context(Client(cluster))
 
 
 @contextlib.contextmanager

@@ -11,6 +11,7 @@ from typing import Any
 
 from models.errors import UserError
 from sim.outputs import sigint_handler
+from sim.resources import gc_frozen
 from sim.sweep.case import BATCH_CASES, CaseFn, run_case, run_cases, sweep_tasks
 from sim.sweep.cluster import SchedulerLost, check_workers, dask_client, dask_rows
 from sim.sweep.grid import Case, Sweep
@@ -169,7 +170,9 @@ def run_sweep(
     if batch < 1:
         raise UserError(f"batch must be at least 1 case, got {batch}")
     prepare_writer()
-    with folder_lock(out_dir):
+    # gc_frozen: the imports' objects out of every collection of the sweep (its
+    # last table write met one of 0.16 s) and of its local workers'.
+    with folder_lock(out_dir), gc_frozen():
         return _run_locked(
             sweep,
             ResultStore(out_dir),
