@@ -44,7 +44,7 @@ class _MujocoBatch:
             the blocks of one batch (building one compiles a model).
         pool: ``MjData`` per template, shared between blocks that run one after
             the other (each is reset to the design pose first; making one costs
-            about 1.5 ms and 14 MB of address space).
+            about 1.5 ms and 14 MB of address space), the template's own first.
     """
 
     def __init__(
@@ -66,7 +66,9 @@ class _MujocoBatch:
         taken: dict[int, int] = {}
         self.datas = []
         for car in self.cars:
-            free = pool.setdefault(id(car), [])
+            # The template's own MjData first (the template never steps: one MjData
+            # fewer to make, 1.5 ms, a third of a single compiled run's set-up).
+            free = pool.setdefault(id(car), [car.data])
             k = taken[id(car)] = taken.get(id(car), -1) + 1
             if k == len(free):
                 free.append(mujoco.MjData(car.model))
