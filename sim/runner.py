@@ -36,6 +36,7 @@ import numpy as np
 from controllers.base import FLOAT_LAYOUT, Controller, CornerLaw, Observation
 from models.conventions import N_COORDS, N_CORNERS, WHEEL_COORDS, Coord
 from models.damper import CornerDamper, Damper
+from models.elements import STOP_STAGES
 from models.errors import UserError
 from models.linear import FullCarLinear
 from models.params import VehicleParams
@@ -271,6 +272,30 @@ at 1 ms) matched one at a tenth of the step to 3.5e-5 m of 0.05 m, and c_s = 1e6
 (``|lambda| dt`` = 17) diverges."""
 
 
+MAX_STOP_STEP = 1.0
+"""The largest ``omega dt`` a run accepts for a wheel on a travel stop at its stiffest
+(all :data:`models.elements.STOP_STAGES` stages engaged, with the suspension spring and
+the tyre, on the wheel's mass). At ``omega dt`` = 1 RK4 keeps 99.4 % of an
+oscillation's amplitude a step and its phase to 0.6 %; it is stable to 2.83. Measured
+on a 12 cm bump at 10 m/s, 1 ms against 0.25 ms: stops of 1e7 N/m a stage
+(``omega dt`` = 0.69) gave the peak stop force to 0.3 %, 3e7 (1.19) to 0.5 %, 1e8
+(2.17) 13 % low. The paper's car (1e5 N/m) has 0.09 at 1 ms: the wheel-hop mode's
+bound is always the tighter one with stops of its order."""
+
+
+@functools.lru_cache(maxsize=64)
+def _on_stop(params: VehicleParams) -> float:
+    """The angular frequency of the stiffest corner's wheel on a travel stop at its
+    stiffest, rad/s (0: no stop has a rate): ``sqrt((k_t + k_s + STOP_STAGES rate) /
+    m_wheel)``, with the stiffer of the bump and rebound stops (a wheel on its
+    rebound stop may have left the road: the tyre counted all the same, the safe side)."""
+    rate = max(params.bump_stop_rate, params.rebound_stop_rate)
+    if rate == 0.0:
+        return 0.0
+    stiffness = params.k_tyres + params.k_susp + STOP_STAGES * rate
+    return float(np.sqrt(stiffness / params.wheel_mass).max())
+
+
 _EXACT_DIVISORS = sorted(2**a * 5**b for a in range(20) for b in range(9))
 """``n`` for which 1 ms / n is a short decimal (2, 4, 5, 8, 10, ...)."""
 
@@ -309,13 +334,15 @@ def _fastest(params: VehicleParams) -> tuple[Any, float, str]:
 
 
 def check_timestep(params: VehicleParams, timestep: float) -> None:
-    """Refuse a timestep too coarse for the fastest mode (the wheel hop), or for the
-    fast root of an overdamped pair (heavy damping on a light wheel).
+    """Refuse a timestep too coarse for the fastest mode (the wheel hop), for the
+    fast root of an overdamped pair (heavy damping on a light wheel), or for a wheel
+    on a stiff travel stop.
 
     Raises:
         UserError: fewer than :data:`STEPS_PER_PERIOD` steps per period of
             the fastest mode, ``|lambda| dt`` above :data:`MAX_DECAY_STEP` for the
-            fastest real root, or a non-positive timestep.
+            fastest real root, ``omega dt`` above :data:`MAX_STOP_STEP` for a wheel
+            on a stop (:func:`_on_stop`), or a non-positive timestep.
     """
     if not (math.isfinite(timestep) and timestep > 0.0):
         raise UserError(f"timestep must be a positive number of seconds, got {timestep}")
@@ -337,6 +364,16 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
             f"timestep {timestep:g} s is too coarse for the damping of {source} "
             f"(a decay rate of {rate:.4g} 1/s, time constant {1 / rate:.3g} s): use at most "
             f"{_down(limit)}, or less damping"
+        )
+    # A stiff travel stop makes a wheel on it ring faster than any mode of the
+    # linear model (which has no stops): RK4's error grows past omega dt = 1.
+    omega = _on_stop(params)
+    if omega * timestep > MAX_STOP_STEP * (1 + 1e-9):
+        raise UserError(
+            f"timestep {timestep:g} s is too coarse for a wheel on its travel stop "
+            f"({STOP_STAGES} stages of {max(params.bump_stop_rate, params.rebound_stop_rate):g}"
+            f" N/m with the spring and the tyre: {omega:.4g} rad/s): use at most "
+            f"{_down(MAX_STOP_STEP / omega)}, or softer stops (bump_stop_rate, rebound_stop_rate)"
         )
 
 

@@ -484,6 +484,41 @@ def test_heavy_damping_needs_a_step_for_its_fast_root(params, monkeypatch) -> No
     assert max(crosscheck(a, b, settle=0.0).values()) < 2e-5
 
 
+def test_a_stiff_travel_stop_needs_a_step_for_the_wheel_on_it(params, monkeypatch) -> None:
+    """A wheel on a travel stop rings at sqrt((k_t + k_s + 4 rate) / m_wheel), faster
+    than any mode of the linear model (which has no stops): 88 rad/s on the paper's
+    car, far inside the wheel-hop bound, and 2170 rad/s with stops of 1e8 N/m a stage,
+    which 1 ms cannot follow. A 12 cm bump at 10 m/s against the same run at 0.125 ms:
+    at the refused 1 ms the peak stop force is 13 % low (bound: more than 5 %), at the
+    step the message advises it is within 0.1 % (measured 0.015 %)."""
+    import re
+
+    from sim.runner import _on_stop
+
+    corner = (params.k_tyres + params.k_susp + 4 * params.bump_stop_rate) / params.wheel_mass
+    assert _on_stop(params) == pytest.approx(np.sqrt(corner).max(), rel=1e-12)
+    check_timestep(params, 0.005)  # the wheel-hop bound's side of 5.74 ms: stops no bar
+    stiff = params.replace(bump_stop_rate=1e8, rebound_stop_rate=1e8)
+    with pytest.raises(ValueError, match=r"too coarse for a wheel on its travel stop") as e:
+        check_timestep(stiff, 0.001)
+    with pytest.raises(ValueError, match=r"travel stop \(4 stages of 1e\+08 N/m"):
+        check_timestep(params.replace(rebound_stop_rate=1e8), 0.001)  # either stop
+    advised = float(re.search(r"\(e\.g\. ([0-9.e-]+) s", str(e.value)).group(1))
+    check_timestep(stiff, advised)
+    bump = {"type": "bump", "height": 0.12, "length": 0.5, "speed": 10.0, "start": 0.2}
+
+    def peak_stop_force(dt: float) -> float:
+        s = Scenario(vehicle=stiff, road=bump, duration=0.8, settle=0.0, timestep=dt,
+                     control_rate=min(1000.0, 1.0 / dt))  # fmt: skip
+        return float(np.abs(simulate(s).stop_force).max())
+
+    fine = peak_stop_force(0.000125)
+    assert abs(peak_stop_force(advised) - fine) < 1e-3 * fine
+    with monkeypatch.context() as m:
+        m.setattr("sim.runner.check_timestep", lambda *_: None)  # as the check was
+        assert abs(peak_stop_force(0.001) - fine) > 0.05 * fine
+
+
 def test_trajectory_load_refuses_arrays_no_run_writes(params, tmp_path) -> None:
     """Every reader of a saved run (simulate's metrics, render, view) gets the shapes a
     run writes: an x cut to 3 columns, text, or a time that runs back is one line."""
