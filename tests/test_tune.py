@@ -250,10 +250,12 @@ def test_a_tiny_study_writes_every_output(reference) -> None:
     assert (out / "pareto.png").stat().st_size > 10_000
     text = (out / "tuning.md").read_text()
     assert "| skyhook |" in text and "holdout" in text
+    assert f"Made with {software_label()}." in text  # every trial says what it ran on
     # Class C and D roads on the linear engine: its tyres pull (the league shows how often).
     assert "**Outside the linear model's validity.**" in text
     league = (out / "league.md").read_text()
     assert "skyhook tuned (mr)" in league and "| passive |" in league
+    assert f"Made with {software_label()}." in league  # the holdout rows say what made them
     for name, number in report.picks.items():
         if number is None:
             assert not (out / "tuned" / f"{name}.toml").exists()

@@ -167,25 +167,33 @@ def software_sets(labels: Iterable[Any]) -> dict[str, int]:
     """The software rows were made with (their ``software`` values: Python, MuJoCo,
     numpy, SciPy) -> how many rows, in label order; rows that do not say (``None`` or
     NaN: written before it was recorded, or lost with their workers) are left out
-    (:func:`_software_lines` counts them)."""
+    (:func:`software_lines` counts them)."""
     return dict(sorted(Counter(v for v in labels if isinstance(v, str)).items()))
 
 
-def _cases(n: int) -> str:
-    return f"{n} case{'s' * (n != 1)}"
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' * (n != 1)}"
 
 
-def _software_lines(frame: Any) -> list[str]:
-    """The league's line on what made its rows: one set named, several flagged, and
-    the rows that do not say counted (a folder begun before rows said, then resumed)."""
-    sets = software_sets(frame.get("software", ()))
+def software_lines(labels: Sequence[Any], *, noun: str = "case") -> list[str]:
+    """A report's line on what made its rows (a blank line before it; none where no row
+    says): one set named, several flagged with their counts, and the rows that do not
+    say counted (a folder or study begun before rows said, then resumed).
+
+    Args:
+        labels: each row's :func:`sim.resources.software_label`, or ``None``/NaN.
+        noun: what a row is (``"case"``, ``"trial"``).
+    """
+    sets = software_sets(labels)
     if not sets:
         return []
-    silent = len(frame) - sum(sets.values())
-    unknown = f"; {_cases(silent)} {'does' if silent == 1 else 'do'} not say" if silent else ""
+    silent = len(labels) - sum(sets.values())
+    unknown = (
+        f"; {_count(silent, noun)} {'does' if silent == 1 else 'do'} not say" if silent else ""
+    )
     if len(sets) == 1:
         return ["", f"Made with {next(iter(sets))}{unknown}."]
-    listed = "; ".join(f"{label} ({_cases(n)})" for label, n in sets.items())
+    listed = "; ".join(f"{label} ({_count(n, noun)})" for label, n in sets.items())
     return [
         "",
         f"**Made with {len(sets)} different software sets**: {listed}{unknown}. Rows of "
@@ -210,7 +218,7 @@ def _markdown(frame: Any, ok: Any, table: Any, *, title: str) -> str:
         f"{', '.join(sorted(set(ok['engine'])))}, {_fmt(ok['duration'].max(), 'g')} s each; "
         f"ISO 8608 roads, classes {', '.join(classes)}, speed {speeds} m/s, seeds {seeds}. "
         "Each cell is a median over the road cases of that class.",
-        *_software_lines(frame),
+        *software_lines(list(frame.get("software", ()))),
         "",
         "## Comfort improvement over passive [%]",
         "",

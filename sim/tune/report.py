@@ -300,6 +300,8 @@ def holdout_rows(
                     "duration": tune.settings.duration,
                     "status": "ok",
                     "error": None,
+                    # where it ran (None: a result cached before results said)
+                    "software": result.get("software"),
                     **metrics,
                 }
             )
@@ -357,6 +359,8 @@ def tuning_markdown(
 ) -> str:
     """``tuning.md``: default against tuned, training against holdout roads, against
     passive; ``note`` (:func:`validity_note`) after the opening paragraph."""
+    from sim.sweep.league import software_lines
+
     s = tune.settings
     train = ", ".join(r.label for r in tune.train)
     holdout = ", ".join(r.label for r in tune.holdout)
@@ -369,6 +373,7 @@ def tuning_markdown(
         f"multi-objective TPE (seed {s.seed}, batches of {s.batch}). "
         f"Training roads ({len(tune.train)}): {train}.",
         f"Holdout roads ({len(tune.holdout)}), never seen by the optimiser: {holdout}.",
+        *software_lines(list(frame["software"]) if "software" in frame else [], noun="trial"),
         "",
         "Every number is against passive on the same roads, positive is better: comfort is "
         "`100 (1 - mean over the roads of Wk RMS / passive's on that road)`, road holding the "
