@@ -59,6 +59,20 @@ def test_a_row_file_that_parses_but_is_not_a_row_is_recomputed(tmp_path, tiny, c
     assert _strict(store.row_path(victim).read_text())["status"] == "ok"
 
 
+def test_a_folder_where_a_row_file_goes_is_refused_before_any_case_runs(tmp_path, tiny) -> None:
+    # Found only when the row was written, it stopped the sweep after its case ran.
+    ran = []
+    store = ResultStore(tmp_path)
+    store.row_path(tiny.cases[1].case_id).mkdir(parents=True)
+    with pytest.raises(UserError, match=r"'cases/[0-9a-f]+\.json' in it is a folder, not a file"):
+        run_sweep(tiny, tmp_path, workers=0, show_progress=False, case_fn=ran.append)
+    assert ran == [] and not store.table_path.exists()
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "cases").write_text("")
+    with pytest.raises(UserError, match=r"'cases' in it is a file, not a folder"):
+        run_sweep(tiny, tmp_path / "other", workers=0, show_progress=False)
+
+
 _HOLDER = """
 import sys, time
 from sim.sweep import folder_lock

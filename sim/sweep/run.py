@@ -191,6 +191,7 @@ def run_sweep(
 
 def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
     ids = [case.case_id for case in sweep.cases]
+    store.check_paths(ids)
     rows = {} if kw["force"] else store.load(ids)
     pending = [case for case in sweep.cases if rows.get(case.case_id, {}).get("status") != "ok"]
     if rows:

@@ -42,6 +42,21 @@ class ResultStore:
         """The row file of case ``cid``."""
         return self.case_dir / f"{cid}.json"
 
+    def check_paths(self, case_ids: Sequence[str]) -> None:
+        """Refuse a folder where a file of the sweep goes (``cases/`` a file, a row file
+        a folder) before any case runs: found only when writing, the sweep would stop
+        after computing the case.
+
+        Raises:
+            UserError: one line naming the folder and the path in it.
+        """
+        where = f"output folder {str(self.out_dir)!r}"
+        if self.case_dir.exists() and not self.case_dir.is_dir():
+            raise UserError(f"{where}: 'cases' in it is a file, not a folder")
+        for cid in case_ids:
+            if self.row_path(cid).is_dir():
+                raise UserError(f"{where}: 'cases/{cid}.json' in it is a folder, not a file")
+
     def load(self, case_ids: Sequence[str]) -> dict[str, dict[str, Any]]:
         """Rows already on disk for ``case_ids``.
 
