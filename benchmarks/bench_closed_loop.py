@@ -28,7 +28,8 @@ same command with ``--jobs 1`` (``reproduce_one_job_s``, best of 3: the
 baseline of the default ``--jobs``; ``reproduce_jobs_speedup`` the ratio), and
 ``reproduce_in_process_s``, the same work as one :func:`sim.reproduce.reproduce`
 call in this already-importing process (imports of the plotting libraries
-included the first time only).
+included the first time only; its fuzzy + MR runs compiled, as this process has
+the kernels loaded, where the command line's stay interpreted).
 """
 
 from __future__ import annotations

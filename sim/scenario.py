@@ -398,8 +398,8 @@ def _compiled_pays(steps: float, engine: str) -> bool:
 def _has_compiled_loop(scenario: Scenario, engine: str, controller: Any, damper: Any) -> bool:
     """Whether the batch's compiled window may run this (it checks the rest itself:
     :func:`sim.batch.loop.simulate_compiled`): the fuzzy controller through the MR
-    damper, parallel to the passive one, on MuJoCo (without tyre damping) or the
-    linear model."""
+    damper parallel to the passive one (``replace`` wraps the mode in another
+    type), on MuJoCo without tyre damping or on the linear model."""
     from controllers.fuzzy import FuzzyController  # made already: no import cost
 
     return (
@@ -433,8 +433,9 @@ def simulate(
             (for studies of controller variants that have no name; interpreted).
         damper: a damper-mode object to use instead of the scenario's (for
             example an MR damper with other device parameters; interpreted).
-        compiled: ``True``: the compiled loop from this run on where the run has
-            one; ``False``: the interpreted loop; ``None``: as above.
+        compiled: ``True``: the compiled loop, where the run has one (the kernels
+            then loaded, the process's later such runs take it too); ``False``:
+            the interpreted loop; ``None``: as above.
 
     Returns:
         A :class:`sim.runner.Trajectory`.

@@ -439,6 +439,12 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
     simulate(base.replace(name="tyre-linear", vehicle=damped), "linear")
     assert taken == [("mujoco", "mujoco", True), ("linear", "linear", True),
                      ("tyre-linear", "linear", True)]  # fmt: skip
+    # Where the batch finds its window is not one compiled call (no dgemv of numpy's
+    # to call, say), nothing runs there: the interpreted loop runs the car instead.
+    monkeypatch.setattr(plants._MujocoBatch, "fusable", lambda self, c, d: False)
+    unfused = base.replace(name="unfused")
+    _same_trajectory(simulate(unfused), simulate(unfused, compiled=False))
+    assert taken[-1] == ("unfused", "mujoco", False)
 
 
 @needs_dgemv
