@@ -240,7 +240,7 @@ _PLANTS = {"mujoco": plants._MujocoBatch, "linear": plants._LinearBatch}
 @needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_fused_window_equals_single_runs(monkeypatch, engine):
-    # A batch of only fuzzy + MR cars runs each window in one compiled call (MuJoCo
+    # A batch of only fuzzy + MR cars runs each window in compiled calls (MuJoCo
     # car after car, linear step after step): still each car's single run, bit for
     # bit, and its metrics in short windows those of the lockstep loop, bit for bit.
     calls: list[str] = []
@@ -394,6 +394,23 @@ def test_a_single_run_in_the_compiled_loop_is_the_interpreted_run(engine):
 
 @needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_a_long_compiled_run_is_cut_into_calls_a_ctrl_c_can_fall_between(monkeypatch, engine):
+    # The kernels hold the GIL: a signal waits for the call to return. 2.5 s at 1 kHz
+    # is three calls of at most FUSED_PART_STEPS (1000) steps; a batch of two cars
+    # the same three; each still the interpreted run, bit for bit.
+    calls: list[str] = []
+    _count_calls(monkeypatch, _PLANTS[engine], "run_window", calls)
+    s = _fuzzy_mr(2.5, engine)[1]
+    _same_trajectory(simulate(s, compiled=True), simulate(s, compiled=False))
+    assert len(calls) == 3 == -(-2500 // loop.FUSED_PART_STEPS)
+    pair = [s, s.replace(name="heavy", vehicle=_mixed(engine)[4].vehicle)]
+    for traj, one in zip(simulate_batch(pair), pair, strict=True):
+        _same_trajectory(traj, simulate(one, compiled=False))
+    assert len(calls) == 6
+
+
+@needs_dgemv
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_a_compiled_single_run_fails_as_the_interpreted_one(monkeypatch, engine):
     # A runaway limit that stops the car on the hill's flank: the same error with
     # the same words (time, coordinate, value) from both loops.
@@ -439,7 +456,7 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
     simulate(base.replace(name="tyre-linear", vehicle=damped), "linear")
     assert taken == [("mujoco", "mujoco", True), ("linear", "linear", True),
                      ("tyre-linear", "linear", True)]  # fmt: skip
-    # Where the batch finds its window is not one compiled call (no dgemv of numpy's
+    # Where the batch finds its window is not the compiled one (no dgemv of numpy's
     # to call, say), nothing runs there: the interpreted loop runs the car instead.
     monkeypatch.setattr(plants._MujocoBatch, "fusable", lambda self, c, d: False)
     unfused = base.replace(name="unfused")

@@ -51,12 +51,13 @@ loop over the MuJoCo cars and one stacked product per linear vehicle, the
 latter equal to rounding: 2e-13 relative, its MR current 4e-11). A linear car's
 step is one ``dgemv``: its matrix also gives the extensions and their rates
 (``LinearCar._step_ext_map``, as the single car steps). A lockstep group of
-only fuzzy controllers and MR dampers runs each window in one compiled call:
-on MuJoCo car after car, so each ``MjData`` stays in cache over the window; on
+only fuzzy controllers and MR dampers runs each window in compiled calls of up
+to ``FUSED_PART_STEPS`` (1000) steps, so that a Ctrl-C stops it within one:
+on MuJoCo car after car, so each ``MjData`` stays in cache over the part; on
 the linear plant step after step over all cars (no Python between the steps).
 
 :func:`simulate_compiled` runs one scenario as a batch of one, where its group
-is one compiled call a window: :func:`sim.scenario.simulate`'s compiled loop.
+runs in those compiled calls: :func:`sim.scenario.simulate`'s compiled loop.
 
 Why MuJoCo steps in a loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves

@@ -48,6 +48,12 @@ from sim.scenario import Scenario
 
 # --------------------------------------------------------------------------- the loop
 
+FUSED_PART_STEPS = 1000
+"""Most steps of one compiled call of a fused window: the kernels hold the GIL, so a
+Ctrl-C or a SIGTERM waits for the call to return, about 25 ms a MuJoCo car (a 10
+minute run in one call would not stop for 14 s). A part costs a Python call and,
+in a trajectory's window, a copy of its logs: well under 1 % of its steps."""
+
 
 def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) -> list[list[int]]:
     """Indices of the scenarios that can advance together (same engine, timestep,
@@ -113,9 +119,9 @@ def _run(
 
     ``shared`` holds what the blocks of one group reuse, one block after the
     other: MuJoCo models, their ``MjData`` and the roads. With ``fused_only``,
-    ``None`` (nothing run) where the group's windows are not one compiled call
-    each. ``report`` is called as ``report(step, steps)`` about 200 times, the
-    compiled calls then each a part of the window (the command line's progress).
+    ``None`` (nothing run) where the group's windows are not compiled calls.
+    ``report`` is called as ``report(step, steps)`` about 200 times, the compiled
+    calls then each that part of the run (the command line's progress).
     """
     first = scenarios[0]
     dt = first.timestep
@@ -166,7 +172,7 @@ def _run(
         alive[i] = False
 
     # One fuzzy controller and MR damper group of all cars (the paper's loop): each
-    # window in one compiled call (the plants' run_window: MuJoCo car after car, the
+    # window in compiled calls (the plants' run_window: MuJoCo car after car, the
     # linear plant step after step).
     fused = (
         len(ctl_groups) == 1 and len(dmp_groups) == 1
@@ -205,8 +211,9 @@ def _run(
                 if error is not None:
                     kill(i, error)
             obs = plant.obs
-            # The window in one compiled call, or in parts where progress is reported.
-            part = (hi - lo) if report is None else max(n // 200, 1)
+            # The window in compiled calls of FUSED_PART_STEPS, or about 200 parts of
+            # the run where progress is reported.
+            part = FUSED_PART_STEPS if report is None else max(n // 200, 1)
             for a in range(lo, hi if fused else lo, part):
                 b = min(hi, a + part)
                 r0 = a - lo  # the part's first row in the window
@@ -474,7 +481,7 @@ def simulate_compiled(
 ) -> Trajectory | None:
     """One scenario as :func:`sim.scenario.simulate` runs it, through the batch's compiled
     window (a batch of one): its trajectory, or ``None`` (nothing run) where its
-    loop is not one compiled call (:meth:`_MujocoBatch.fusable`: the fuzzy
+    loop is not the compiled one (:meth:`_MujocoBatch.fusable`: the fuzzy
     controller through the MR damper, parallel to the passive one, without tyre
     damping, where the kernels found numpy's ``dgemv``).
 
