@@ -365,6 +365,18 @@ def test_numba_is_imported_by_the_batch_only():
     fresh_python(code)
 
 
+def test_reproduce_never_imports_numba(tmp_path):
+    # Its fuzzy + MR runs (10 s on MuJoCo and on the linear model: 20,000 steps) stay
+    # under COMPILE_AFTER_STEPS: the command runs interpreted, as fast as it did.
+    code = (
+        "import sys\n"
+        "from sim.reproduce import reproduce\n"
+        f"reproduce({str(tmp_path)!r}, show_progress=False, jobs=1)\n"
+        "assert 'numba' not in sys.modules\n"
+    )
+    fresh_python(code, MUJOCO_GL="egl")
+
+
 def _same_trajectory(a, b) -> None:
     for name in FIELDS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
