@@ -368,25 +368,28 @@ before :func:`simulate` loads the compiled one (numba and its cached kernels:
 MuJoCo and 24 us on the linear model (``benchmarks/bench_closed_loop.py``), so
 40,000 steps (40 s of simulated time at 1 kHz) cost about that load."""
 
-_interpreted_steps = 0.0
+_interpreted_steps = 0
 """Steps of such runs this process has run interpreted so far (:func:`_compiled_pays`)."""
 
+_NO_COMPILED_LOOP: set[str] = set()
+"""Engines whose compiled window this process found it cannot run (no BLAS ``dgemv``
+that gives numpy's bits): their runs go straight to the interpreted loop instead of
+building the batch's plant first (a linear one costs 0.15 s) every time."""
 
-def _compiled_pays(steps: float, engine: str) -> bool:
+
+def _compiled_pays(steps: int, engine: str) -> bool:
     """Whether a run of ``steps`` steps that the compiled loop could run should take it.
 
-    Yes where the kernels are loaded already (a batch, or an earlier run, loaded
-    them), or where the interpreted steps of this process, this run's included,
-    would reach :data:`COMPILE_AFTER_STEPS` and the kernels' machine code is cached
-    (:func:`sim.batch.loop.compiled_loop_cached`: where it is not, the first load
-    compiles it, 2-7 s, once a machine): the ski-rental rule, which never costs
-    more than the load over the better choice made in hindsight. Otherwise the run
-    is interpreted, and counted.
+    Yes where the engine's window is cached as machine code
+    (:func:`sim.batch.loop.compiled_loop_cached`: where it is not, its first call
+    compiles it, 2-7 s, once a machine) and either the kernels are imported
+    already (a batch, or an earlier run, imported them) or the interpreted steps
+    of this process, this run's included, would reach :data:`COMPILE_AFTER_STEPS`:
+    the ski-rental rule, which never costs more than the load over the better
+    choice made in hindsight. Otherwise the run is interpreted, and counted.
     """
     global _interpreted_steps
-    if "sim.batch.kernels" in sys.modules:
-        return True
-    if _interpreted_steps + steps >= COMPILE_AFTER_STEPS:
+    if "sim.batch.kernels" in sys.modules or _interpreted_steps + steps >= COMPILE_AFTER_STEPS:
         from sim.batch.loop import compiled_loop_cached
 
         if compiled_loop_cached(engine):
@@ -444,29 +447,32 @@ def simulate(
         UserError: a bad engine name.
         SimulationDiverged: the run blew up.
     """
-    from sim.runner import progress_reporter, run
+    from sim.runner import progress_reporter, run, step_count
 
     engine = scenario.engine if engine is None else engine
-    meta = scenario.describe() | {"engine": engine}
     own = controller is None and damper is None
+    given_controller, given_damper = controller, damper
     if controller is None:
         controller = scenario.make_controller()
-    else:
-        meta["controller"] = getattr(controller, "name", type(controller).__name__)
-        meta["controller_options"] = {}
-    if damper is not None:
-        meta["damper"] = getattr(damper, "mode", type(damper).__name__)
     if damper is None:
         damper = scenario.make_damper(adds_to_passive=controller_adds(controller))
     if (
-        own and compiled is not False and _has_compiled_loop(scenario, engine, controller, damper)
-        and (compiled or _compiled_pays(scenario.duration / scenario.timestep, engine))
+        own and compiled is not False and engine not in _NO_COMPILED_LOOP
+        and _has_compiled_loop(scenario, engine, controller, damper)
+        and (compiled or _compiled_pays(step_count(scenario.duration, scenario.timestep), engine))
     ):  # fmt: skip
         from sim.batch.loop import simulate_compiled
 
         traj = simulate_compiled(scenario, engine, report=progress_reporter())
         if traj is not None:
             return traj
+        _NO_COMPILED_LOOP.add(engine)  # the plant found no native step: not again
+    meta = scenario.describe() | {"engine": engine}
+    if given_controller is not None:
+        meta["controller"] = getattr(controller, "name", type(controller).__name__)
+        meta["controller_options"] = {}
+    if given_damper is not None:
+        meta["damper"] = getattr(damper, "mode", type(damper).__name__)
     return run(
         make_plant(scenario, engine),
         controller,

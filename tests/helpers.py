@@ -87,3 +87,8 @@ def proc_stat(pid: int) -> list[str] | None:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     except (FileNotFoundError, ProcessLookupError):
         return None
+
+
+HILL = {"type": "bump", "height": 0.6, "length": 40.0, "speed": 20.0, "start": 0.1}
+"""A 0.6 m hill over 2 s: the car follows it, its suspension travel stays under 10 cm
+(MuJoCo), yet heave and wheels pass 0.5 m from their static heights."""

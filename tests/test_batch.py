@@ -3,11 +3,14 @@ where numpy's BLAS dgemv is found (else to rounding, 1e-12)."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from controllers.fuzzy import FuzzyController
-from helpers import fresh_python
+from helpers import HILL, fresh_python
 from models.damper import MRDamperMode
 from models.mr_damper import MRDamper, MRDamperParams
 from models.params import VehicleParams
@@ -284,11 +287,6 @@ def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
             np.testing.assert_array_equal(a.x, b.x)
 
 
-HILL = {"type": "bump", "height": 0.6, "length": 40.0, "speed": 20.0, "start": 0.1}
-"""A 0.6 m hill over 2 s: the car follows it, its suspension travel stays under 10 cm
-(MuJoCo), yet heave and wheels pass 0.5 m from their static heights."""
-
-
 @needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_the_runaway_test_measures_heave_and_wheels_from_the_road(monkeypatch, engine):
@@ -368,11 +366,15 @@ def test_numba_is_imported_by_the_batch_only():
 def test_reproduce_never_imports_numba(tmp_path):
     # Its fuzzy + MR runs (10 s on MuJoCo and on the linear model: 20,000 steps) stay
     # under COMPILE_AFTER_STEPS: the command runs interpreted, as fast as it did.
+    # (Counted, not only seen: with the window's machine code not cached numba would
+    # stay out whatever the count.)
     code = (
         "import sys\n"
+        "import sim.scenario as sc\n"
         "from sim.reproduce import reproduce\n"
         f"reproduce({str(tmp_path)!r}, show_progress=False, jobs=1)\n"
         "assert 'numba' not in sys.modules\n"
+        "assert sc._interpreted_steps == 20_000 < sc.COMPILE_AFTER_STEPS, sc._interpreted_steps\n"
     )
     fresh_python(code, MUJOCO_GL="egl")
 
@@ -399,7 +401,7 @@ def test_a_single_run_in_the_compiled_loop_is_the_interpreted_run(engine):
         with runner.reporting_progress(lambda k, n, calls=calls: calls.append((k, n))):
             _same_trajectory(simulate(s, compiled=True), interpreted)
         steps = len(interpreted.t)
-        assert 150 <= len(calls) <= 250
+        assert len(calls) == 200  # 400 steps in parts of 2 (n // 200)
         assert calls[-1] == (steps, steps)
         assert [k for k, _ in calls] == sorted({k for k, _ in calls})  # forwards only
 
@@ -443,8 +445,12 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
     # Once the kernels are loaded (here by importing them) every fuzzy + MR run of
     # the scenario's own making takes the compiled loop; other controllers or
     # dampers, objects passed in, compiled=False and a damped tyre on MuJoCo do not.
-    import sim.batch.kernels  # noqa: F401 (loaded: what a batch or an earlier run did)
+    import sim.scenario as sc
 
+    base = Scenario(controller="fuzzy", damper="mr", duration=0.1, settle=0.0)
+    for engine in ("mujoco", "linear"):  # the kernels loaded, each window's code cached
+        simulate(base, engine, compiled=True)  # (what a batch or an earlier run did)
+    monkeypatch.setattr(sc, "_NO_COMPILED_LOOP", set())
     taken = []
     real = loop.simulate_compiled
 
@@ -454,7 +460,6 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
         return out
 
     monkeypatch.setattr(loop, "simulate_compiled", spy)
-    base = Scenario(controller="fuzzy", damper="mr", duration=0.1, settle=0.0)
     simulate(base.replace(name="mujoco"))
     simulate(base.replace(name="linear"), "linear")
     simulate(base.replace(name="lumped"), "lumped")
@@ -474,6 +479,24 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
     unfused = base.replace(name="unfused")
     _same_trajectory(simulate(unfused), simulate(unfused, compiled=False))
     assert taken[-1] == ("unfused", "mujoco", False)
+    # ... and the process remembers: the next run builds no batch plant to learn it again.
+    simulate(unfused)
+    assert taken[-1] == ("unfused", "mujoco", False) and len(taken) == 4
+    assert {"mujoco"} == sc._NO_COMPILED_LOOP
+    # A window whose index is older than kernels.py is of an earlier source, which
+    # numba discards: not cached (its first call would compile it, 2-7 s).
+    source = Path(loop.__file__).with_name("kernels.py")
+    indexes = list(source.with_name("__pycache__").glob("kernels.linear_fuzzy_mr_window-*.nbi"))
+    times = [(i, i.stat().st_atime, i.stat().st_mtime) for i in indexes]
+    assert loop.compiled_loop_cached("linear")
+    try:
+        for index, _, _ in times:
+            os.utime(index, (source.stat().st_mtime - 10,) * 2)
+        assert not loop.compiled_loop_cached("linear")
+    finally:
+        for index, atime, mtime in times:
+            os.utime(index, (atime, mtime))
+    assert loop.compiled_loop_cached("linear")
 
 
 @needs_dgemv
@@ -500,7 +523,7 @@ def test_a_process_loads_the_compiled_loop_once_it_pays():
         "    seen.append('numba' in sys.modules)\n"
         "print(seen, sc._interpreted_steps)\n"
     )
-    assert fresh_python(code).split() == ["[False,", "False,", "True]", "2000.0"]
+    assert fresh_python(code).split() == ["[False,", "False,", "True]", "2000"]
     code = (
         "import sys\n"
         "import sim.scenario as sc\n"
@@ -517,7 +540,7 @@ def test_a_process_loads_the_compiled_loop_once_it_pays():
         "sc.simulate(sc.Scenario(controller='fuzzy', damper='mr', duration=2.5, settle=0.0))\n"
         "print('numba' in sys.modules, sc._interpreted_steps)\n"
     )
-    assert fresh_python(code).split() == ["False", "2500.0"]
+    assert fresh_python(code).split() == ["False", "2500"]
 
 
 @pytest.mark.parametrize("engine", ["linear", "mujoco", "lumped"])

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import sim  # noqa: F401  (registers the environment)
+from helpers import HILL
 from models.errors import UserError
 from sim.gym_env import ENV_ID, MRSuspensionEnv
 from sim.gym_vector import LinearBatch, MRSuspensionVectorEnv, PlantLoop
@@ -126,8 +127,7 @@ def test_a_diverged_car_restarts_alone_and_the_others_go_on():
 def test_a_car_over_a_hill_runs_on_in_both_environments(engine):
     """A 0.6 m hill lifts body and wheels past 0.5 m from their static heights: both
     environments measure them from the road, as the runner does, and run on."""
-    hill = {"type": "bump", "height": 0.6, "length": 40.0, "speed": 20.0, "start": 0.1}
-    options = {"engine": engine, "road": hill, "duration": 1.2, "settle": 0.0}
+    options = {"engine": engine, "road": HILL, "duration": 1.2, "settle": 0.0}
     venv, single = _make_vec(2, **options), MRSuspensionEnv(**options)
     venv.reset(seed=0)
     single.reset(seed=0)

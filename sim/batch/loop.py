@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,9 @@ FUSED_PART_STEPS = 1000
 """Most steps of one compiled call of a fused window: the kernels hold the GIL, so a
 Ctrl-C or a SIGTERM waits for the call to return, about 25 ms a MuJoCo car (a 10
 minute run in one call would not stop for 14 s). A part costs a Python call and,
-in a trajectory's window, a copy of its logs: well under 1 % of its steps."""
+in a trajectory's window, a copy of its logs: 2 % of a trajectory batch of 64
+linear cars of 10 s (0.581 s against 0.570 in one call, best of 6), nothing
+measurable on MuJoCo."""
 
 
 def lockstep_groups(scenarios: Sequence[Scenario], engine: str | None = None) -> list[list[int]]:
@@ -120,8 +123,9 @@ def _run(
     ``shared`` holds what the blocks of one group reuse, one block after the
     other: MuJoCo models, their ``MjData`` and the roads. With ``fused_only``,
     ``None`` (nothing run) where the group's windows are not compiled calls.
-    ``report`` is called as ``report(step, steps)`` about 200 times, the compiled
-    calls then each that part of the run (the command line's progress).
+    ``report`` is called as ``report(step, steps)`` after each compiled call, about
+    200 times a run, more for one past 200,000 steps (the command line's progress;
+    a group that is not fused reports nothing: only :func:`simulate_compiled` asks).
     """
     first = scenarios[0]
     dt = first.timestep
@@ -212,39 +216,42 @@ def _run(
                     kill(i, error)
             obs = plant.obs
             # The window in compiled calls of FUSED_PART_STEPS, or about 200 parts of
-            # the run where progress is reported.
-            part = FUSED_PART_STEPS if report is None else max(n // 200, 1)
-            for a in range(lo, hi if fused else lo, part):
-                b = min(hi, a + part)
-                r0 = a - lo  # the part's first row in the window
-                # A part of the logs is not contiguous: the kernel, compiled for
-                # contiguous logs, writes a buffer (compiling for both would take 7 s).
-                part_logs = logs[:, r0 : b - lo]
-                written = part_logs if part_logs.flags.c_contiguous else np.empty(part_logs.shape)
-                stopped, before = plant.run_window(
-                    ctl_groups[0][1], dmp_groups[0][1], first=a, every=every, check=CHECK_EVERY,
-                    limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q[r0 : b - lo + 1],
-                    q_mid=q_mid[r0 : b - lo], u_cmd=u_cmd, logs=written,
-                    rows=plant.rows[r0 : b - lo + 1],
-                )  # fmt: skip
-                if written is not part_logs:
-                    part_logs[...] = written
-                for i in np.flatnonzero(stopped[:, 1]):
-                    j, why = stopped[i]
-                    j += r0
-                    o = obs[i] if why == 1 else before[i]
-                    x, ext = o[_OBS["x"]], o[_OBS["ext"]]
-                    if why == 1:  # not finite at a control step, as below
-                        problem = _divergence(t_list[lo + j], x, ext, q[j, i], u_cmd[i], modes[i])
-                        kill(i, SimulationDiverged(problem or "the state became NaN"))
-                        continue
-                    problem = runaway_problem(times[lo + j], x, ext, q[j, i], logs[1, j, i],
-                                              modes[i], plant.warnings(i))  # fmt: skip
-                    kill(i, SimulationDiverged(problem))
-                if report is not None:
-                    report(b, n)
-                if not alive.any():
-                    break
+            # the run where progress is reported (no longer than that either).
+            part = FUSED_PART_STEPS if report is None else min(FUSED_PART_STEPS, max(n // 200, 1))
+            if fused:
+                for a in range(lo, hi, part):
+                    b = min(hi, a + part)
+                    r0 = a - lo  # the part's first row in the window
+                    # A part of the logs is not contiguous: the kernel, compiled for
+                    # contiguous logs, writes a buffer (compiling for both would take 7 s).
+                    part_logs = logs[:, r0 : b - lo]
+                    contiguous = part_logs.flags.c_contiguous
+                    written = part_logs if contiguous else np.empty(part_logs.shape)
+                    stopped, before = plant.run_window(
+                        ctl_groups[0][1], dmp_groups[0][1], first=a, every=every, check=CHECK_EVERY,
+                        limits=(RUNAWAY_EXTENSION, RUNAWAY_ANGLE), dt=dt, q=q[r0 : b - lo + 1],
+                        q_mid=q_mid[r0 : b - lo], u_cmd=u_cmd, logs=written,
+                        rows=plant.rows[r0 : b - lo + 1],
+                    )  # fmt: skip
+                    if written is not part_logs:
+                        part_logs[...] = written
+                    for i in np.flatnonzero(stopped[:, 1]):
+                        j, why = stopped[i]
+                        j += r0
+                        o = obs[i] if why == 1 else before[i]
+                        x, ext = o[_OBS["x"]], o[_OBS["ext"]]
+                        if why == 1:  # not finite at a control step, as below
+                            problem = _divergence(t_list[lo + j], x, ext, q[j, i], u_cmd[i],
+                                                  modes[i])  # fmt: skip
+                            kill(i, SimulationDiverged(problem or "the state became NaN"))
+                            continue
+                        problem = runaway_problem(times[lo + j], x, ext, q[j, i], logs[1, j, i],
+                                                  modes[i], plant.warnings(i))  # fmt: skip
+                        kill(i, SimulationDiverged(problem))
+                    if report is not None:
+                        report(b, n)
+                    if not alive.any():
+                        break
             for k in range(lo, hi if not fused else lo):
                 j = k - lo
                 if k % every == 0:
@@ -393,6 +400,12 @@ their whole duration (each car's ``MjData`` stays in cache; 1024 cars in lockste
 step about 20 % slower than one)."""
 
 
+def _new_shared() -> dict[str, dict]:
+    """What the blocks of one lockstep group share (:func:`_run`): the MuJoCo templates
+    and their ``MjData``, and the roads, each by key."""
+    return {"templates": {}, "datas": {}, "roads": {}}
+
+
 def _single(
     scenario: Scenario, engine: str, *, metrics: bool, settle: float | None, plants: dict
 ) -> Any:
@@ -451,7 +464,7 @@ def _dispatch(
         try:
             out = []
             block = MUJOCO_BLOCK if eng == "mujoco" else len(group)
-            shared: dict[str, dict] = {"templates": {}, "datas": {}, "roads": {}}
+            shared = _new_shared()
             for lo in range(0, len(group), block):
                 part = None if group_settle is None else group_settle[lo : lo + block]
                 out += _run(group[lo : lo + block], eng, metrics=metrics, settle=part,
@@ -470,10 +483,24 @@ def _dispatch(
 
 def compiled_loop_cached(engine: str) -> bool:
     """Whether the machine code of ``engine``'s compiled window is cached beside the
-    kernels (numba's index file in ``sim/batch/__pycache__``): loading it then costs
-    0.5-0.8 s a process; compiling it where it is not, 2-7 s, once a machine."""
-    folder = Path(__file__).with_name("__pycache__")
-    return any(folder.glob(f"kernels.{engine}_fuzzy_mr_window-*.nbi"))
+    kernels for this Python and this ``kernels.py``: loading it then costs 0.5-0.8 s
+    a process; compiling it where it is not, 2-7 s, once a machine.
+
+    numba's index file (``sim/batch/__pycache__/kernels.<window>-<line>.py<XY>.nbi``)
+    is rewritten whenever it compiles; one older than ``kernels.py`` is of an earlier
+    source, which numba discards (an edit, a pull). Where numba caches elsewhere
+    (``NUMBA_CACHE_DIR``, a read-only install) this says no, and only a batch, an
+    earlier run or ``compiled=True`` takes the compiled loop.
+    """
+    source = Path(__file__).with_name("kernels.py")
+    tag = f"py{sys.version_info.major}{sys.version_info.minor}"
+    stamp = source.stat().st_mtime
+    return any(
+        index.stat().st_mtime >= stamp
+        for index in source.with_name("__pycache__").glob(
+            f"kernels.{engine}_fuzzy_mr_window-*.{tag}.nbi"
+        )
+    )
 
 
 def simulate_compiled(
@@ -495,17 +522,14 @@ def simulate_compiled(
         report: called as ``report(step, steps)`` about 200 times (progress).
 
     Raises:
-        UserError: a bad timestep, or a record too large for memory.
+        UserError: a record too large for the memory available.
         SimulationDiverged: the run blew up.
     """
-    dt = scenario.timestep  # the interpreted run's checks, in its order
-    check_timestep(scenario.vehicle, dt)
-    n = step_count(scenario.duration, dt)
-    control_steps(dt, 1.0 / scenario.control_rate)
-    check_record_memory(n)
-    shared: dict[str, dict] = {"templates": {}, "datas": {}, "roads": {}}
-    out = _run([scenario], engine, metrics=False, settle=None, shared=shared, fused_only=True,
-               report=report)  # fmt: skip
+    # The scenario checked its timestep, duration and control rate when it was made;
+    # what the interpreted run checks beyond them is the memory its record needs.
+    check_record_memory(step_count(scenario.duration, scenario.timestep))
+    out = _run([scenario], engine, metrics=False, settle=None, shared=_new_shared(),
+               fused_only=True, report=report)  # fmt: skip
     if out is None:
         return None
     if isinstance(out[0], Exception):

@@ -178,7 +178,9 @@ class _MujocoBatch:
 
     def fusable(self, controller: Any, damper: Any) -> bool:
         """Whether :meth:`run_window` can run these (one stacked controller and damper
-        for all cars): the fuzzy controller and the MR damper, no tyre damping."""
+        for all cars): the fuzzy controller and the MR damper, no tyre damping
+        (``sim.scenario._has_compiled_loop`` asks the same of one scenario before
+        any plant is built: keep the two together)."""
         from sim.batch.stacked import StackedMR, _StackedFuzzy
 
         return (
