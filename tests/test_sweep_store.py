@@ -64,12 +64,12 @@ def test_a_folder_where_a_row_file_goes_is_refused_before_any_case_runs(tmp_path
     ran = []
     store = ResultStore(tmp_path)
     store.row_path(tiny.cases[1].case_id).mkdir(parents=True)
-    with pytest.raises(UserError, match=r"'cases/[0-9a-f]+\.json' in it is a folder, not a file"):
+    with pytest.raises(UserError, match=r"cases': '[0-9a-f]+\.json' in it is a folder, not a file"):
         run_sweep(tiny, tmp_path, workers=0, show_progress=False, case_fn=ran.append)
     assert ran == [] and not store.table_path.exists()
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "cases").write_text("")
-    with pytest.raises(UserError, match=r"'cases' in it is a file, not a folder"):
+    with pytest.raises(UserError, match=r"row folder .*other/cases' exists and is not a folder"):
         run_sweep(tiny, tmp_path / "other", workers=0, show_progress=False)
 
 

@@ -178,7 +178,8 @@ def _count(n: int, noun: str) -> str:
 def software_lines(labels: Sequence[Any], *, noun: str = "case") -> list[str]:
     """A report's line on what made its rows (a blank line before it; none where no row
     says): one set named, several flagged with their counts, and the rows that do not
-    say counted (a folder or study begun before rows said, then resumed).
+    say counted (rows of workers lost with their cases, or of a folder or study begun
+    before rows said, then resumed).
 
     Args:
         labels: each row's :func:`sim.resources.software_label`, or ``None``/NaN.

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from models.errors import UserError
-from sim.outputs import json_text, write_atomic, write_text
+from sim.outputs import check_output_folder, json_text, write_atomic, write_text
 from sim.sweep.case import is_row
 
 LOCK_NAME = ".sweep.lock"
@@ -43,19 +43,16 @@ class ResultStore:
         return self.case_dir / f"{cid}.json"
 
     def check_paths(self, case_ids: Sequence[str]) -> None:
-        """Refuse a folder where a file of the sweep goes (``cases/`` a file, a row file
-        a folder) before any case runs: found only when writing, the sweep would stop
-        after computing the case.
+        """Refuse a file where ``cases/`` goes, or a folder where a row file goes, before
+        any case runs (:func:`sim.outputs.check_output_folder`): found only when
+        writing, the sweep would stop after computing the case.
 
         Raises:
-            UserError: one line naming the folder and the path in it.
+            UserError: one line naming the path and the problem.
         """
-        where = f"output folder {str(self.out_dir)!r}"
-        if self.case_dir.exists() and not self.case_dir.is_dir():
-            raise UserError(f"{where}: 'cases' in it is a file, not a folder")
-        for cid in case_ids:
-            if self.row_path(cid).is_dir():
-                raise UserError(f"{where}: 'cases/{cid}.json' in it is a folder, not a file")
+        check_output_folder(
+            self.case_dir, what="row folder", files=[f"{cid}.json" for cid in case_ids]
+        )
 
     def load(self, case_ids: Sequence[str]) -> dict[str, dict[str, Any]]:
         """Rows already on disk for ``case_ids``.

@@ -373,7 +373,7 @@ def tuning_markdown(
         f"multi-objective TPE (seed {s.seed}, batches of {s.batch}). "
         f"Training roads ({len(tune.train)}): {train}.",
         f"Holdout roads ({len(tune.holdout)}), never seen by the optimiser: {holdout}.",
-        *software_lines(list(frame["software"]) if "software" in frame else [], noun="trial"),
+        *software_lines(list(frame.get("software", ())), noun="trial"),
         "",
         "Every number is against passive on the same roads, positive is better: comfort is "
         "`100 (1 - mean over the roads of Wk RMS / passive's on that road)`, road holding the "
