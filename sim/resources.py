@@ -86,15 +86,22 @@ def gc_frozen() -> Iterator[None]:
     Python's advice before a fork: no collection in a child writes to the objects
     it inherited (copying their pages). A block inside another freezes what was
     made since (a cluster's objects before its workers fork) and leaves the
-    unfreezing to the outer block.
+    unfreezing to the outer block (counted here, not read off ``gc``: a process forked
+    inside a block inherits that count, and its blocks never thaw what it inherited).
     """
-    outermost = gc.get_freeze_count() == 0
+    global _frozen_depth
+    _frozen_depth += 1
     gc.freeze()
     try:
         yield
     finally:
-        if outermost:
+        _frozen_depth -= 1
+        if _frozen_depth == 0:
             gc.unfreeze()
+
+
+_frozen_depth = 0
+"""How many :func:`gc_frozen` blocks this process is inside."""
 
 
 @functools.cache

@@ -284,16 +284,17 @@ bound is always the tighter one with stops of its order."""
 
 
 @functools.lru_cache(maxsize=64)
-def _on_stop(params: VehicleParams) -> float:
+def _on_stop(params: VehicleParams) -> tuple[float, float]:
     """The angular frequency of the stiffest corner's wheel on a travel stop at its
     stiffest, rad/s (0: no stop has a rate): ``sqrt((k_t + k_s + STOP_STAGES rate) /
     m_wheel)``, with the stiffer of the bump and rebound stops (a wheel on its
-    rebound stop may have left the road: the tyre counted all the same, the safe side)."""
+    rebound stop may have left the road: the tyre counted all the same, the safe
+    side); and that rate, N/m a stage."""
     rate = max(params.bump_stop_rate, params.rebound_stop_rate)
     if rate == 0.0:
-        return 0.0
+        return 0.0, rate
     stiffness = params.k_tyres + params.k_susp + STOP_STAGES * rate
-    return float(np.sqrt(stiffness / params.wheel_mass).max())
+    return float(np.sqrt(stiffness / params.wheel_mass).max()), rate
 
 
 _EXACT_DIVISORS = sorted(2**a * 5**b for a in range(20) for b in range(9))
@@ -367,12 +368,13 @@ def check_timestep(params: VehicleParams, timestep: float) -> None:
         )
     # A stiff travel stop makes a wheel on it ring faster than any mode of the
     # linear model (which has no stops): RK4's error grows past omega dt = 1.
-    omega = _on_stop(params)
+    # The check is of the vehicle, so a linear-engine run (no stops) is held to it too.
+    omega, rate = _on_stop(params)
     if omega * timestep > MAX_STOP_STEP * (1 + 1e-9):
         raise UserError(
             f"timestep {timestep:g} s is too coarse for a wheel on its travel stop "
-            f"({STOP_STAGES} stages of {max(params.bump_stop_rate, params.rebound_stop_rate):g}"
-            f" N/m with the spring and the tyre: {omega:.4g} rad/s): use at most "
+            f"({STOP_STAGES} stages of {rate:g} N/m with the spring and the tyre: "
+            f"{omega:.4g} rad/s): use at most "
             f"{_down(MAX_STOP_STEP / omega)}, or softer stops (bump_stop_rate, rebound_stop_rate)"
         )
 

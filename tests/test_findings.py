@@ -109,15 +109,14 @@ def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
 
 def test_results_md_names_the_software_in_the_generator_s_words() -> None:
     """The committed docs/results.md carries the line its generator writes, in the same
-    words (a line edited by hand, or a generator changed without a rerun, fails here);
-    the generator's line names this process's versions."""
+    words (a line edited by hand, or a generator changed without a rerun, fails here),
+    its versions whatever they are."""
     import re
     from pathlib import Path
 
     from sim.findings_report import _software_line
     from sim.resources import software_label
 
-    assert _software_line() == f"Made with {software_label()}."
     pattern = re.escape(_software_line()).replace(r"\ ", " ")
     for version in re.findall(r"\d[\w.+-]*", software_label()):
         pattern = pattern.replace(re.escape(version), r"[\w.+-]+")

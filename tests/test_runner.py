@@ -489,14 +489,20 @@ def test_a_stiff_travel_stop_needs_a_step_for_the_wheel_on_it(params, monkeypatc
     than any mode of the linear model (which has no stops): 88 rad/s on the paper's
     car, far inside the wheel-hop bound, and 2170 rad/s with stops of 1e8 N/m a stage,
     which 1 ms cannot follow. A 12 cm bump at 10 m/s against the same run at 0.125 ms:
-    at the refused 1 ms the peak stop force is 13 % low (bound: more than 5 %), at the
-    step the message advises it is within 0.1 % (measured 0.015 %)."""
+    at the refused 1 ms the peak stop force is 13 % low (bound: more than 10 %), at the
+    step the message advises it is within 0.05 % (measured 0.014 %: the bound leaves
+    3.5x for another platform's rounding at the stop's contact instants)."""
     import re
 
     from sim.runner import _on_stop
 
-    corner = (params.k_tyres + params.k_susp + 4 * params.bump_stop_rate) / params.wheel_mass
-    assert _on_stop(params) == pytest.approx(np.sqrt(corner).max(), rel=1e-12)
+    # The paper's rear corner is the stiffest: (240 + 15.73 + 4 x 100) kN/m on 85 kg is
+    # 87.83 rad/s by hand; the stiffer stop sets it, whichever of the two it is (the
+    # rebound's at 400 kN/m a stage: sqrt(1855.7 / 655.7) = 1.68 times that).
+    assert _on_stop(params) == (pytest.approx(87.83, abs=0.005), params.bump_stop_rate)
+    stiffer_rebound = params.replace(rebound_stop_rate=4 * params.bump_stop_rate)
+    assert _on_stop(stiffer_rebound)[0] == pytest.approx(1.6823 * 87.832, rel=1e-4)
+    assert _on_stop(params.replace(bump_stop_rate=0.0, rebound_stop_rate=0.0)) == (0.0, 0.0)
     check_timestep(params, 0.005)  # the wheel-hop bound's side of 5.74 ms: stops no bar
     stiff = params.replace(bump_stop_rate=1e8, rebound_stop_rate=1e8)
     with pytest.raises(ValueError, match=r"too coarse for a wheel on its travel stop") as e:
@@ -513,10 +519,10 @@ def test_a_stiff_travel_stop_needs_a_step_for_the_wheel_on_it(params, monkeypatc
         return float(np.abs(simulate(s).stop_force).max())
 
     fine = peak_stop_force(0.000125)
-    assert abs(peak_stop_force(advised) - fine) < 1e-3 * fine
+    assert abs(peak_stop_force(advised) - fine) < 5e-4 * fine
     with monkeypatch.context() as m:
         m.setattr("sim.runner.check_timestep", lambda *_: None)  # as the check was
-        assert abs(peak_stop_force(0.001) - fine) > 0.05 * fine
+        assert abs(peak_stop_force(0.001) - fine) > 0.1 * fine
 
 
 def test_trajectory_load_refuses_arrays_no_run_writes(params, tmp_path) -> None:
