@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from helpers import fresh_python
-from models.conventions import CORNERS
+from models.conventions import CORNERS, IS_FRONT
 from models.mjcf import NAMES
 from sim.render.gl import _LIBRARIES, _loadable
 from sim.render.scene import GROUND_PERIOD, RenderScene, frame_poses, frame_times
@@ -226,8 +226,10 @@ def test_render_pose_is_the_recorded_physics(short_run) -> None:
             np.testing.assert_allclose(wheel, exaggerate * traj.x[i, 3:], atol=1e-12)
             pads = data.mocap_pos[scene.model.body(NAMES.roads[0]).mocapid[0], 2]
             assert pads == pytest.approx(exaggerate * traj.road[i, 0], abs=1e-12)
-            ground = data.mocap_pos[scene.model.body("ground").mocapid[0], 2]
-            assert ground == poses.ground_z[k]  # the road's long waves lift the ground
+            ground = scene.model.body("ground").mocapid[0]
+            # the road's long waves lift the ground (its origin on the tilted plane)
+            x0, slope = poses.ground_x[k], poses.ground_slope[k]
+            assert data.mocap_pos[ground, 2] == poses.ground_z[k] + slope * x0
 
 
 def test_tyres_roll_on_the_moving_ground_without_skidding(short_run) -> None:
@@ -296,6 +298,68 @@ def test_the_ground_follows_a_hill_and_not_a_bump() -> None:
     front, rear = bump(3.0), bump(3.266)
     bumps = ground_level(t, np.stack([front, rear, front, rear], axis=1), times)
     assert bumps.max() == pytest.approx(1.25e-3, rel=1e-9)
+
+
+def test_the_ground_slopes_with_a_hill_under_both_axles() -> None:
+    """On the hill scenario's road (2 m over 120 m at 20 m/s, from the road model), the
+    posed road plane passes under every pad's bottom to within the 1 s window's
+    shortfall at the hill's crest and foot (4.5 cm), and at the steepest point tilts
+    by the hill's slope with the pads on it; one level under the four wheels (the
+    ground before) left them 7 cm off the road there."""
+    from models.params import VehicleParams
+    from sim.render.scene import ground_level
+    from sim.road import BumpRoad
+
+    params = VehicleParams()
+    height, length, speed, start = 2.0, 120.0, 20.0, 0.5
+    t = np.linspace(0.0, 8.0, 8001)
+    road = BumpRoad(params, height=height, length=length, speed=speed, start=start).heights(t)
+    times = frame_times(8.0, 30.0)
+    poses = frame_poses(t, np.zeros((len(t), 7)), road, times, params=params, speed=speed)
+    scene = RenderScene(params, width=64, height=64)
+    data = scene.new_data()
+    plane, pads = scene.model.geom("road").id, [scene.model.body(n).id for n in NAMES.roads]
+    ground = scene.model.body("ground").mocapid[0]
+
+    def gaps(k: int) -> np.ndarray:
+        """Each pad's bottom over the posed road plane at frame ``k``, m."""
+        scene.set_pose(data, poses, k)
+        origin, normal = data.geom_xpos[plane], data.geom_xmat[plane].reshape(3, 3)[:, 2]
+        out = []
+        for body in pads:
+            (px, py, pz), (ox, oy, oz) = data.xpos[body], origin
+            under = oz - (normal[0] * (px - ox) + normal[1] * (py - oy)) / normal[2]
+            out.append(pz - 0.06 - under)  # the 6 cm pad stands on the road plane
+        return np.array(out)
+
+    # A centred 1 s mean of the cosine h/2 (1 - cos(w t)) falls short of it by
+    # h/2 (1 - sin(w d) / (w d)) cos(w t), d = 0.5 s: 4.52 cm at the crest and foot.
+    w, d = 2 * np.pi * speed / length, 0.5
+    shortfall = height / 2 * (1 - np.sin(w * d) / (w * d))
+    every = np.array([gaps(k) for k in range(len(times))])
+    assert np.abs(every).max() == pytest.approx(shortfall, rel=2e-2)  # 1 ms samples, frames
+    # Steepest under the front wheels 30 m up (1.5 s in): their level is exact there
+    # (0.07 mm); the rear's, 0.133 s back, falls short by the shortfall times
+    # sin(w 0.133 s) = 0.139: 6.3 mm.
+    k = int(np.argmin(np.abs(times - (start + length / 4 / speed))))
+    front, rear = np.asarray(IS_FRONT), params.rear_delay(speed)
+    at_k = gaps(k)
+    assert np.abs(at_k[front]).max() < 1e-3
+    np.testing.assert_allclose(at_k[~front], -shortfall * np.sin(w * rear), rtol=3e-2)
+    # The tilt is the hill's slope pi h / L, less the rear's 6.3 mm over the 2.66 m
+    # wheelbase (4.5 %); the turned ground's angle is exactly atan(slope).
+    assert poses.ground_slope[k] == pytest.approx(np.pi * height / length, rel=6e-2)
+    angle = -2 * np.arcsin(data.mocap_quat[ground, 2])
+    assert angle == pytest.approx(np.arctan(poses.ground_slope[k]), rel=1e-12)
+    # One level under all four wheels misses each axle by about the slope times half
+    # the wheelbase, 7.0 cm (6.6 cm with the rear's shortfall halved): the pads below
+    # or above the road, where this plane leaves under a millimetre at the front.
+    level = ground_level(t, road, times[k : k + 1])[0]
+    under = np.interp(times[k], t, road[:, 0])  # the front-left pad's road
+    assert under - level == pytest.approx(
+        np.pi * height / length * (params.a + params.b) / 2 - shortfall * np.sin(w * rear) / 2,
+        rel=1e-2,
+    )
 
 
 def test_frame_times_cover_the_run() -> None:

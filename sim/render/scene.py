@@ -13,8 +13,9 @@ it deletes nothing), into a model that only draws:
 * the ground is a mocap body ``ground`` carrying grass, a two-lane road, lane
   marks and roadside posts; it slides backwards at the vehicle speed, modulo
   :data:`GROUND_PERIOD` (every pattern on it repeats over that length), and
-  rises and falls with the road's long waves (:data:`GROUND_FOLLOWS_S`): a hill
-  lifts the road under the car, a bump or the paper's sine moves the pads;
+  rises, falls and tilts with the road's long waves (:data:`GROUND_FOLLOWS_S`,
+  :func:`ground_plane`): a hill lifts the road under the car and slopes it as
+  the car climbs, a bump or the paper's sine moves the pads;
 * the road pads of the four-post rig get posts under them;
 * lights, shadows, fog and the cameras ``chase`` (three-quarter from behind),
   ``side`` and ``rear``, all following the chassis.
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from models.conventions import CORNERS, WHEEL_COORDS, Coord
+from models.conventions import CORNERS, IS_FRONT, WHEEL_COORDS, Coord
 from models.errors import UserError
 from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
@@ -46,12 +47,13 @@ import mujoco  # noqa: E402
 GROUND_PERIOD = 24.0
 """Length over which every pattern on the ground repeats, m: the ground shifts modulo it."""
 GROUND_FOLLOWS_S = 1.0
-"""The ground's height is the road's mean height under the four wheels averaged over
-this window, centred on the frame, s: it follows a hill (the top of
-``scenarios/hill_fuzzy_mr.toml``, 2 m over 6 s, to 4.5 cm) and not the paper's 2 Hz
-sine (2.7 mm of its 20 mm within a second of the run's start or end, where the
-window holds part of a period; 0.43 mm between) or a 5 cm bump (1.25 mm; 1.5 mm in
-the run's first second, whose mean the ground holds before it), which the pads show."""
+"""The ground's height under each axle is the road's mean height under its two wheels
+averaged over this window, centred on the frame, s (:func:`ground_plane`): it follows
+a hill (the top of ``scenarios/hill_fuzzy_mr.toml``, 2 m over 6 s, to 4.5 cm) and not
+the paper's 2 Hz sine (2.7 mm of its 20 mm within a second of the run's start or end,
+where the window holds part of a period; 0.43 mm between) or a 5 cm bump (1.25 mm;
+1.5 mm in the run's first second, whose mean the ground holds before it), which the
+pads show."""
 CAMERAS = NAMES.cameras
 """Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
 SHADOW_SIZE = 1024
@@ -372,7 +374,9 @@ class FramePoses:
         wheel_spin: wheel rotation about the axle, shape (n,).
         road: road pad heights (exaggerated), shape (n, 4).
         ground_x: ground offset along ``x`` (backwards, modulo the period), shape (n,).
-        ground_z: ground height (:data:`GROUND_FOLLOWS_S`, exaggerated), shape (n,).
+        ground_z: ground height under the CG (:func:`ground_plane`, exaggerated), shape (n,).
+        ground_slope: the ground's rise along ``x`` (:func:`ground_plane`,
+            exaggerated), shape (n,), m/m.
     """
 
     times: np.ndarray
@@ -383,6 +387,7 @@ class FramePoses:
     road: np.ndarray
     ground_x: np.ndarray
     ground_z: np.ndarray
+    ground_slope: np.ndarray
 
 
 def frame_times(duration: float, fps: float) -> np.ndarray:
@@ -428,6 +433,7 @@ def frame_poses(
     pos = np.zeros((len(times), 3))
     pos[:, 2] = params.ride_height + xi[:, Coord.HEAVE]
     distance = speed * times
+    ground_z, ground_slope = ground_plane(t, road, times, params=params)
     return FramePoses(
         times=times,
         chassis_pos=pos,
@@ -436,8 +442,37 @@ def frame_poses(
         wheel_spin=distance / params.wheel_radius,
         road=qi * exaggerate,
         ground_x=-np.mod(distance, GROUND_PERIOD),
-        ground_z=ground_level(t, road, times) * exaggerate,
+        ground_z=ground_z * exaggerate,
+        ground_slope=ground_slope * exaggerate,
     )
+
+
+def ground_plane(
+    t: np.ndarray, road: np.ndarray, times: np.ndarray, *, params: VehicleParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ground as a plane through the road's long waves: its height under the CG
+    and its slope along ``x`` at ``times``, from the :func:`ground_level` of the front
+    wheels and that of the rear wheels at their axles (``a`` ahead of the CG, ``b``
+    behind). A hill slopes the ground under a climbing car: both pads then sit on it
+    (one level through the four put the rear pads below the road and the front above
+    it, by the slope times half the wheelbase: 7.0 cm on the hill scenario's steepest
+    5.2 %). A bump or a sine moves neither level by more than millimetres.
+
+    Args:
+        t: sample times, shape (N,), s.
+        road: road heights under the wheels, shape (N, 4), m.
+        times: where the ground is wanted, shape (n,), s.
+        params: the vehicle (its axles).
+
+    Returns:
+        ``(height under the CG, m; slope, m/m)``, each of shape (n,).
+    """
+    front = np.asarray(IS_FRONT)
+    # Each axle's two wheels twice over: the level under the four is their mean.
+    level_front = ground_level(t, road[:, np.repeat(np.flatnonzero(front), 2)], times)
+    level_rear = ground_level(t, road[:, np.repeat(np.flatnonzero(~front), 2)], times)
+    slope = (level_front - level_rear) / (params.a + params.b)
+    return level_rear + slope * params.b, slope
 
 
 def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -506,7 +541,12 @@ class RenderScene:
         data.qpos[self._spin] = poses.wheel_spin[k]
         data.mocap_pos[self._road] = self._road_base
         data.mocap_pos[self._road, 2] += poses.road[k]
-        data.mocap_pos[self._ground] = (poses.ground_x[k], 0.0, poses.ground_z[k])
+        # The ground's origin slides along x; on the tilted plane through the height
+        # under the CG it lies slope * x higher, turned nose-up by atan(slope) about y.
+        x0, slope = poses.ground_x[k], poses.ground_slope[k]
+        half = -math.atan(slope) / 2.0  # a turn about +y lowers +x: minus to raise it
+        data.mocap_pos[self._ground] = (x0, 0.0, poses.ground_z[k] + slope * x0)
+        data.mocap_quat[self._ground] = (math.cos(half), 0.0, math.sin(half), 0.0)
         mujoco.mj_kinematics(self.model, data)
         mujoco.mj_comPos(self.model, data)  # subtree centres of mass: the trackcom cameras
         mujoco.mj_camlight(self.model, data)
