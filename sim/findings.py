@@ -122,7 +122,7 @@ class Study:
     iso_scenario: dict[str, Any] = dataclasses.field(default_factory=dict)
     paper: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     paper_clipped: dict[str, Any] = dataclasses.field(default_factory=dict)
-    mr_ablation: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    mr_ablation: dict[str, dict[int, dict[str, Any]]] = dataclasses.field(default_factory=dict)
     flipped: dict[str, Any] = dataclasses.field(default_factory=dict)
     bump: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     iso: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
@@ -156,7 +156,8 @@ MR_ABLATION: dict[str, dict[str, float]] = {
     "no off-state force": {"c0_off": 0.0, "fy_off": 0.0},
     "neither": {"tau": 0.0, "c0_off": 0.0, "fy_off": 0.0},
 }
-"""Skyhook through variants of the MR device on ISO class C: which loss is which."""
+"""Skyhook through variants of the MR device on every ISO class C road: which loss is
+which."""
 
 
 ISO_SEEDS = tuple(range(8))
@@ -185,7 +186,8 @@ def run_studies(
     """
     study = Study()
     n_iso = len(iso_seeds) * (len(IDEAL_ONLY) + 6 * (len(CONTROLLER_NAMES) - len(IDEAL_ONLY)))
-    progress = Progress(len(VARIANTS) + 3 + 3 + n_iso + len(MR_ABLATION), "results")
+    n_ablation = len(MR_ABLATION) * len(iso_seeds)
+    progress = Progress(len(VARIANTS) + 3 + 3 + n_iso + n_ablation, "results")
     base = paper_scenario(duration=duration)
     study.vehicle = base.vehicle
     study.paper_scenario = base.describe()
@@ -226,12 +228,13 @@ def run_studies(
                 metrics = trajectory_metrics(simulate(run), settle=iso.settle)
                 study.iso.setdefault(key, {})[seed] = metrics
                 progress.advance(f"ISO C seed {seed}: {key}")
-    iso0 = _iso_scenario(iso_seeds[0], duration).replace(controller="skyhook", damper="mr")
-    for label, changes in MR_ABLATION.items():
-        device = MRDamper(MRDamperParams(**changes))
-        traj = simulate(iso0, damper=MRDamperMode(device))
-        study.mr_ablation[label] = trajectory_metrics(traj, settle=iso0.settle)
-        progress.advance(f"MR ablation: {label}")
+    for seed in iso_seeds:
+        iso = _iso_scenario(seed, duration).replace(controller="skyhook", damper="mr")
+        for label, changes in MR_ABLATION.items():
+            device = MRDamperMode(MRDamper(MRDamperParams(**changes)))
+            metrics = trajectory_metrics(simulate(iso, damper=device), settle=iso.settle)
+            study.mr_ablation.setdefault(label, {})[seed] = metrics
+            progress.advance(f"MR ablation seed {seed}: {label}")
     if validity:
         from sim.validity import validity_study
 

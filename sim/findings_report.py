@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -50,14 +50,30 @@ def paired_gain(runs: Mapping[int, Mapping[str, Any]], passive: Mapping[int, Map
     so the interval says how far another draw of as many roads could move the
     mean (it is the spread of the roads, not of the model, which is deterministic).
     """
-    gains = [_gain(passive[seed][metric], runs[seed][metric]) for seed in runs]
-    mean = float(np.mean(gains))
-    if len(gains) < 2:
+    return _mean_ci([_gain(passive[seed][metric], runs[seed][metric]) for seed in runs])
+
+
+def paired_difference(runs: Mapping[int, Mapping[str, Any]], other: Mapping[int, Mapping[str, Any]],
+                      passive: Mapping[int, Mapping[str, Any]],
+                      metric: str = "body_acc_wk_rms") -> tuple[float, float]:  # fmt: skip
+    """Mean over seeds of how many points ``runs`` gains over passive beyond what
+    ``other`` gains on the same road, and its 95 % half-width (as :func:`paired_gain`)."""
+    return _mean_ci([
+        _gain(passive[seed][metric], runs[seed][metric])
+        - _gain(passive[seed][metric], other[seed][metric])
+        for seed in runs
+    ])  # fmt: skip
+
+
+def _mean_ci(values: Sequence[float]) -> tuple[float, float]:
+    """The mean and its 95 % half-width (Student's t; NaN for one value)."""
+    mean = float(np.mean(values))
+    if len(values) < 2:
         return mean, math.nan
     from scipy import stats
 
-    sem = float(np.std(gains, ddof=1)) / math.sqrt(len(gains))
-    return mean, float(stats.t.ppf(0.975, len(gains) - 1)) * sem
+    sem = float(np.std(values, ddof=1)) / math.sqrt(len(values))
+    return mean, float(stats.t.ppf(0.975, len(values) - 1)) * sem
 
 
 def _clearly(gain: float, half_width: float) -> int:
@@ -99,10 +115,13 @@ class Findings:
         ranking: keys by ``iso_gain``, best first.
         mr_worse: controllers whose ``clipped`` row gains on passive and whose ``mr``
             row is above passive beyond its 95 % interval.
-        ablation_gain: per MR-device variant, Wk gain over passive on seed
-            ``iso_seed0``, % (empty unless ``mr_worse``).
-        clipped_iso_gain: skyhook ``clipped`` Wk gain on that seed, %.
-        iso_seed0: the seed of the ablation.
+        ablation_gain: per MR-device variant, skyhook's Wk gain over passive and its
+            95 % half-width over the seeds (:func:`paired_gain`), % (empty unless
+            ``mr_worse``).
+        ablation_step: what each change of the device gains, points, with its 95 %
+            half-width (:func:`paired_difference`): ``no coil lag`` and ``no
+            off-state force`` over the device as modelled, ``neither`` over
+            skyhook's ``clipped`` row (the perfect semi-active damper).
         replace_mr: per controller, Wk gain of its ``mr`` row with the MR damper
             replacing the passive one, %.
     """
@@ -118,9 +137,8 @@ class Findings:
     iso_ci: dict[str, float]
     ranking: tuple[str, ...]
     mr_worse: tuple[str, ...]
-    ablation_gain: dict[str, float]
-    clipped_iso_gain: float | None
-    iso_seed0: int
+    ablation_gain: dict[str, tuple[float, float]]
+    ablation_step: dict[str, tuple[float, float]]
     replace_mr: dict[str, float]
 
 
@@ -140,15 +158,7 @@ def compute_findings(study: Study) -> Findings:
         if k.endswith("/mr")
         and _clearly(gains[k], paired[k][1]) < 0 < gains.get(k.replace("/mr", "/clipped"), -1)
     )
-    seed0 = next(iter(study.iso["passive"]))
-    passive_wk = study.iso["passive"][seed0]["body_acc_wk_rms"]
-    ablation: dict[str, float] = {}
-    clipped_iso = None
-    if mr_worse:
-        ablation = {
-            label: _gain(passive_wk, m["body_acc_wk_rms"]) for label, m in study.mr_ablation.items()
-        }
-        clipped_iso = _gain(passive_wk, study.iso["skyhook/clipped"][seed0]["body_acc_wk_rms"])
+    ablation, step = ablation_findings(study) if mr_worse else ({}, {})
     return Findings(
         paper_gain={name: improvement(p[name], p["passive"]) for name in p if name != "passive"},
         clipped_gain=improvement(study.paper_clipped, p["passive"])["body_acc_rms"],
@@ -162,10 +172,24 @@ def compute_findings(study: Study) -> Findings:
         ranking=tuple(sorted(gains, key=gains.get, reverse=True)),
         mr_worse=mr_worse,
         ablation_gain=ablation,
-        clipped_iso_gain=clipped_iso,
-        iso_seed0=seed0,
+        ablation_step=step,
         replace_mr={k.split("/")[0]: g for k, g in gains.items() if k.endswith("/mr/replace")},
     )
+
+
+def ablation_findings(
+    study: Study,
+) -> tuple[dict[str, tuple[float, float]], dict[str, tuple[float, float]]]:
+    """:attr:`Findings.ablation_gain` and :attr:`Findings.ablation_step` of ``study``."""
+    passive, runs = study.iso["passive"], study.mr_ablation
+    gain = {label: paired_gain(r, passive) for label, r in runs.items()}
+    modelled = runs["MR damper as modelled"]
+    step = {
+        "no coil lag": paired_difference(runs["no coil lag"], modelled, passive),
+        "no off-state force": paired_difference(runs["no off-state force"], modelled, passive),
+        "neither": paired_difference(runs["neither"], study.iso["skyhook/clipped"], passive),
+    }
+    return gain, step
 
 
 def render_markdown(study: Study, *, league_path: str | None = None) -> str:
@@ -424,30 +448,35 @@ def _replace_lines(found: Findings) -> list[str]:
 
 
 def _ablation_lines(study: Study, found: Findings) -> list[str]:
-    ablation = found.ablation_gain
     one = len(found.mr_worse) == 1
+    n = len(study.iso["passive"])
     lines = [
         "",
         f"Through the MR damper model, {', '.join(found.mr_worse)} "
         f"{'loses its' if one else 'lose their'} comfort gain and "
         f"end{'s' if one else ''} up below passive, beyond the roads' spread. Which "
-        f"property of the device costs it, for skyhook on seed {found.iso_seed0}:",
+        f"property of the device costs it, for skyhook on the same {n} roads:",
         "",
-        "| MR device | Wk RMS [m/s²] | vs passive (same road) |",
+        "| MR device | Wk RMS [m/s²] | vs passive (95 % CI) |",
         "|---|---|---|",
     ]
-    for label, m in study.mr_ablation.items():
-        lines.append(f"| {label} | {m['body_acc_wk_rms']:.3f} | {_change(ablation[label])} |")
-    lag = ablation["no coil lag"] - ablation["MR damper as modelled"]
-    off = ablation["no off-state force"] - ablation["MR damper as modelled"]
-    clipped_gain = found.clipped_iso_gain if found.clipped_iso_gain is not None else math.nan
+    for label, runs in study.mr_ablation.items():
+        wk = float(np.mean([m["body_acc_wk_rms"] for m in runs.values()]))
+        lines.append(f"| {label} | {wk:.3f} | {_change_ci(*found.ablation_gain[label])} |")
+
+    def points(key: str) -> str:
+        mean, half = found.ablation_step[key]
+        mean = round(mean, 1) + 0.0  # -0.04 reads 0.0, not -0.0
+        return f"{mean:.1f}" + ("" if math.isnan(half) else f" ± {half:.1f}")
+
     lines += [
         "",
-        f"Removing the {1e3 * MRDamperParams().tau:g} ms coil lag gains {lag:.1f} points of "
-        "comfort, removing the",
-        f"off-state (zero-current) force {off:.1f}; without both the device is within",
-        f"{abs(ablation['neither'] - clipped_gain):.1f} points of the "
-        "perfect semi-active damper. A faster coil and a lower off-state force, not a",
+        f"Road by road, removing the {1e3 * MRDamperParams().tau:g} ms coil lag gains "
+        f"{points('no coil lag')} points of comfort on average, removing the off-state "
+        f"(zero-current) force {points('no off-state force')}; without both, the device's "
+        "gain differs "
+        f"from the perfect semi-active damper's (`skyhook/clipped`) by "
+        f"{points('neither')} points. A faster coil and a lower off-state force, not a "
         "cleverer control law, are what the MR version of every law here needs first.",
     ]
     return lines

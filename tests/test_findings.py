@@ -3,13 +3,15 @@ statistics of the ISO road section."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from controllers.base import Observation
 from controllers.fuzzy import FuzzyController
 from sim.findings import SignFlipped, origin_slopes, small_signal
-from sim.findings_report import Findings, _change_ci, _replace_lines, paired_gain
+from sim.findings_report import Findings, _change_ci, _replace_lines, paired_difference, paired_gain
 from sim.metrics import trajectory_metrics
 from sim.reproduce import paper_scenario
 from sim.scenario import simulate
@@ -60,6 +62,14 @@ def _runs(wk_by_seed: dict[int, float]) -> dict[int, dict[str, float]]:
     return {seed: {"body_acc_wk_rms": wk} for seed, wk in wk_by_seed.items()}
 
 
+_NO_FINDINGS = Findings(
+    paper_gain={}, clipped_gain=0.0, passive_acc=0.0, project_acc=0.0, flipped_acc=0.0,
+    flipped_mr_acc=0.0, iso_means={}, iso_gain={}, iso_ci={}, ranking=(), mr_worse=(),
+    ablation_gain={}, ablation_step={}, replace_mr={},
+)  # fmt: skip
+"""Findings of nothing: a test replaces the fields its section reads."""
+
+
 def test_paired_gain_is_the_mean_seed_gain_with_a_student_t_interval() -> None:
     """Against scipy's own t interval of the per-road gains (computed here by hand)."""
     from scipy import stats
@@ -81,6 +91,58 @@ def test_paired_gain_is_the_mean_seed_gain_with_a_student_t_interval() -> None:
     assert single[0] == pytest.approx(10.0) and np.isnan(single[1])
 
 
+def test_paired_difference_is_the_mean_of_each_road_s_gain_difference() -> None:
+    """What one device variant gains over another, road by road, in points over the
+    same passive figure (the ablation's steps), against the gains worked here."""
+    from scipy import stats
+
+    passive = _runs({0: 0.50, 1: 0.60, 2: 0.40})
+    modelled = _runs({0: 0.55, 1: 0.63, 2: 0.44})  # 10, 5, 10 % higher
+    faster = _runs({0: 0.52, 1: 0.60, 2: 0.43})  # 4, 0, 7.5 % higher
+    steps = [6.0, 5.0, 2.5]  # points gained on each road
+    mean, half = paired_difference(faster, modelled, passive)
+    assert mean == pytest.approx(np.mean(steps), rel=1e-12)
+    low, high = stats.t.interval(0.95, 2, loc=np.mean(steps), scale=stats.sem(steps))
+    assert (mean - half, mean + half) == pytest.approx((low, high), rel=1e-12)
+    # the same step on every road: no spread; and a variant against itself: nothing
+    same = _runs({s: r["body_acc_wk_rms"] - 0.01 * passive[s]["body_acc_wk_rms"]
+                  for s, r in modelled.items()})  # fmt: skip
+    assert paired_difference(same, modelled, passive) == pytest.approx((1.0, 0.0), abs=1e-12)
+    assert paired_difference(modelled, modelled, passive) == (0.0, 0.0)
+
+
+def test_the_ablation_reads_every_road_paired_with_passive() -> None:
+    """The ablation's table and sentence from three roads: each variant's mean Wk RMS
+    and its paired gain, each step in points with its interval, worked here."""
+    from sim.findings import Study
+    from sim.findings_report import _ablation_lines, ablation_findings
+
+    study = Study()
+    study.iso = {
+        "passive": _runs({0: 0.50, 1: 0.60, 2: 0.40}),
+        "skyhook/clipped": _runs({0: 0.45, 1: 0.57, 2: 0.36}),  # 10, 5, 10 % lower
+        "skyhook/mr": _runs({0: 0.55, 1: 0.66, 2: 0.44}),  # 10 % higher on each road
+    }
+    study.mr_ablation = {
+        "MR damper as modelled": study.iso["skyhook/mr"],
+        "no coil lag": _runs({0: 0.52, 1: 0.63, 2: 0.42}),  # 4, 5, 5 % higher
+        "no off-state force": _runs({0: 0.53, 1: 0.63, 2: 0.42}),  # 6, 5, 5 % higher
+        "neither": _runs({0: 0.45, 1: 0.57, 2: 0.36}),  # the clipped row's figures
+    }
+    gain, step = ablation_findings(study)
+    found = dataclasses.replace(_NO_FINDINGS, mr_worse=("skyhook",), ablation_gain=gain,
+                                ablation_step=step)  # fmt: skip
+    text = "\n".join(_ablation_lines(study, found))
+    assert "for skyhook on the same 3 roads" in text
+    assert f"| MR damper as modelled | 0.550 | {_change_ci(-10.0, 0.0)} |" in text
+    assert gain["MR damper as modelled"] == pytest.approx((-10.0, 0.0), abs=1e-12)
+    assert step["neither"] == pytest.approx((0.0, 0.0), abs=1e-12)
+    lag = step["no coil lag"]
+    assert lag[0] == pytest.approx(np.mean([6.0, 5.0, 5.0]), rel=1e-12)
+    assert f"coil lag gains {lag[0]:.1f} ± {lag[1]:.1f} points" in text
+    assert "(`skyhook/clipped`) by 0.0 ± 0.0 points" in text
+
+
 def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
     """The replace verdict names as beating passive only the laws whose whole interval
     is lower, and says which ones straddle it."""
@@ -92,13 +154,12 @@ def test_a_law_beats_passive_only_where_its_interval_clears_zero() -> None:
         "worse/mr/replace": _runs({0: 0.55, 1: 0.66, 2: 0.61}),
     }
     paired = {key: paired_gain(runs, passive) for key, runs in study.items()}
-    found = Findings(
-        paper_gain={}, clipped_gain=0.0, passive_acc=0.0, project_acc=0.0, flipped_acc=0.0,
-        flipped_mr_acc=0.0, iso_means={}, iso_gain={k: g for k, (g, _) in paired.items()},
-        iso_ci={k: ci for k, (_, ci) in paired.items()}, ranking=(), mr_worse=(),
-        ablation_gain={}, clipped_iso_gain=None, iso_seed0=0,
+    found = dataclasses.replace(
+        _NO_FINDINGS,
+        iso_gain={k: g for k, (g, _) in paired.items()},
+        iso_ci={k: ci for k, (_, ci) in paired.items()},
         replace_mr={k.split("/")[0]: paired[k][0] for k in study if k.endswith("/replace")},
-    )  # fmt: skip
+    )
     assert paired["noisy/mr/replace"][0] > 0  # lower on the mean, and yet:
     text = "\n".join(_replace_lines(found))
     verdict = "clear beats passive through the MR damper beyond the roads' spread; noisy is within"
