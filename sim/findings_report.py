@@ -474,8 +474,7 @@ def _ablation_lines(study: Study, found: Findings) -> list[str]:
         f"Road by road, removing the {1e3 * MRDamperParams().tau:g} ms coil lag gains "
         f"{points('no coil lag')} points of comfort on average, removing the off-state "
         f"(zero-current) force {points('no off-state force')}; without both, the device's "
-        "gain differs "
-        f"from the perfect semi-active damper's (`skyhook/clipped`) by "
+        "gain differs from the perfect semi-active damper's (`skyhook/clipped`) by "
         f"{points('neither')} points. A faster coil and a lower off-state force, not a "
         "cleverer control law, are what the MR version of every law here needs first.",
     ]
