@@ -3,6 +3,7 @@ where numpy's BLAS dgemv is found (else to rounding, 1e-12)."""
 
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 
@@ -265,6 +266,45 @@ def test_fused_window_equals_single_runs(monkeypatch, engine):
         assert a.flat() == b.flat()
 
 
+LAWS = [  # every law of the compiled windows, with the options that pick a variant
+    ("fuzzy", {}), ("passive", {}), ("skyhook", {}), ("skyhook", {"variant": "on_off"}),
+    ("groundhook", {}), ("groundhook", {"variant": "on_off"}), ("hybrid", {"alpha": 0.3}),
+    ("add", {}), ("sh_add", {}),
+]  # fmt: skip
+
+
+@needs_dgemv
+@pytest.mark.parametrize("engine", ["linear", "mujoco"])
+def test_every_law_and_damper_mode_runs_fused_as_its_single_runs(monkeypatch, engine):
+    # Each law through each mode and topology, two cars a batch (two roads, two
+    # vehicles, one car with its gains changed): the windows' own arithmetic for each
+    # law (kernels._law_one) and mode (_damper_one) against the single runs', bit for
+    # bit; and the window did run every one of them.
+    assert [name for name, _ in LAWS] == [k.split()[0] for k in kernels.LAWS]
+    calls: list[str] = []
+    _count_calls(monkeypatch, _PLANTS[engine], "run_window", calls)
+    mixed = _mixed(engine, duration=0.3)
+    iso, bump, heavy = mixed[1].road, mixed[3].road, mixed[4].vehicle
+    for (law, options), damper, topology in itertools.product(
+        LAWS, kernels.DAMPERS, ("parallel", "replace")
+    ):
+        a = mixed[0].replace(name="a", controller=law, damper=damper, topology=topology,
+                             controller_options=options, road=iso)  # fmt: skip
+        b = a.replace(name="b", vehicle=heavy, road=bump)
+        what, before = f"{law} {options} {damper} {topology}", len(calls)
+        for s, traj in zip((a, b), simulate_batch([a, b]), strict=True):
+            single = simulate(s, compiled=False)
+            for name in FIELDS:
+                np.testing.assert_array_equal(getattr(traj, name), getattr(single, name),
+                                              err_msg=f"{what}: {name}")  # fmt: skip
+        assert len(calls) > before, f"{what}: not fused"
+    # A law the windows do not run (LQR), or two damper modes in one batch: interpreted.
+    before = len(calls)
+    simulate_batch([mixed[0].replace(controller="lqr", damper="ideal")])
+    simulate_batch([mixed[0].replace(damper="ideal"), mixed[0].replace(damper="mr")])
+    assert len(calls) == before
+
+
 @needs_dgemv
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_fused_window_fails_a_car_as_the_lockstep_loop(monkeypatch, engine):
@@ -486,7 +526,7 @@ def test_simulate_takes_the_compiled_loop_where_it_has_one(monkeypatch):
     # A window whose index is older than kernels.py is of an earlier source, which
     # numba discards: not cached (its first call would compile it, 2-7 s).
     source = Path(loop.__file__).with_name("kernels.py")
-    indexes = list(source.with_name("__pycache__").glob("kernels.linear_fuzzy_mr_window-*.nbi"))
+    indexes = list(source.with_name("__pycache__").glob("kernels.linear_window-*.nbi"))
     times = [(i, i.stat().st_atime, i.stat().st_mtime) for i in indexes]
     assert loop.compiled_loop_cached("linear")
     try:

@@ -18,9 +18,12 @@ numbers equal the reference's bit for bit (``tests/test_batch.py``):
   ``observe`` of N cars, through the BLAS ``dgemv`` numpy's ``dot`` calls;
 * :func:`mujoco_advance` -- :meth:`sim.mujoco_engine.MujocoCar.advance` and
   ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``;
-* :func:`mujoco_fuzzy_mr_window`, :func:`linear_fuzzy_mr_window` -- a window of
-  the lockstep loop (``sim.batch.loop``) of fuzzy + MR cars: the above, and the
-  runaway tests, in one call.
+* :func:`mujoco_window`, :func:`linear_window` -- a window of the lockstep loop
+  (``sim.batch.loop``) of cars under one control law (:data:`LAWS`: the fuzzy
+  controller, passive, skyhook, groundhook, hybrid, ADD, SH-ADD, each
+  :func:`_law_one` spelling out its ``controllers`` function) through one damper
+  mode (:data:`DAMPERS`: ``mr``, ``ideal``, ``clipped``, parallel or
+  ``replace``): the above, and the runaway tests, in one call.
 
 Where the reference branches, a kernel may compute each branch's expression and
 choose one (:func:`_fuzzy_one`'s triangles): the same operations on the chosen
@@ -323,6 +326,87 @@ def _mr_one(
     return i_new, -f if vg > 0.0 else f
 
 
+LAWS = {
+    "fuzzy": 0,
+    "passive": 1,
+    "skyhook": 2,
+    "skyhook on_off": 3,
+    "groundhook": 4,
+    "groundhook on_off": 5,
+    "hybrid": 6,
+    "add": 7,
+    "sh_add": 8,
+}
+"""The control laws a compiled window runs, by number (``sim.batch.stacked`` names them)."""
+_FUZZY, _PASSIVE, _SKY, _SKY_ON_OFF, _GROUND, _GROUND_ON_OFF, _HYBRID, _ADD, _SH_ADD = range(9)
+DAMPERS = {"mr": 0, "ideal": 1, "clipped": 2}
+"""The damper modes a compiled window runs, by number."""
+_MR, _IDEAL, _CLIPPED = range(3)
+if (tuple(LAWS.values()), tuple(DAMPERS.values())) != (tuple(range(9)), tuple(range(3))):
+    raise ImportError("sim.batch.kernels: LAWS and DAMPERS must number 0, 1, ... in order")
+
+
+@numba.njit(cache=True, inline="always")
+def _law_one(
+    kind: int, g: np.ndarray, o: np.ndarray, i: int, table: np.ndarray, anti: np.ndarray,
+    s: float, n: int,
+) -> float:  # fmt: skip
+    """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`) from the packed
+    observation ``o``, with the corner's gains ``g`` (3,): the operations of the
+    law's ``controllers`` function for that corner, in its order (``np.where``'s
+    untaken branch is not computed: it changes no bit of the taken one).
+
+    * ``fuzzy``: ``g = gx, gy, ku`` (:func:`fuzzy_force`; ``table`` .. ``n`` its surface);
+    * ``skyhook``, ``skyhook on_off``: ``g[0] = c_sky`` (``skyhook_force``);
+    * ``groundhook``, ``groundhook on_off``: ``g[0] = c_ground`` (``groundhook_force``);
+    * ``hybrid``: ``g = c_sky, c_ground, alpha`` (``HybridController.command``);
+    * ``add``: ``g[0] = c_on`` (``add_force``); ``sh_add``: ``g = c_on, alpha``
+      (``sh_add_force``); ``passive``: zero.
+    """
+    er = o[_EXT_RATE + i]
+    if kind == _FUZZY:
+        _, v = _fuzzy_one(o[_EXT + i] * g[0] + s, er * g[1] + s, table, anti, n)
+        return g[2] * v
+    bv, wv, ba = o[_BODY_VEL + i], o[_WHEEL_VEL + i], o[_BODY_ACC + i]
+    if kind == _SKY:
+        return -g[0] * bv if bv * er > 0.0 else 0.0
+    if kind == _SKY_ON_OFF:
+        return -g[0] * er if bv * er > 0.0 else 0.0
+    if kind == _GROUND:
+        return g[0] * wv if wv * er < 0.0 else 0.0
+    if kind == _GROUND_ON_OFF:
+        return -g[0] * er if wv * er < 0.0 else 0.0
+    if kind == _HYBRID:
+        sky = -g[0] * bv if bv * er > 0.0 else 0.0
+        ground = g[1] * wv if wv * er < 0.0 else 0.0
+        return g[2] * sky + (1.0 - g[2]) * ground
+    if kind == _ADD:
+        return -g[0] * er if ba * er > 0.0 else 0.0
+    if kind == _SH_ADD:
+        low = ba * ba <= g[1] * g[1] * bv * bv
+        on = bv * er > 0.0 if low else ba * er > 0.0
+        return -g[0] * er if on else 0.0
+    return 0.0  # passive
+
+
+@numba.njit(cache=True, inline="always")
+def _damper_one(
+    kind: int, adds: bool, c_passive: np.ndarray, mr: np.ndarray, c: int, i: int, u: float,
+    v: float, current: float,
+) -> tuple[float, float]:  # fmt: skip
+    """Car ``c``'s corner ``i``: the damper mode ``kind`` (:data:`DAMPERS`) realising the
+    demand ``u`` at the rate ``v``: the new coil current (NaN without a coil) and the
+    force. ``c_passive`` (N, 4) is not read unless ``adds``: topology ``replace`` of a
+    law whose output adds to the passive damper, whose demand is then
+    ``u - c_passive v`` (``ReplacingDamper``)."""
+    d = u - c_passive[c, i] * v if adds else u
+    if kind == _MR:
+        return _mr_one(mr, c, d, v, current)
+    if kind == _CLIPPED:
+        return math.nan, d * (d * v <= 0.0)  # a bool times a float, as numpy's
+    return math.nan, d  # ideal
+
+
 # --------------------------------------------------------------------------- plants
 
 
@@ -467,7 +551,7 @@ def _mujoco_step(
 
 
 @numba.njit(cache=True)
-def mujoco_fuzzy_mr_window(
+def mujoco_window(
     natives: tuple[int, bool, int],
     addresses: np.ndarray,
     sizes: np.ndarray,
@@ -479,8 +563,8 @@ def mujoco_fuzzy_mr_window(
     template: np.ndarray,
     counters: np.ndarray,
     kinds: np.ndarray,
-    fuzzy: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int],
-    mr: np.ndarray,
+    law: tuple[int, np.ndarray, np.ndarray, np.ndarray, float, int],
+    damper: tuple[int, bool, np.ndarray, np.ndarray],
     timing: tuple[int, int, int, float, float],
     q: np.ndarray,
     q_mid: np.ndarray,
@@ -493,12 +577,12 @@ def mujoco_fuzzy_mr_window(
     stopped: np.ndarray,
     before: np.ndarray,
 ) -> None:
-    """A window of steps of N MuJoCo cars under the fuzzy controller and MR dampers,
-    car after car (each car's ``MjData`` stays in cache over its window).
+    """A window of steps of N MuJoCo cars under one control law through one damper
+    mode, car after car (each car's ``MjData`` stays in cache over its window).
 
     Every step is the lockstep loop's (``sim.batch.loop``) for that car: the
-    controller every ``every`` steps (:func:`fuzzy_force`'s arithmetic), the
-    damper (:func:`mr_deliver`'s), the runaway test every ``check`` steps
+    controller every ``every`` steps (:func:`_law_one`), the damper
+    (:func:`_damper_one`), the runaway test every ``check`` steps
     before the step and MuJoCo's warnings after it, then :func:`mujoco_advance`'s
     step. A car whose observation is not finite at a control step, or that
     fails a test, stops there: ``stopped`` says where and why, ``before`` holds
@@ -509,15 +593,20 @@ def mujoco_fuzzy_mr_window(
         addresses, sizes, ctrl_at, mocap_at, obs_maps, template: as :func:`mujoco_advance`.
         flat, base: per car, whether the road pads' base height is zero, and it, (N,), (N, 4).
         counters, kinds: as :func:`mujoco_warned`.
-        fuzzy: ``gx, gy, ku`` (N, 4), the table and its flags, ``s``, ``n`` (:func:`fuzzy_force`).
-        mr: the dampers' parameters, (N, 7) (:func:`mr_deliver`).
+        law: the law's number (:data:`LAWS`), its gains (N, 4, 3) (:func:`_law_one`),
+            and the fuzzy table, its flags, ``s`` and ``n`` (:func:`fuzzy_force`;
+            unread by the other laws).
+        damper: the mode's number (:data:`DAMPERS`), whether the demand is
+            ``u - c_passive d'``, ``c_passive`` (N, 4), and the MR dampers'
+            parameters (N, 7) (:func:`mr_deliver`; unread by the other modes).
         timing: the window's first step index, the control and check periods in
             steps, and the runaway limits of the extension (m) and the angles (rad).
         q: the road at the window's step ends, (m + 1, N, 4), m: what the runaway
             test measures the heave and the wheels from (:func:`_coords_within`).
         q_mid: the road at each step's middle, (m, N, 4), m.
         alive: the cars to step, (N,).
-        u_cmd, current: the held command (N) and the coil currents (A), (N, 4) (carried on).
+        u_cmd, current: the held command (N) and the coil currents (A, NaN without a
+            coil), (N, 4) (carried on).
         rows: the record window, (m + 1, N, width) (rows 1 .. m written).
         obs: the packed observations, (N, 34) (carried on).
         logs: command, force, current per step, (3, m, N, 4) (written).
@@ -527,7 +616,8 @@ def mujoco_fuzzy_mr_window(
     """
     gemv, ilp64, step = natives
     k0, every, check, limit_ext, limit_angle = timing
-    gx, gy, ku, table, anti, s, n = fuzzy
+    kind, gains, table, anti, s, n = law
+    mode, adds, c_passive, mr = damper
     m = q_mid.shape[0]
     mocap = np.empty(4)
     for c in range(alive.shape[0]):
@@ -537,9 +627,9 @@ def mujoco_fuzzy_mr_window(
         o = obs[c]
         for j in range(m):
             k = k0 + j
-            # The fuzzy controller and the MR damper, as linear_fuzzy_mr_window's car step
-            # (written out in both windows: as one inlined numba helper taking the arrays
-            # it cost 150 ns more a car-step in the linear window, measured).
+            # The controller and the damper, as linear_window's car step (written out
+            # in both windows: as one inlined numba helper taking the arrays it cost
+            # 150 ns more a car-step in the linear window, measured).
             if k % every == 0:
                 finite = True
                 for i in range(o.shape[0]):
@@ -548,12 +638,11 @@ def mujoco_fuzzy_mr_window(
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
                 for i in range(N_CORNERS):
-                    _, v = _fuzzy_one(o[_EXT + i] * gx[c, i] + s,
-                                      o[_EXT_RATE + i] * gy[c, i] + s, table, anti, n)  # fmt: skip
-                    u_cmd[c, i] = ku[c, i] * v
+                    u_cmd[c, i] = _law_one(kind, gains[c, i], o, i, table, anti, s, n)
             ok = True
             for i in range(N_CORNERS):
-                current[c, i], f = _mr_one(mr, c, u_cmd[c, i], o[_EXT_RATE + i], current[c, i])
+                current[c, i], f = _damper_one(mode, adds, c_passive, mr, c, i, u_cmd[c, i],
+                                               o[_EXT_RATE + i], current[c, i])  # fmt: skip
                 logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
                 ok &= abs(f) < math.inf
             test = k % check == 0
@@ -572,14 +661,15 @@ def mujoco_fuzzy_mr_window(
 
 
 @numba.njit(cache=True)
-def linear_fuzzy_mr_window(
+def linear_window(
     natives: tuple[int, bool, int],
     group: np.ndarray,
     maps: np.ndarray,
     tb_maps: np.ndarray,
     wheels: np.ndarray,
-    fuzzy: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int],
-    mr: np.ndarray,
+    body: bool,
+    law: tuple[int, np.ndarray, np.ndarray, np.ndarray, float, int],
+    damper: tuple[int, bool, np.ndarray, np.ndarray],
     timing: tuple[int, int, int, float, float],
     q: np.ndarray,
     alive: np.ndarray,
@@ -591,22 +681,24 @@ def linear_fuzzy_mr_window(
     stopped: np.ndarray,
     before: np.ndarray,
 ) -> None:
-    """A window of steps of N linear cars under the fuzzy controller and MR dampers:
-    :func:`mujoco_fuzzy_mr_window` with :func:`linear_advance`'s step (the body-corner
-    rows not observed: the fuzzy controller reads none), step after step over all
-    cars (a car's record rows lie a step's whole row apart; one step's are contiguous).
+    """A window of steps of N linear cars under one control law through one damper
+    mode: :func:`mujoco_window` with :func:`linear_advance`'s step, step after step
+    over all cars (a car's record rows lie a step's whole row apart; one step's are
+    contiguous).
 
     Args:
         natives: :func:`natives`' ``dgemv`` address and integer width (the third unused).
-        group, maps, tb_maps, wheels: as :func:`linear_advance`.
-        fuzzy, mr, timing, alive, u_cmd, current, obs, logs, stopped, before: as
-            :func:`mujoco_fuzzy_mr_window`.
+        group, maps, tb_maps, wheels, body: as :func:`linear_advance` (``body``
+            False where the law reads no body-corner row: the fuzzy controller).
+        law, damper, timing, alive, u_cmd, current, obs, logs, stopped, before: as
+            :func:`mujoco_window`.
         q: the road at the window's step ends, (m + 1, N, 4), m.
         rows: the record window ``[s, x'']``, (m + 1, N, 21) (rows 1 .. m written).
     """
     gemv, ilp64 = natives[0], natives[1]
     k0, every, check, limit_ext, limit_angle = timing
-    gx, gy, ku, table, anti, s, n = fuzzy
+    kind, gains, table, anti, s, n = law
+    mode, adds, c_passive, mr = damper
     m = q.shape[0] - 1
     z = np.empty(2 * N_COORDS + 3 * N_CORNERS + maps.shape[1])
     for c in range(alive.shape[0]):
@@ -618,7 +710,7 @@ def linear_fuzzy_mr_window(
             if stopped[c, 1]:
                 continue
             o = obs[c]
-            # The fuzzy controller and the MR damper, as mujoco_fuzzy_mr_window's car step.
+            # The controller and the damper, as mujoco_window's car step.
             if control:
                 finite = True  # no early exit: a vector loop
                 for i in range(o.shape[0]):
@@ -627,12 +719,11 @@ def linear_fuzzy_mr_window(
                     stopped[c, 0], stopped[c, 1] = j, 1
                     continue
                 for i in range(N_CORNERS):
-                    _, v = _fuzzy_one(o[_EXT + i] * gx[c, i] + s,
-                                      o[_EXT_RATE + i] * gy[c, i] + s, table, anti, n)  # fmt: skip
-                    u_cmd[c, i] = ku[c, i] * v
+                    u_cmd[c, i] = _law_one(kind, gains[c, i], o, i, table, anti, s, n)
             ok = True
             for i in range(N_CORNERS):
-                current[c, i], f = _mr_one(mr, c, u_cmd[c, i], o[_EXT_RATE + i], current[c, i])
+                current[c, i], f = _damper_one(mode, adds, c_passive, mr, c, i, u_cmd[c, i],
+                                               o[_EXT_RATE + i], current[c, i])  # fmt: skip
                 logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
                 ok &= abs(f) < math.inf
             if test:
@@ -642,7 +733,7 @@ def linear_fuzzy_mr_window(
                 before[c] = o
             g = group[c]
             _linear_step(gemv, ilp64, rows[j, c], logs[1, j, c], q[j, c], q[j + 1, c],
-                         maps[g], tb_maps[g], wheels, False, z, rows[j + 1, c], o)  # fmt: skip
+                         maps[g], tb_maps[g], wheels, body, z, rows[j + 1, c], o)  # fmt: skip
             if test and not ok:
                 stopped[c, 0], stopped[c, 1] = j, 2
     for c in range(alive.shape[0]):

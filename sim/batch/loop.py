@@ -175,9 +175,10 @@ def _run(
         errors[i] = error
         alive[i] = False
 
-    # One fuzzy controller and MR damper group of all cars (the paper's loop): each
-    # window in compiled calls (the plants' run_window: MuJoCo car after car, the
-    # linear plant step after step).
+    # One controller group and one damper group of all cars, of a law and a mode the
+    # compiled windows run (plant.fusable: the paper's fuzzy + MR loop, skyhook through
+    # a clipped damper, ...): each window in compiled calls (the plants' run_window:
+    # MuJoCo car after car, the linear plant step after step).
     fused = (
         len(ctl_groups) == 1 and len(dmp_groups) == 1
         and isinstance(ctl_groups[0][0], slice) and isinstance(dmp_groups[0][0], slice)
@@ -497,9 +498,7 @@ def compiled_loop_cached(engine: str) -> bool:
     stamp = source.stat().st_mtime
     return any(
         index.stat().st_mtime >= stamp
-        for index in source.with_name("__pycache__").glob(
-            f"kernels.{engine}_fuzzy_mr_window-*.{tag}.nbi"
-        )
+        for index in source.with_name("__pycache__").glob(f"kernels.{engine}_window-*.{tag}.nbi")
     )
 
 
@@ -508,9 +507,10 @@ def simulate_compiled(
 ) -> Trajectory | None:
     """One scenario as :func:`sim.scenario.simulate` runs it, through the batch's compiled
     window (a batch of one): its trajectory, or ``None`` (nothing run) where its
-    loop is not the compiled one (:meth:`_MujocoBatch.fusable`: the fuzzy
-    controller through the MR damper, parallel to the passive one, without tyre
-    damping, where the kernels found numpy's ``dgemv``).
+    loop is not the compiled one (:meth:`_MujocoBatch.fusable`: a law and a damper
+    mode of the windows, without tyre damping, where the kernels found numpy's
+    ``dgemv``; :func:`sim.scenario.simulate` asks it of the fuzzy controller
+    through the MR damper only).
 
     The same steps in the same order with the same arithmetic as the interpreted
     loop (:func:`sim.runner.run`): the same trajectory bit for bit, and a run that

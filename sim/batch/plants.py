@@ -26,6 +26,26 @@ def _kernels() -> Any:
     return kernels
 
 
+def fused_pair(controller: Any, damper: Any) -> bool:
+    """Whether a compiled window runs this stacked controller through this stacked
+    damper: a law of ``sim.batch.kernels.LAWS`` (the fuzzy controller, passive,
+    skyhook, groundhook, hybrid, ADD, SH-ADD) and a mode of ``DAMPERS`` (``mr``,
+    ``ideal``, ``clipped``, parallel or ``replace``)."""
+    return getattr(controller, "law", None) is not None and (
+        getattr(damper, "fused_mode", None) is not None
+    )
+
+
+def _fused_args(controller: Any, damper: Any, dt: float, n: int) -> tuple[tuple, tuple, np.ndarray]:
+    """A compiled window's ``law`` and ``damper`` arguments, and the coil currents it
+    carries on (the MR damper's own array; a scratch of NaN for the other modes)."""
+    from sim.batch.kernels import DAMPERS, LAWS
+
+    name, *law = controller.fused_law()
+    mode, adds, c_passive, params, current = damper.fused_damper(dt, n)
+    return (LAWS[name], *law), (DAMPERS[mode], adds, c_passive, params), current
+
+
 class _MujocoBatch:
     """N MuJoCo cars: one ``MjModel`` per distinct vehicle, one ``MjData`` per car.
 
@@ -97,7 +117,7 @@ class _MujocoBatch:
             return
         self._natives = found
         self._kernel = kernels.mujoco_advance
-        self._window_kernel = kernels.mujoco_fuzzy_mr_window
+        self._window_kernel = kernels.mujoco_window
         template = np.empty(self.n, dtype=np.int64)
         for g, idx in enumerate(self.template_groups):
             template[idx] = g
@@ -178,15 +198,10 @@ class _MujocoBatch:
 
     def fusable(self, controller: Any, damper: Any) -> bool:
         """Whether :meth:`run_window` can run these (one stacked controller and damper
-        for all cars): the fuzzy controller and the MR damper, no tyre damping
-        (``sim.scenario._has_compiled_loop`` asks the same of one scenario before
-        any plant is built: keep the two together)."""
-        from sim.batch.stacked import StackedMR, _StackedFuzzy
-
-        return (
-            self.native and not self._tyre and type(controller) is _StackedFuzzy
-            and type(damper) is StackedMR
-        )  # fmt: skip
+        for all cars): a law and a damper mode of the compiled windows
+        (:func:`fused_pair`), no tyre damping (``sim.scenario._has_compiled_loop``
+        asks the same of one single run's fuzzy + MR before any plant is built)."""
+        return self.native and not self._tyre and fused_pair(controller, damper)
 
     def run_window(
         self, controller: Any, damper: Any, *, first: int, every: int, check: int,
@@ -194,10 +209,10 @@ class _MujocoBatch:
         u_cmd: np.ndarray, logs: np.ndarray, rows: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """A window of the lockstep loop, car after car, in one compiled call
-        (:func:`sim.batch.kernels.mujoco_fuzzy_mr_window`; :meth:`fusable` cases).
+        (:func:`sim.batch.kernels.mujoco_window`; :meth:`fusable` cases).
 
         Args:
-            controller, damper: the stacked fuzzy controller and MR damper of all cars.
+            controller, damper: the stacked controller and damper mode of all cars.
             first: the window's first step.
             every, check: the control and runaway-test periods, steps.
             limits: the runaway limits of the extension (m) and the angles (rad).
@@ -215,15 +230,14 @@ class _MujocoBatch:
             at a control step, 2 a runaway or a warning), (N, 2), and each car's
             observation before that step, (N, 34).
         """
-        damper._decay(dt)
+        law, damper_args, current = _fused_args(controller, damper, dt, self.n)
         stopped = np.zeros((self.n, 2), dtype=np.int64)
         before = np.zeros_like(self.obs)
         self._window_kernel(
             self._natives, self._addresses, self._sizes, self._ctrl_at, self._mocap_at,
             self._flat, self._base, self._obs_maps, self._template, self._counters,
-            self._kind_ids, controller._args, damper.params,
-            (first, every, check, *limits), q, q_mid, self.alive, u_cmd, damper.current,
-            rows, self.obs, logs, stopped, before,
+            self._kind_ids, law, damper_args, (first, every, check, *limits), q, q_mid,
+            self.alive, u_cmd, current, rows, self.obs, logs, stopped, before,
         )  # fmt: skip
         return stopped, before
 
@@ -333,7 +347,7 @@ class _LinearBatch:
         )
         if self.native:
             self._kernel = kernels.linear_advance
-            self._window_kernel = kernels.linear_fuzzy_mr_window
+            self._window_kernel = kernels.linear_window
             self._group = group
             self._maps = [np.stack([pair[k] for pair in maps]) for k in range(2)]
             self._wheels = np.arange(N_COORDS, dtype=np.int64)[WHEEL_COORDS]
@@ -361,10 +375,8 @@ class _LinearBatch:
 
     def fusable(self, controller: Any, damper: Any) -> bool:
         """Whether :meth:`run_window` can run these (one stacked controller and damper
-        for all cars): the fuzzy controller and the MR damper, on the native path."""
-        from sim.batch.stacked import StackedMR, _StackedFuzzy
-
-        return self.native and type(controller) is _StackedFuzzy and type(damper) is StackedMR
+        for all cars): :func:`fused_pair`, on the native path."""
+        return self.native and fused_pair(controller, damper)
 
     def run_window(
         self, controller: Any, damper: Any, *, first: int, every: int, check: int,
@@ -372,15 +384,15 @@ class _LinearBatch:
         u_cmd: np.ndarray, logs: np.ndarray, rows: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """:meth:`_MujocoBatch.run_window` on this plant
-        (:func:`sim.batch.kernels.linear_fuzzy_mr_window`): the road enters at the
-        step ends ``q`` (``q_mid`` unused)."""
-        damper._decay(dt)
+        (:func:`sim.batch.kernels.linear_window`): the road enters at the step ends
+        ``q`` (``q_mid`` unused)."""
+        law, damper_args, current = _fused_args(controller, damper, dt, self.n)
         stopped = np.zeros((self.n, 2), dtype=np.int64)
         before = np.zeros_like(self.obs)
         self._window_kernel(
-            self._natives, self._group, *self._maps, self._wheels, controller._args,
-            damper.params, (first, every, check, *limits), q, self.alive, u_cmd,
-            damper.current, rows, self.obs, logs, stopped, before,
+            self._natives, self._group, *self._maps, self._wheels, self.observe_body, law,
+            damper_args, (first, every, check, *limits), q, self.alive, u_cmd, current, rows,
+            self.obs, logs, stopped, before,
         )  # fmt: skip
         return stopped, before
 

@@ -44,6 +44,14 @@ STACKED_OPTIONS: dict[type, tuple[str, ...]] = {
 }
 """Controllers whose ``command`` broadcasts over (N, 4), and the attributes a batch stacks."""
 
+FusedLaw = tuple[str, np.ndarray, np.ndarray, np.ndarray, float, int]
+"""A stacked controller's ``law`` for a compiled window: its name in
+``sim.batch.kernels.LAWS``, gains (G, 4, 3), fuzzy table, its flags, ``s``, ``n``."""
+FusedDamper = tuple[str, bool, np.ndarray, np.ndarray, np.ndarray]
+"""A stacked damper's ``damper`` for a compiled window: its name in
+``sim.batch.kernels.DAMPERS``, ``adds``, ``c_passive`` (G, 4), MR parameters (G, 7),
+and the coil currents (G, 4) the window carries on."""
+
 _OBS = OBSERVATION_LAYOUT  # one packed observation row per car: (N, 34)
 _EXT, _EXT_RATE = _OBS["ext"], _OBS["ext_rate"]
 _N_OBS = OBSERVATION_PACKED_SIZE
@@ -75,6 +83,27 @@ def _controller_key(controller: Any) -> tuple:
     return (cls, fixed)
 
 
+_NO_TABLE, _NO_FLAGS = np.zeros(1), np.zeros(1, dtype=np.uint8)
+_NO_TABLE.flags.writeable = _NO_FLAGS.flags.writeable = False
+
+
+def _law(controller: Any) -> tuple[str, tuple[str, ...]] | None:
+    """The compiled windows' name of ``controller``'s law (``sim.batch.kernels.LAWS``)
+    and the attributes that are its gains, in the order the window reads them; None
+    for a controller no window runs (LQR, one with state, any other class)."""
+    kind = type(controller)
+    on_off = " on_off" if getattr(controller, "variant", "continuous") == "on_off" else ""
+    return {
+        PassiveController: ("passive", ()),
+        SkyhookController: ("skyhook" + on_off, ("c_sky",)),
+        GroundhookController: ("groundhook" + on_off, ("c_ground",)),
+        HybridController: ("hybrid", ("c_sky", "c_ground", "alpha")),
+        ADDController: ("add", ("c_on",)),
+        SHADDController: ("sh_add", ("c_on", "alpha")),
+        FuzzyController: ("fuzzy", ("_gx", "_gy", "_ku")),
+    }.get(kind)
+
+
 class _StackedController:
     """One controller object standing for G cars: its numeric options stacked."""
 
@@ -85,9 +114,23 @@ class _StackedController:
             values = np.stack([np.asarray(getattr(c, name), dtype=float) for c in controllers])
             setattr(self.obj, name, values[:, None] if values.ndim == 1 else values)
         self.n = len(controllers)
+        law = _law(first)
+        self.law: str | None = law[0] if law else None
+        """The compiled windows' name of the law (``sim.batch.kernels.LAWS``), or None."""
+        self._gains = law[1] if law else ()
 
     def reset(self) -> None:
         self.obj.reset()
+
+    def fused_law(self) -> FusedLaw:
+        """A compiled window's ``law`` argument, its number aside: the law's name, its
+        gains per car and corner (G, 4, 3), and a fuzzy surface (an empty one here:
+        only the fuzzy law reads it; read-only, as the fuzzy table is, so that every
+        law calls the one compiled signature)."""
+        gains = np.zeros((self.n, 4, 3))
+        for k, name in enumerate(self._gains):
+            gains[:, :, k] = np.broadcast_to(getattr(self.obj, name), (self.n, 4))
+        return self.law, gains, _NO_TABLE, _NO_FLAGS, 0.0, 2
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         u = self.obj.command(_observation(t, obs, road))
@@ -112,6 +155,10 @@ class _StackedFuzzy(_StackedController):
         from sim.batch.kernels import fuzzy_force  # numba: only here, not on import
 
         self._kernel = fuzzy_force
+
+    def fused_law(self) -> FusedLaw:
+        """:meth:`_StackedController.fused_law` with this table."""
+        return ("fuzzy", np.ascontiguousarray(np.stack(self._args[:3], axis=-1)), *self._args[3:])
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         e, ec = obs[:, _EXT], obs[:, _EXT_RATE]
@@ -173,6 +220,8 @@ class StackedMR:
     """
 
     mode = "mr"
+    fused_mode = "mr"
+    """The compiled windows' name of this mode (``sim.batch.kernels.DAMPERS``)."""
 
     def __init__(self, dampers: Sequence[MRDamperMode]) -> None:
         # Per car: the scalar path's corner_params, then coil_decay(dt, tau) (set by _decay).
@@ -193,6 +242,12 @@ class StackedMR:
             self._dt = dt
             self.params[:, 6] = [coil_decay(dt, tau) for tau in self.tau]
         return self.params[:, 6]
+
+    def fused_damper(self, dt: float, n: int) -> FusedDamper:
+        """A compiled window's ``damper`` argument, its number aside, and the coil
+        currents it carries on: ``mode, adds, c_passive, params, current``."""
+        self._decay(dt)
+        return "mr", False, np.zeros((n, 4)), self.params, self.current
 
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Forces and the new coil currents, each (G, 4), for demands ``u`` (N) at rates ``v``
@@ -230,9 +285,14 @@ class _StackedElementwise:
     def __init__(self, damper: Any) -> None:
         self.damper = damper
         self.mode = damper.mode
+        self.fused_mode = damper.mode
 
     def reset(self) -> None:
         self.damper.reset()
+
+    def fused_damper(self, dt: float, n: int) -> FusedDamper:
+        """:meth:`StackedMR.fused_damper` of this mode (no coil: its current is NaN)."""
+        return self.mode, False, np.zeros((n, 4)), np.zeros((n, 7)), np.full((n, 4), np.nan)
 
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, None]:
         return self.damper.deliver(u, v, dt)[0], None
@@ -263,9 +323,17 @@ class _StackedReplacing:
         self.inner = inner
         self.c_passive = np.stack([d.c_passive for d in dampers])
         self.adds_to_passive = dampers[0].adds_to_passive
+        self.fused_mode = getattr(inner, "fused_mode", None)
 
     def reset(self) -> None:
         self.inner.reset()
+
+    def fused_damper(self, dt: float, n: int) -> FusedDamper:
+        """The inner mode's :meth:`StackedMR.fused_damper`, on this topology's demand."""
+        mode, _, _, params, current = self.inner.fused_damper(dt, n)
+        # a writable copy: the windows are compiled for the parallel case's writable zeros
+        c_passive = np.array(np.broadcast_to(self.c_passive, (n, 4)), dtype=float)
+        return mode, self.adds_to_passive, c_passive, params, current
 
     def deliver(self, u: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, Any]:
         demand = u - self.c_passive * v if self.adds_to_passive else u
