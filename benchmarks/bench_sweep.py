@@ -66,8 +66,8 @@ same spell of the host as nearly as they can:
 Dask and the sweep's bookkeeping cost against the best two processes do with
 the same work.
 
-Run: ``python benchmarks/bench_sweep.py [--warm]`` (50-60 s on 2 cores; 10 s
-more with ``--warm``).
+Run: ``python benchmarks/bench_sweep.py [--warm]`` (30-35 s on 2 cores since the
+compiled windows run every law, 50-60 s before; ``--warm`` adds a sweep on the cluster).
 """
 
 from __future__ import annotations
@@ -98,7 +98,7 @@ SWEEP = {
         "speed": [20.0],
         "seed": [0],
     },
-}  # 4 x (1 + 3 x 3 + 1) = 44 MuJoCo cases of about 0.65 CPU seconds each
+}  # 4 x (1 + 3 x 3 + 1) = 44 MuJoCo cases of about 0.22 CPU seconds each (compiled windows)
 
 
 def _warm() -> int:

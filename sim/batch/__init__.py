@@ -51,13 +51,18 @@ loop over the MuJoCo cars and one stacked product per linear vehicle, the
 latter equal to rounding: 2e-13 relative, its MR current 4e-11). A linear car's
 step is one ``dgemv``: its matrix also gives the extensions and their rates
 (``LinearCar._step_ext_map``, as the single car steps). A lockstep group of
-only fuzzy controllers and MR dampers runs each window in compiled calls of up
+cars under one law of :data:`sim.batch.kernels.LAWS` (every controller but LQR)
+through one mode of ``DAMPERS`` (``mr``, ``ideal``, ``clipped``, parallel or
+``replace``) runs each window in compiled calls of up
 to ``FUSED_PART_STEPS`` (1000) steps, so that a Ctrl-C stops it within one:
 on MuJoCo car after car, so each ``MjData`` stays in cache over the part; on
 the linear plant step after step over all cars (no Python between the steps).
 
 :func:`simulate_compiled` runs one scenario as a batch of one, where its group
-runs in those compiled calls: :func:`sim.scenario.simulate`'s compiled loop.
+runs in those compiled calls: :func:`sim.scenario.simulate`'s compiled loop
+(which it takes for the fuzzy controller through the MR damper only: its
+ski-rental rule counts the steps that loop saves, and ``reproduce``'s other
+runs must not make it load numba).
 
 Why MuJoCo steps in a loop over ``MjData`` rather than through
 ``mujoco.rollout``: rollout's state is ``mjSTATE_FULLPHYSICS``, which leaves

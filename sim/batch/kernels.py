@@ -20,8 +20,8 @@ numbers equal the reference's bit for bit (``tests/test_batch.py``):
   ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``;
 * :func:`mujoco_window`, :func:`linear_window` -- a window of the lockstep loop
   (``sim.batch.loop``) of cars under one control law (:data:`LAWS`: the fuzzy
-  controller, passive, skyhook, groundhook, hybrid, ADD, SH-ADD, each
-  :func:`_law_one` spelling out its ``controllers`` function) through one damper
+  controller as :func:`fuzzy_force`; passive, skyhook, groundhook, hybrid, ADD,
+  SH-ADD, :func:`_law_one` spelling out each one's function) through one damper
   mode (:data:`DAMPERS`: ``mr``, ``ideal``, ``clipped``, parallel or
   ``replace``): the above, and the runaway tests, in one call.
 
@@ -347,59 +347,52 @@ if (tuple(LAWS.values()), tuple(DAMPERS.values())) != (tuple(range(9)), tuple(ra
 
 
 @numba.njit(cache=True, inline="always")
-def _law_one(
-    kind: int, g: np.ndarray, o: np.ndarray, i: int, table: np.ndarray, anti: np.ndarray,
-    s: float, n: int,
-) -> float:  # fmt: skip
-    """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`) from the packed
-    observation ``o``, with the corner's gains ``g`` (3,): the operations of the
+def _law_one(kind: int, g0: float, g1: float, g2: float, o: np.ndarray, i: int) -> float:
+    """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`, not ``fuzzy``:
+    the windows look its table up themselves, as :func:`fuzzy_force`) from the packed
+    observation ``o``, with the corner's gains ``g0, g1, g2``: the operations of the
     law's ``controllers`` function for that corner, in its order (``np.where``'s
     untaken branch is not computed: it changes no bit of the taken one).
 
-    * ``fuzzy``: ``g = gx, gy, ku`` (:func:`fuzzy_force`; ``table`` .. ``n`` its surface);
-    * ``skyhook``, ``skyhook on_off``: ``g[0] = c_sky`` (``skyhook_force``);
-    * ``groundhook``, ``groundhook on_off``: ``g[0] = c_ground`` (``groundhook_force``);
-    * ``hybrid``: ``g = c_sky, c_ground, alpha`` (``HybridController.command``);
-    * ``add``: ``g[0] = c_on`` (``add_force``); ``sh_add``: ``g = c_on, alpha``
+    * ``skyhook``, ``skyhook on_off``: ``g0 = c_sky`` (``skyhook_force``);
+    * ``groundhook``, ``groundhook on_off``: ``g0 = c_ground`` (``groundhook_force``);
+    * ``hybrid``: ``c_sky, c_ground, alpha`` (``HybridController.command``);
+    * ``add``: ``g0 = c_on`` (``add_force``); ``sh_add``: ``c_on, alpha``
       (``sh_add_force``); ``passive``: zero.
     """
-    er = o[_EXT_RATE + i]
-    if kind == _FUZZY:
-        _, v = _fuzzy_one(o[_EXT + i] * g[0] + s, er * g[1] + s, table, anti, n)
-        return g[2] * v
-    bv, wv, ba = o[_BODY_VEL + i], o[_WHEEL_VEL + i], o[_BODY_ACC + i]
+    er, bv, wv, ba = o[_EXT_RATE + i], o[_BODY_VEL + i], o[_WHEEL_VEL + i], o[_BODY_ACC + i]
     if kind == _SKY:
-        return -g[0] * bv if bv * er > 0.0 else 0.0
+        return -g0 * bv if bv * er > 0.0 else 0.0
     if kind == _SKY_ON_OFF:
-        return -g[0] * er if bv * er > 0.0 else 0.0
+        return -g0 * er if bv * er > 0.0 else 0.0
     if kind == _GROUND:
-        return g[0] * wv if wv * er < 0.0 else 0.0
+        return g0 * wv if wv * er < 0.0 else 0.0
     if kind == _GROUND_ON_OFF:
-        return -g[0] * er if wv * er < 0.0 else 0.0
+        return -g0 * er if wv * er < 0.0 else 0.0
     if kind == _HYBRID:
-        sky = -g[0] * bv if bv * er > 0.0 else 0.0
-        ground = g[1] * wv if wv * er < 0.0 else 0.0
-        return g[2] * sky + (1.0 - g[2]) * ground
+        sky = -g0 * bv if bv * er > 0.0 else 0.0
+        ground = g1 * wv if wv * er < 0.0 else 0.0
+        return g2 * sky + (1.0 - g2) * ground
     if kind == _ADD:
-        return -g[0] * er if ba * er > 0.0 else 0.0
+        return -g0 * er if ba * er > 0.0 else 0.0
     if kind == _SH_ADD:
-        low = ba * ba <= g[1] * g[1] * bv * bv
+        low = ba * ba <= g1 * g1 * bv * bv
         on = bv * er > 0.0 if low else ba * er > 0.0
-        return -g[0] * er if on else 0.0
+        return -g0 * er if on else 0.0
     return 0.0  # passive
 
 
 @numba.njit(cache=True, inline="always")
 def _damper_one(
-    kind: int, adds: bool, c_passive: np.ndarray, mr: np.ndarray, c: int, i: int, u: float,
-    v: float, current: float,
+    kind: int, adds: bool, c_passive: float, mr: np.ndarray, c: int, u: float, v: float,
+    current: float,
 ) -> tuple[float, float]:  # fmt: skip
-    """Car ``c``'s corner ``i``: the damper mode ``kind`` (:data:`DAMPERS`) realising the
+    """A corner of car ``c``: the damper mode ``kind`` (:data:`DAMPERS`) realising the
     demand ``u`` at the rate ``v``: the new coil current (NaN without a coil) and the
-    force. ``c_passive`` (N, 4) is not read unless ``adds``: topology ``replace`` of a
-    law whose output adds to the passive damper, whose demand is then
-    ``u - c_passive v`` (``ReplacingDamper``)."""
-    d = u - c_passive[c, i] * v if adds else u
+    force. With ``adds`` (topology ``replace`` of a law whose output adds to the
+    passive damper ``c_passive``) the demand is ``u - c_passive v``
+    (``ReplacingDamper``)."""
+    d = u - c_passive * v if adds else u
     if kind == _MR:
         return _mr_one(mr, c, d, v, current)
     if kind == _CLIPPED:
@@ -581,7 +574,10 @@ def mujoco_window(
     mode, car after car (each car's ``MjData`` stays in cache over its window).
 
     Every step is the lockstep loop's (``sim.batch.loop``) for that car: the
-    controller every ``every`` steps (:func:`_law_one`), the damper
+    controller every ``every`` steps (:func:`fuzzy_force`'s lookup or :func:`_law_one`;
+    the fuzzy lookup written apart and every gain read as a scalar: one helper for
+    all laws taking the corner's gains as an array cost the linear window 20 % more
+    a car-step, measured), the damper
     (:func:`_damper_one`), the runaway test every ``check`` steps
     before the step and MuJoCo's warnings after it, then :func:`mujoco_advance`'s
     step. A car whose observation is not finite at a control step, or that
@@ -593,9 +589,10 @@ def mujoco_window(
         addresses, sizes, ctrl_at, mocap_at, obs_maps, template: as :func:`mujoco_advance`.
         flat, base: per car, whether the road pads' base height is zero, and it, (N,), (N, 4).
         counters, kinds: as :func:`mujoco_warned`.
-        law: the law's number (:data:`LAWS`), its gains (N, 4, 3) (:func:`_law_one`),
-            and the fuzzy table, its flags, ``s`` and ``n`` (:func:`fuzzy_force`;
-            unread by the other laws).
+        law: the law's number (:data:`LAWS`), its gains (N, 4, 3) (the fuzzy
+            controller's ``gx, gy, ku`` as :func:`fuzzy_force`'s, the others'
+            :func:`_law_one`'s), and the fuzzy table, its flags, ``s`` and ``n``
+            (unread by the other laws).
         damper: the mode's number (:data:`DAMPERS`), whether the demand is
             ``u - c_passive d'``, ``c_passive`` (N, 4), and the MR dampers'
             parameters (N, 7) (:func:`mr_deliver`; unread by the other modes).
@@ -637,11 +634,18 @@ def mujoco_window(
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
-                for i in range(N_CORNERS):
-                    u_cmd[c, i] = _law_one(kind, gains[c, i], o, i, table, anti, s, n)
+                if kind == _FUZZY:
+                    for i in range(N_CORNERS):
+                        x = o[_EXT + i] * gains[c, i, 0] + s
+                        _, v = _fuzzy_one(x, o[_EXT_RATE + i] * gains[c, i, 1] + s, table, anti, n)
+                        u_cmd[c, i] = gains[c, i, 2] * v
+                else:
+                    for i in range(N_CORNERS):
+                        u_cmd[c, i] = _law_one(kind, gains[c, i, 0], gains[c, i, 1],
+                                               gains[c, i, 2], o, i)  # fmt: skip
             ok = True
             for i in range(N_CORNERS):
-                current[c, i], f = _damper_one(mode, adds, c_passive, mr, c, i, u_cmd[c, i],
+                current[c, i], f = _damper_one(mode, adds, c_passive[c, i], mr, c, u_cmd[c, i],
                                                o[_EXT_RATE + i], current[c, i])  # fmt: skip
                 logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
                 ok &= abs(f) < math.inf
@@ -718,11 +722,18 @@ def linear_window(
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     continue
-                for i in range(N_CORNERS):
-                    u_cmd[c, i] = _law_one(kind, gains[c, i], o, i, table, anti, s, n)
+                if kind == _FUZZY:
+                    for i in range(N_CORNERS):
+                        x = o[_EXT + i] * gains[c, i, 0] + s
+                        _, v = _fuzzy_one(x, o[_EXT_RATE + i] * gains[c, i, 1] + s, table, anti, n)
+                        u_cmd[c, i] = gains[c, i, 2] * v
+                else:
+                    for i in range(N_CORNERS):
+                        u_cmd[c, i] = _law_one(kind, gains[c, i, 0], gains[c, i, 1],
+                                               gains[c, i, 2], o, i)  # fmt: skip
             ok = True
             for i in range(N_CORNERS):
-                current[c, i], f = _damper_one(mode, adds, c_passive, mr, c, i, u_cmd[c, i],
+                current[c, i], f = _damper_one(mode, adds, c_passive[c, i], mr, c, u_cmd[c, i],
                                                o[_EXT_RATE + i], current[c, i])  # fmt: skip
                 logs[0, j, c, i], logs[1, j, c, i], logs[2, j, c, i] = u_cmd[c, i], f, current[c, i]
                 ok &= abs(f) < math.inf
