@@ -577,10 +577,9 @@ def mujoco_window(
     controller every ``every`` steps (:func:`fuzzy_force`'s lookup or :func:`_law_one`;
     the fuzzy lookup written apart and every gain read as a scalar: one helper for
     all laws taking the corner's gains as an array cost the linear window 20 % more
-    a car-step, measured), the damper
-    (:func:`_damper_one`), the runaway test every ``check`` steps
-    before the step and MuJoCo's warnings after it, then :func:`mujoco_advance`'s
-    step. A car whose observation is not finite at a control step, or that
+    a car-step, measured), the damper (:func:`_damper_one`), the runaway test every
+    ``check`` steps before the step and MuJoCo's warnings after it, then
+    :func:`mujoco_advance`'s step. A car whose observation is not finite at a control step, or that
     fails a test, stops there: ``stopped`` says where and why, ``before`` holds
     its observation before that step, and the loop words the error.
 
