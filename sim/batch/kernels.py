@@ -19,11 +19,12 @@ numbers equal the reference's bit for bit (``tests/test_batch.py``):
 * :func:`mujoco_advance` -- :meth:`sim.mujoco_engine.MujocoCar.advance` and
   ``observe`` of N cars, through MuJoCo's own ``mj_step`` and that ``dgemv``;
 * :func:`mujoco_window`, :func:`linear_window` -- a window of the lockstep loop
-  (``sim.batch.loop``) of cars under one control law (:data:`LAWS`: the fuzzy
-  controller as :func:`fuzzy_force`; passive, skyhook, groundhook, hybrid, ADD,
-  SH-ADD, :func:`_law_one` spelling out each one's function) through one damper
-  mode (:data:`DAMPERS`: ``mr``, ``ideal``, ``clipped``, parallel or
-  ``replace``): the above, and the runaway tests, in one call.
+  (``sim.batch.loop``) of cars under one control law (:data:`LAWS`,
+  :func:`_command_one`: the fuzzy controller as :func:`fuzzy_force`; passive,
+  skyhook, groundhook, hybrid, ADD, SH-ADD, :func:`_law_one` spelling out each
+  one's function) through one damper mode (:data:`DAMPERS`: ``mr``, ``ideal``,
+  ``clipped``, parallel or ``replace``): the above, and the runaway tests, in
+  one call.
 
 Where the reference branches, a kernel may compute each branch's expression and
 choose one (:func:`_fuzzy_one`'s triangles): the same operations on the chosen
@@ -347,9 +348,23 @@ if (tuple(LAWS.values()), tuple(DAMPERS.values())) != (tuple(range(9)), tuple(ra
 
 
 @numba.njit(cache=True, inline="always")
+def _command_one(
+    kind: int, g0: float, g1: float, g2: float, o: np.ndarray, i: int, table: np.ndarray,
+    anti: np.ndarray, s: float, n: int,
+) -> float:  # fmt: skip
+    """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`): the fuzzy
+    controller's lookup (:func:`fuzzy_force`'s, ``g0, g1, g2 = gx, gy, ku``) or
+    :func:`_law_one`."""
+    if kind == _FUZZY:
+        _, v = _fuzzy_one(o[_EXT + i] * g0 + s, o[_EXT_RATE + i] * g1 + s, table, anti, n)
+        return g2 * v
+    return _law_one(kind, g0, g1, g2, o, i)
+
+
+@numba.njit(cache=True, inline="always")
 def _law_one(kind: int, g0: float, g1: float, g2: float, o: np.ndarray, i: int) -> float:
     """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`, not ``fuzzy``:
-    the windows look its table up themselves, as :func:`fuzzy_force`) from the packed
+    :func:`_command_one` looks its table up) from the packed
     observation ``o``, with the corner's gains ``g0, g1, g2``: the operations of the
     law's ``controllers`` function for that corner, in its order (``np.where``'s
     untaken branch is not computed: it changes no bit of the taken one).
@@ -574,10 +589,9 @@ def mujoco_window(
     mode, car after car (each car's ``MjData`` stays in cache over its window).
 
     Every step is the lockstep loop's (``sim.batch.loop``) for that car: the
-    controller every ``every`` steps (:func:`fuzzy_force`'s lookup or :func:`_law_one`;
-    the fuzzy lookup written apart and every gain read as a scalar: one helper for
-    all laws taking the corner's gains as an array cost the linear window 20 % more
-    a car-step, measured), the damper (:func:`_damper_one`), the runaway test every
+    controller every ``every`` steps (:func:`_command_one`, its gains read as scalars:
+    taking a corner's gains as an array cost the linear window 20 % more a car-step,
+    measured), the damper (:func:`_damper_one`), the runaway test every
     ``check`` steps before the step and MuJoCo's warnings after it, then
     :func:`mujoco_advance`'s step. A car whose observation is not finite at a control step, or that
     fails a test, stops there: ``stopped`` says where and why, ``before`` holds
@@ -588,9 +602,8 @@ def mujoco_window(
         addresses, sizes, ctrl_at, mocap_at, obs_maps, template: as :func:`mujoco_advance`.
         flat, base: per car, whether the road pads' base height is zero, and it, (N,), (N, 4).
         counters, kinds: as :func:`mujoco_warned`.
-        law: the law's number (:data:`LAWS`), its gains (N, 4, 3) (the fuzzy
-            controller's ``gx, gy, ku`` as :func:`fuzzy_force`'s, the others'
-            :func:`_law_one`'s), and the fuzzy table, its flags, ``s`` and ``n``
+        law: the law's number (:data:`LAWS`), its gains (N, 4, 3)
+            (:func:`_command_one`), and the fuzzy table, its flags, ``s`` and ``n``
             (unread by the other laws).
         damper: the mode's number (:data:`DAMPERS`), whether the demand is
             ``u - c_passive d'``, ``c_passive`` (N, 4), and the MR dampers'
@@ -633,15 +646,9 @@ def mujoco_window(
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     break
-                if kind == _FUZZY:
-                    for i in range(N_CORNERS):
-                        x = o[_EXT + i] * gains[c, i, 0] + s
-                        _, v = _fuzzy_one(x, o[_EXT_RATE + i] * gains[c, i, 1] + s, table, anti, n)
-                        u_cmd[c, i] = gains[c, i, 2] * v
-                else:
-                    for i in range(N_CORNERS):
-                        u_cmd[c, i] = _law_one(kind, gains[c, i, 0], gains[c, i, 1],
-                                               gains[c, i, 2], o, i)  # fmt: skip
+                for i in range(N_CORNERS):
+                    u_cmd[c, i] = _command_one(kind, gains[c, i, 0], gains[c, i, 1],
+                                               gains[c, i, 2], o, i, table, anti, s, n)  # fmt: skip
             ok = True
             for i in range(N_CORNERS):
                 current[c, i], f = _damper_one(mode, adds, c_passive[c, i], mr, c, u_cmd[c, i],
@@ -721,15 +728,9 @@ def linear_window(
                 if not finite:
                     stopped[c, 0], stopped[c, 1] = j, 1
                     continue
-                if kind == _FUZZY:
-                    for i in range(N_CORNERS):
-                        x = o[_EXT + i] * gains[c, i, 0] + s
-                        _, v = _fuzzy_one(x, o[_EXT_RATE + i] * gains[c, i, 1] + s, table, anti, n)
-                        u_cmd[c, i] = gains[c, i, 2] * v
-                else:
-                    for i in range(N_CORNERS):
-                        u_cmd[c, i] = _law_one(kind, gains[c, i, 0], gains[c, i, 1],
-                                               gains[c, i, 2], o, i)  # fmt: skip
+                for i in range(N_CORNERS):
+                    u_cmd[c, i] = _command_one(kind, gains[c, i, 0], gains[c, i, 1],
+                                               gains[c, i, 2], o, i, table, anti, s, n)  # fmt: skip
             ok = True
             for i in range(N_CORNERS):
                 current[c, i], f = _damper_one(mode, adds, c_passive[c, i], mr, c, u_cmd[c, i],
