@@ -364,10 +364,10 @@ def _command_one(
 @numba.njit(cache=True, inline="always")
 def _law_one(kind: int, g0: float, g1: float, g2: float, o: np.ndarray, i: int) -> float:
     """Corner ``i``'s demanded force under law ``kind`` (:data:`LAWS`, not ``fuzzy``:
-    :func:`_command_one` looks its table up) from the packed
-    observation ``o``, with the corner's gains ``g0, g1, g2``: the operations of the
-    law's ``controllers`` function for that corner, in its order (``np.where``'s
-    untaken branch is not computed: it changes no bit of the taken one).
+    :func:`_command_one` looks its table up) from the packed observation ``o``, with
+    the corner's gains ``g0, g1, g2``: the operations of the law's ``controllers``
+    function for that corner, in its order (``np.where``'s untaken branch is not
+    computed: it changes no bit of the taken one).
 
     * ``skyhook``, ``skyhook on_off``: ``g0 = c_sky`` (``skyhook_force``);
     * ``groundhook``, ``groundhook on_off``: ``g0 = c_ground`` (``groundhook_force``);
