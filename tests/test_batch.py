@@ -277,9 +277,10 @@ LAWS = [  # every law of the compiled windows, with the options that pick a vari
 @pytest.mark.parametrize("engine", ["linear", "mujoco"])
 def test_every_law_and_damper_mode_runs_fused_as_its_single_runs(monkeypatch, engine):
     # Each law through each mode and topology, two cars a batch (two roads, two
-    # vehicles, one car with its gains changed): the windows' own arithmetic for each
-    # law (kernels._law_one) and mode (_damper_one) against the single runs', bit for
-    # bit; and the window did run every one of them.
+    # vehicles: the laws' default gains, sized from the vehicle, differ per car): the
+    # windows' own arithmetic for each law (kernels._command_one) and mode
+    # (_damper_one) against the single runs', bit for bit; and the window did run
+    # every one of them.
     assert [name for name, _ in LAWS] == [k.split()[0] for k in kernels.LAWS]
     calls: list[str] = []
     _count_calls(monkeypatch, _PLANTS[engine], "run_window", calls)
