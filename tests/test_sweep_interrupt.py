@@ -23,12 +23,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CLI = (sys.executable, "-m", "sim.cli")
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+# 200 linear cases (passive ignores the damper): 2.6 s of cases on 2 workers since
+# they run in the batch's compiled window, where 40 took 5.6 s before it (1.3 s
+# after), so that a Ctrl-C after the 7th row and 0.2 s more lands about 2 s before
+# the sweep would end, never after its last row.
 LONG = (
     '[sweep]\nengine = "linear"\nduration = 2.0\nsettle = 0.5\n'
     '[grid]\ncontroller = ["passive", "skyhook", "add"]\ndamper = ["ideal", "mr"]\n'
-    'road_class = ["A", "B", "C", "D"]\nseed = [0, 1]\n'  # 40 cases
+    'road_class = ["A", "B", "C", "D"]\nseed = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]\n'
 )
-N_CASES = 40
+N_CASES = 200
 
 
 def _rows(out: Path) -> int:

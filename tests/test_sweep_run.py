@@ -209,6 +209,32 @@ def test_interrupted_sweep_keeps_completed_cases_and_the_rerun_finishes(
     assert sorted(rest + arrived) == sorted(c.case_id for c in smoke.cases)
 
 
+def test_a_ctrl_c_while_the_cluster_closes_still_interrupts(
+    tmp_path, client, smoke, monkeypatch
+) -> None:
+    # Every row is in when the SIGINT lands, as the sweep's own cluster closes: the
+    # sweep still ends interrupted (as every Ctrl-C does), its table written, and the
+    # rerun runs nothing and writes the league. Before, it ended as if none had come.
+    import contextlib
+
+    from sim.sweep import run as run_module
+
+    @contextlib.contextmanager
+    def closing_with_a_ctrl_c(**_: object):
+        yield client
+        os.kill(os.getpid(), signal.SIGINT)  # the guard records it (deferred on Dask)
+
+    monkeypatch.setattr(run_module, "dask_client", closing_with_a_ctrl_c)
+    with pytest.raises(SweepInterrupted, match=f"{SMOKE_CASES} of {SMOKE_CASES} cases done"):
+        run_sweep(smoke, tmp_path, workers=2, show_progress=False)
+    assert len(pd.read_parquet(tmp_path / "results.parquet")) == SMOKE_CASES
+    assert not (tmp_path / "league.md").exists()
+    monkeypatch.undo()
+    report = run_sweep(smoke, tmp_path, client=client, show_progress=False)
+    assert (report.ran, report.skipped) == (0, SMOKE_CASES)
+    assert (tmp_path / "league.md").exists()
+
+
 # --------------------------------------------------------------------------- the command
 
 
@@ -233,8 +259,8 @@ def test_ctrl_c_keeps_completed_cases_and_exits_130_in_one_line(tmp_path) -> Non
     sweep.write_text(
         '[sweep]\nengine = "linear"\nduration = 3.0\nsettle = 0.5\n'
         '[grid]\ncontroller = ["passive", "skyhook", "add"]\ndamper = ["ideal", "mr"]\n'
-        'road_class = ["A", "B", "C", "D"]\nseed = [0, 1]\n'  # 40 cases, ~15 s on 2 workers
-    )
+        'road_class = ["A", "B", "C", "D"]\nseed = [0, 1, 2, 3, 4]\n'  # 100 cases, ~2 s on 2
+    )  # workers in the batch's compiled window (its 40 cases before took ~15 s)
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [*CLI, "sweep", str(sweep), "--out", str(out), "--workers", "2", "--quiet"],
@@ -259,7 +285,7 @@ def test_ctrl_c_keeps_completed_cases_and_exits_130_in_one_line(tmp_path) -> Non
     assert len(lines) == 1 and "cases done, kept in" in lines[0], stderr
     assert "rerun the same command" in lines[0]
     kept = list((out / "cases").glob("*.json"))
-    assert 3 <= len(kept) < 40
+    assert 3 <= len(kept) < 100
     assert len(pd.read_parquet(out / "results.parquet")) == len(kept)
 
 

@@ -219,6 +219,8 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
         wall_s = time.perf_counter() - start - startup_s
     final = [rows[cid] for cid in ids if cid in rows]
     store.write_table(final)
+    if guard.hit:  # a Ctrl-C after the last row, while the cluster closed: still one
+        raise SweepInterrupted(_kept("interrupted", final, len(ids), store.out_dir))
     markdown = write_league(final, store.out_dir, title=sweep.source, league_md=kw["league_md"])
     software = tuple(software_sets(r.get("software") for r in final))
     n_ok = sum(1 for r in final if r["status"] == "ok")
@@ -234,6 +236,15 @@ def _run_locked(sweep: Sweep, store: ResultStore, **kw: Any) -> SweepReport:
         wall_s=wall_s,
         league_markdown=markdown,
         software=software,
+    )
+
+
+def _kept(what: str, rows: Sequence[dict[str, Any]], total: int, out_dir: Path) -> str:
+    """The one line a stopped sweep ends with: what stopped it and what it kept."""
+    done = sum(1 for r in rows if r["status"] == "ok")
+    return (
+        f"{what}: {done} of {total} cases done, kept in {out_dir}/; "
+        "rerun the same command to finish"
     )
 
 
@@ -260,12 +271,9 @@ def _consume(
     def keep_and_say(what: str) -> str:
         if in_flight is not None and store.row_path(in_flight["case_id"]).exists():
             rows[in_flight["case_id"]] = in_flight  # interrupted just after its rename
-        store.write_table([rows[cid] for cid in ids if cid in rows])
-        done = sum(1 for r in rows.values() if r["status"] == "ok")
-        return (
-            f"{what}: {done} of {len(ids)} cases done, kept in {store.out_dir}/; "
-            "rerun the same command to finish"
-        )
+        kept = [rows[cid] for cid in ids if cid in rows]
+        store.write_table(kept)
+        return _kept(what, kept, len(ids), store.out_dir)
 
     try:
         for row in source:
