@@ -260,44 +260,44 @@ def test_tyres_roll_on_the_moving_ground_without_skidding(short_run) -> None:
 
 
 def test_the_ground_follows_a_hill_and_not_a_bump() -> None:
-    """The ground's height is the road's mean under the wheels over a 1 s window: on a
-    2 m hill over 6 s it stays within 4.51 cm of the road (the pads on it, not on 2 m
-    posts); on the paper's sine and on a 5 cm bump it moves by millimetres, and the
-    pads show the road as before. Checked against the road itself, sampled finely."""
-    from sim.render.scene import GROUND_FOLLOWS_S, ground_level
+    """Each axle's ground level is the road's mean under its wheels over a 1 s window:
+    on a 2 m hill over 6 s it stays within 4.51 cm of the road (the pads on it, not
+    on 2 m posts); on the paper's sine and on a 5 cm bump it moves by millimetres, and
+    the pads show the road as before. Checked against the road itself, sampled finely,
+    and the window's closed forms."""
+    from sim.render.scene import GROUND_FOLLOWS_S, window_mean
 
     assert GROUND_FOLLOWS_S == 1.0  # the bounds below are for this window
     t = np.linspace(0.0, 8.0, 8001)
     hill = np.where((t > 0.5) & (t < 6.5), 1.0 - np.cos(2 * np.pi * (t - 0.5) / 6.0), 0.0)
-    road = np.repeat(hill[:, None], 4, axis=1)
     times = frame_times(8.0, 30.0)
-    ground = ground_level(t, road, times)
-    gap = np.abs(ground - np.interp(times, t, hill))
+    gap = np.abs(window_mean(t, hill, times) - np.interp(times, t, hill))
     # At the top a centred mean of 1 - cos(w t) over 2h falls short by sin(w h) / (w h)
     # of the cosine: 4.51 cm here (the trapezoids on a 1 ms grid, to 0.1 %).
     w, h = 2 * np.pi / 6.0, GROUND_FOLLOWS_S / 2
     assert gap.max() == pytest.approx(1.0 - np.sin(w * h) / (w * h), rel=1e-3)
     omega, delay = 13.0, 0.133  # the paper's sine, the rear wheels delayed
-    front = 0.02 * np.sin(omega * t)
-    rear = np.where(t >= delay, 0.02 * np.sin(omega * (t - delay)), 0.0)
-    sine = np.stack([front, rear, front, rear], axis=1)
-    # A centred mean of a wave cut by the run's start or end keeps part of a period:
-    # 2.66 mm of the 20 mm within a second of either end, 0.43 mm between (measured)
-    assert np.abs(ground_level(t, sine, times)).max() < 3e-3
-    inside = times[(times > 1.0) & (times < 7.0)]
-    assert np.abs(ground_level(t, sine, inside)).max() < 5e-4
-    assert ground_level(t[:1], road[:1] + 0.3, times[:3]).tolist() == [0.3] * 3  # one sample
+    inside = (times > 1.0) & (times < 7.0)
+    for wave in (
+        0.02 * np.sin(omega * t),
+        np.where(t >= delay, 0.02 * np.sin(omega * (t - delay)), 0.0),
+    ):
+        level = np.abs(window_mean(t, wave, times))
+        # a centred mean of a sine keeps sin(omega h) / (omega h) of it: 0.66 mm of the
+        # 20 mm (the 30 fps frames meet its crest to 0.3 %); within a second of the run's
+        # start or end, where the window holds part of a period, 3.2 mm (measured)
+        assert level[inside].max() == pytest.approx(
+            0.02 * abs(np.sin(omega * h) / (omega * h)), rel=5e-3
+        )
+        assert level.max() < 3.5e-3
+    assert window_mean(t[:1], hill[:1] + 0.3, times[:3]).tolist() == [0.3] * 3  # one sample
 
-    # A 5 cm, 50 ms raised cosine under the front wheels and 0.266 s later the rear:
-    # inside one window the mean is the bumps' area, 4 x 0.05 x 0.05 / 2 / 4 m s, over
-    # 1 s: 1.25 mm exactly (the trapezoids integrate a raised cosine on 1 ms exactly)
-    def bump(start: float) -> np.ndarray:
-        inside = (t > start) & (t < start + 0.05)
-        return np.where(inside, 0.025 * (1 - np.cos(2 * np.pi * (t - start) / 0.05)), 0.0)
-
-    front, rear = bump(3.0), bump(3.266)
-    bumps = ground_level(t, np.stack([front, rear, front, rear], axis=1), times)
-    assert bumps.max() == pytest.approx(1.25e-3, rel=1e-9)
+    # A 5 cm, 50 ms raised cosine: inside one window the mean is its area, 0.05 x 0.05 / 2
+    # m s, over 1 s: 1.25 mm exactly (the trapezoids integrate a raised cosine on 1 ms
+    # exactly)
+    inside = (t > 3.0) & (t < 3.05)
+    bump = np.where(inside, 0.025 * (1 - np.cos(2 * np.pi * (t - 3.0) / 0.05)), 0.0)
+    assert window_mean(t, bump, times).max() == pytest.approx(1.25e-3, rel=1e-9)
 
 
 def test_the_ground_slopes_with_a_hill_under_both_axles() -> None:
@@ -307,7 +307,7 @@ def test_the_ground_slopes_with_a_hill_under_both_axles() -> None:
     by the hill's slope with the pads on it; one level under the four wheels (the
     ground before) left them 7 cm off the road there."""
     from models.params import VehicleParams
-    from sim.render.scene import ground_level
+    from sim.render.scene import window_mean
     from sim.road import BumpRoad
 
     params = VehicleParams()
@@ -337,29 +337,37 @@ def test_the_ground_slopes_with_a_hill_under_both_axles() -> None:
     w, d = 2 * np.pi * speed / length, 0.5
     shortfall = height / 2 * (1 - np.sin(w * d) / (w * d))
     every = np.array([gaps(k) for k in range(len(times))])
-    assert np.abs(every).max() == pytest.approx(shortfall, rel=2e-2)  # 1 ms samples, frames
-    # Steepest under the front wheels 30 m up (1.5 s in): their level is exact there
-    # (0.07 mm); the rear's, 0.133 s back, falls short by the shortfall times
-    # sin(w 0.133 s) = 0.139: 6.3 mm.
+    # 1e-5 measured: the trapezoids on 1 ms, and a frame meeting the crest
+    assert np.abs(every).max() == pytest.approx(shortfall, rel=1e-4)
+    # Steepest under the front wheels 30 m up (1.5 s in, phase pi / 2): their level is
+    # exact there; the rear's, 0.133 s back, falls short by the shortfall times
+    # sin(w 0.133 s) = 0.139: 6.3 mm. Both pads stand 6 cm (1 - cos theta) = 0.07 mm
+    # higher on the tilted ground: the road plane lies 6 cm under the ground's origin
+    # along the ground's own normal.
     k = int(np.argmin(np.abs(times - (start + length / 4 / speed))))
     front, rear = np.asarray(IS_FRONT), params.rear_delay(speed)
     at_k = gaps(k)
-    assert np.abs(at_k[front]).max() < 1e-3
-    np.testing.assert_allclose(at_k[~front], -shortfall * np.sin(w * rear), rtol=3e-2)
-    # The tilt is the hill's slope pi h / L, less the rear's 6.3 mm over the 2.66 m
-    # wheelbase (4.5 %); the turned ground's angle is exactly atan(slope).
-    assert poses.ground_slope[k] == pytest.approx(np.pi * height / length, rel=6e-2)
+    lift = 0.06 * (1 - np.cos(np.arctan(poses.ground_slope[k])))
+    np.testing.assert_allclose(at_k[front], lift, atol=2e-7)  # 9e-8 measured: 1 ms trapezoids
+    np.testing.assert_allclose(at_k[~front], lift - shortfall * np.sin(w * rear), atol=2e-7)  # 8e-8
+    # The tilt joins the axles' levels, each the centred mean h/2 (1 - sinc cos(phase))
+    # (9e-8 relative measured; 4.8 % less than the hill's steepest slope pi h / L, the
+    # rear's shortfall over the wheelbase), and the ground turns by exactly atan(slope).
+    level_front, level_rear = (
+        height / 2 * (1 - np.sin(w * d) / (w * d) * np.cos(w * (times[k] - start - delay)))
+        for delay in (0.0, rear)
+    )
+    wheelbase = params.a + params.b
+    assert poses.ground_slope[k] == pytest.approx((level_front - level_rear) / wheelbase, rel=1e-6)
     angle = -2 * np.arcsin(data.mocap_quat[ground, 2])
     assert angle == pytest.approx(np.arctan(poses.ground_slope[k]), rel=1e-12)
-    # One level under all four wheels misses each axle by about the slope times half
-    # the wheelbase, 7.0 cm (6.6 cm with the rear's shortfall halved): the pads below
-    # or above the road, where this plane leaves under a millimetre at the front.
-    level = ground_level(t, road, times[k : k + 1])[0]
+    # One level under all four wheels, the mean of those two, misses the front pads by
+    # 6.6 cm there (about the slope times half the wheelbase, 7.0 cm): the pads below or
+    # above the road, where this plane leaves 0.07 mm.
+    level = window_mean(t, road.mean(axis=1), times[k : k + 1])[0]
     under = np.interp(times[k], t, road[:, 0])  # the front-left pad's road
-    assert under - level == pytest.approx(
-        np.pi * height / length * (params.a + params.b) / 2 - shortfall * np.sin(w * rear) / 2,
-        rel=1e-2,
-    )
+    assert under - level == pytest.approx(under - (level_front + level_rear) / 2, abs=1e-6)
+    assert under - level > 0.065
 
 
 def test_frame_times_cover_the_run() -> None:

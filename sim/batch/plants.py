@@ -39,11 +39,10 @@ def fused_pair(controller: Any, damper: Any) -> bool:
 def _fused_args(controller: Any, damper: Any, dt: float, n: int) -> tuple[tuple, tuple, np.ndarray]:
     """A compiled window's ``law`` and ``damper`` arguments, and the coil currents it
     carries on (the MR damper's own array; a scratch of NaN for the other modes)."""
-    from sim.batch.kernels import DAMPERS, LAWS
+    from sim.batch.kernels import DAMPERS
 
-    name, *law = controller.fused_law()
     mode, adds, c_passive, params, current = damper.fused_damper(dt, n)
-    return (LAWS[name], *law), (DAMPERS[mode], adds, c_passive, params), current
+    return controller.fused_law, (DAMPERS[mode], adds, c_passive, params), current
 
 
 class _MujocoBatch:

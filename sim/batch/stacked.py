@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -44,8 +45,8 @@ STACKED_OPTIONS: dict[type, tuple[str, ...]] = {
 }
 """Controllers whose ``command`` broadcasts over (N, 4), and the attributes a batch stacks."""
 
-FusedLaw = tuple[str, np.ndarray, np.ndarray, np.ndarray, float, int]
-"""A stacked controller's ``law`` for a compiled window: its name in
+FusedLaw = tuple[int, np.ndarray, np.ndarray, np.ndarray, float, int]
+"""A stacked controller's ``law`` for a compiled window: its number in
 ``sim.batch.kernels.LAWS``, gains (G, 4, 3), fuzzy table, its flags, ``s``, ``n``."""
 FusedDamper = tuple[str, bool, np.ndarray, np.ndarray, np.ndarray]
 """A stacked damper's ``damper`` for a compiled window: its name in
@@ -87,6 +88,12 @@ _NO_TABLE, _NO_FLAGS = np.zeros(1), np.zeros(1, dtype=np.uint8)
 _NO_TABLE.flags.writeable = _NO_FLAGS.flags.writeable = False
 
 
+def _law_number(name: str) -> int:
+    from sim.batch.kernels import LAWS  # numba: imported only where a window runs
+
+    return LAWS[name]
+
+
 def _law(controller: Any) -> tuple[str, tuple[str, ...]] | None:
     """The compiled windows' name of ``controller``'s law (``sim.batch.kernels.LAWS``)
     and the attributes that are its gains, in the order the window reads them; None
@@ -100,7 +107,7 @@ def _law(controller: Any) -> tuple[str, tuple[str, ...]] | None:
         HybridController: ("hybrid", ("c_sky", "c_ground", "alpha")),
         ADDController: ("add", ("c_on",)),
         SHADDController: ("sh_add", ("c_on", "alpha")),
-        FuzzyController: ("fuzzy", ("_gx", "_gy", "_ku")),
+        FuzzyController: ("fuzzy", ("_gx", "_gy", "_ku")),  # fuzzy_force's gx, gy, ku
     }.get(kind)
 
 
@@ -122,15 +129,20 @@ class _StackedController:
     def reset(self) -> None:
         self.obj.reset()
 
+    @functools.cached_property
     def fused_law(self) -> FusedLaw:
-        """A compiled window's ``law`` argument, its number aside: the law's name, its
-        gains per car and corner (G, 4, 3), and a fuzzy surface (an empty one here:
-        only the fuzzy law reads it; read-only, as the fuzzy table is, so that every
-        law calls the one compiled signature)."""
+        """A compiled window's ``law`` argument (made once: every call of the batch's
+        window takes it): the law's number, its gains per car and corner (G, 4, 3),
+        and a fuzzy surface (an empty one here: only the fuzzy law reads it;
+        read-only, as the fuzzy table is, so that every law calls the one compiled
+        signature)."""
         gains = np.zeros((self.n, 4, 3))
         for k, name in enumerate(self._gains):
             gains[:, :, k] = np.broadcast_to(getattr(self.obj, name), (self.n, 4))
-        return self.law, gains, _NO_TABLE, _NO_FLAGS, 0.0, 2
+        return _law_number(self.law), gains, *self._surface()
+
+    def _surface(self) -> tuple[np.ndarray, np.ndarray, float, int]:
+        return _NO_TABLE, _NO_FLAGS, 0.0, 2
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         u = self.obj.command(_observation(t, obs, road))
@@ -156,9 +168,8 @@ class _StackedFuzzy(_StackedController):
 
         self._kernel = fuzzy_force
 
-    def fused_law(self) -> FusedLaw:
-        """:meth:`_StackedController.fused_law` with this table."""
-        return ("fuzzy", np.ascontiguousarray(np.stack(self._args[:3], axis=-1)), *self._args[3:])
+    def _surface(self) -> tuple[np.ndarray, np.ndarray, float, int]:
+        return self._args[3:]  # gx, gy, ku are the gains (_StackedController.fused_law)
 
     def command(self, t: float, obs: np.ndarray, road: np.ndarray) -> np.ndarray:
         e, ec = obs[:, _EXT], obs[:, _EXT_RATE]

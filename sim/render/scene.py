@@ -38,7 +38,6 @@ from models.errors import UserError
 from models.mjcf import NAMES, build_spec
 from models.params import VehicleParams
 from sim.render.gl import select_backend
-from sim.runner import road_level  # imports no mujoco: the backend is still to choose
 
 select_backend()  # before the first ``import mujoco`` of the process, if this is it
 
@@ -50,10 +49,9 @@ GROUND_FOLLOWS_S = 1.0
 """The ground's height under each axle is the road's mean height under its two wheels
 averaged over this window, centred on the frame, s (:func:`ground_plane`): it follows
 a hill (the top of ``scenarios/hill_fuzzy_mr.toml``, 2 m over 6 s, to 4.5 cm) and not
-the paper's 2 Hz sine (2.7 mm of its 20 mm within a second of the run's start or end,
-where the window holds part of a period; 0.43 mm between) or a 5 cm bump (1.25 mm;
-1.5 mm in the run's first second, whose mean the ground holds before it), which the
-pads show."""
+the paper's 2 Hz sine (3.2 mm of its 20 mm within a second of the run's start or end,
+where the window holds part of a period; 0.66 mm between) or a 5 cm bump (1.25 mm),
+which the pads show."""
 CAMERAS = NAMES.cameras
 """Camera names: ``chase`` (three-quarter from behind), ``side``, ``rear``."""
 SHADOW_SIZE = 1024
@@ -451,7 +449,7 @@ def ground_plane(
     t: np.ndarray, road: np.ndarray, times: np.ndarray, *, params: VehicleParams
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ground as a plane through the road's long waves: its height under the CG
-    and its slope along ``x`` at ``times``, from the :func:`ground_level` of the front
+    and its slope along ``x`` at ``times``, from the :func:`window_mean` of the front
     wheels and that of the rear wheels at their axles (``a`` ahead of the CG, ``b``
     behind). A hill slopes the ground under a climbing car: both pads then sit on it
     (one level through the four put the rear pads below the road and the front above
@@ -468,27 +466,19 @@ def ground_plane(
         ``(height under the CG, m; slope, m/m)``, each of shape (n,).
     """
     front = np.asarray(IS_FRONT)
-    # Each axle's two wheels twice over: the level under the four is their mean.
-    level_front = ground_level(t, road[:, np.repeat(np.flatnonzero(front), 2)], times)
-    level_rear = ground_level(t, road[:, np.repeat(np.flatnonzero(~front), 2)], times)
+    level_front = window_mean(t, road[:, front].mean(axis=1), times)
+    level_rear = window_mean(t, road[:, ~front].mean(axis=1), times)
     slope = (level_front - level_rear) / (params.a + params.b)
     return level_rear + slope * params.b, slope
 
 
-def ground_level(t: np.ndarray, road: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """The ground's height at ``times``: the road's mean height under the four wheels,
-    averaged over :data:`GROUND_FOLLOWS_S` centred on each time, from the recorded
-    samples (trapezoids), m. Beyond the run the road counts at its mean over the
-    run's first or last window (its end sample would lift the ground by whatever
-    phase a wave ended in).
-
-    Args:
-        t: sample times, shape (N,), s.
-        road: road heights under the wheels, shape (N, 4), m.
-        times: where the ground is wanted, shape (n,), s.
-    """
+def window_mean(t: np.ndarray, level: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """A recorded height ``level`` (shape (N,), m, at the sample times ``t``) averaged
+    over :data:`GROUND_FOLLOWS_S` centred on each of ``times``, from the samples
+    (trapezoids), m. Beyond the run it counts at its mean over the run's first or
+    last window (its end sample would lift the ground by whatever phase a wave
+    ended in)."""
     width = GROUND_FOLLOWS_S
-    level = road_level(road)
     if len(t) < 2:  # one sample: no window to average over
         return np.full(len(times), float(level[0]))
 
