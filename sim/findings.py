@@ -186,7 +186,7 @@ def run_studies(
     """
     study = Study()
     n_iso = len(iso_seeds) * (len(IDEAL_ONLY) + 6 * (len(CONTROLLER_NAMES) - len(IDEAL_ONLY)))
-    n_ablation = len(MR_ABLATION) * len(iso_seeds)
+    n_ablation = sum(1 for changes in MR_ABLATION.values() if changes) * len(iso_seeds)
     progress = Progress(len(VARIANTS) + 3 + 3 + n_iso + n_ablation, "results")
     base = paper_scenario(duration=duration)
     study.vehicle = base.vehicle
@@ -228,12 +228,16 @@ def run_studies(
                 metrics = trajectory_metrics(simulate(run), settle=iso.settle)
                 study.iso.setdefault(key, {})[seed] = metrics
                 progress.advance(f"ISO C seed {seed}: {key}")
-    for seed in iso_seeds:
-        iso = _iso_scenario(seed, duration).replace(controller="skyhook", damper="mr")
+        skyhook_mr = iso.replace(controller="skyhook", damper="mr")
         for label, changes in MR_ABLATION.items():
+            if not changes:  # the device as modelled: the table's skyhook/mr run (the same bits)
+                study.mr_ablation.setdefault(label, {})[seed] = study.iso["skyhook/mr"][seed]
+                continue
             device = MRDamperMode(MRDamper(MRDamperParams(**changes)))
-            metrics = trajectory_metrics(simulate(iso, damper=device), settle=iso.settle)
-            study.mr_ablation.setdefault(label, {})[seed] = metrics
+            traj = simulate(skyhook_mr, damper=device)
+            study.mr_ablation.setdefault(label, {})[seed] = trajectory_metrics(
+                traj, settle=iso.settle
+            )
             progress.advance(f"MR ablation seed {seed}: {label}")
     if validity:
         from sim.validity import validity_study

@@ -91,6 +91,22 @@ def test_paired_gain_is_the_mean_seed_gain_with_a_student_t_interval() -> None:
     assert single[0] == pytest.approx(10.0) and np.isnan(single[1])
 
 
+def test_the_ablation_s_device_as_modelled_is_the_scenario_s_mr_damper() -> None:
+    """The ablation takes its "as modelled" row from the ISO table's skyhook/mr run
+    (sim.findings.run_studies): the MR device of default parameters, as the ablation
+    makes its variants, gives that run bit for bit."""
+    from models.damper import MRDamperMode
+    from models.mr_damper import MRDamper, MRDamperParams
+    from sim.findings import MR_ABLATION, _iso_scenario
+
+    assert MR_ABLATION["MR damper as modelled"] == {}
+    run = _iso_scenario(3, 1.5).replace(controller="skyhook", damper="mr")
+    device = MRDamperMode(MRDamper(MRDamperParams()))
+    a, b = simulate(run), simulate(run, damper=device)
+    for name in ("x", "force", "current"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
 def test_paired_difference_is_the_mean_of_each_road_s_gain_difference() -> None:
     """What one device variant gains over another, road by road, in points over the
     same passive figure (the ablation's steps), against the gains worked here."""

@@ -304,8 +304,8 @@ def test_the_ground_slopes_with_a_hill_under_both_axles() -> None:
     """On the hill scenario's road (2 m over 120 m at 20 m/s, from the road model), the
     posed road plane passes under every pad's bottom to within the 1 s window's
     shortfall at the hill's crest and foot (4.5 cm), and at the steepest point tilts
-    by the hill's slope with the pads on it; one level under the four wheels (the
-    ground before) left them 7 cm off the road there."""
+    by the slope joining the axles' levels, the pads on it to their closed forms; one
+    level under the four wheels (the ground before) left them 6.6 cm off the road there."""
     from models.params import VehicleParams
     from sim.render.scene import window_mean
     from sim.road import BumpRoad
